@@ -1,0 +1,427 @@
+"""Closed-form kinematics of the 2-RRC/1-RRS manipulator (Eq. 4-15).
+
+Conventions (SPEC.md): the platform pose is x = (x_p, z_p, gamma) [m, m, rad].
+Each leg i is a planar 2R chain; in its plane, u is the horizontal axis (+X for
+leg 1, +Y for legs 2, 3) and w = Z. Its target, the platform point P_i, is
+(Eq. 10-12)
+
+    leg 1: u = x_p + b3 - b1,        w = z_p
+    leg 2: u = b4 cos(gamma) - b2,   w = z_p + b4 sin(gamma)
+    leg 3: u = b2 - b4 cos(gamma),   w = z_p - b4 sin(gamma)
+
+and the leg reaches it with u = l1 cos(theta) + l2 cos(alpha),
+w = l1 sin(theta) + l2 sin(alpha), theta and alpha being the absolute angles
+of its two links.
+
+Velocity map. With n_alpha = (cos alpha, sin alpha) and the leg Jacobian
+dP/dx = E_i (2x3), dotting the leg's velocity with n_alpha removes alpha_dot:
+
+    l1 sin(alpha - theta) theta_dot = n_alpha . E_i x_dot,
+
+i.e. Jq theta_dot = Jx x_dot with Jq = diag(l_i1 sin(alpha_i - theta_i)) and
+Jx rows n_alpha^T E_i. Jq singular: a leg stretched or folded; Jx singular:
+the platform is not held by the actuators (a direct-kinematics singularity).
+Every map here is analytic and vectorised over samples: arrays of shape (3,)
+or (N, 3) in, the same leading shape out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .closures import project_configuration
+from .errors import SingularConfigurationError, UnreachablePoseError
+from .model import Mechanism
+from .parameters import Parameters
+from .working_modes import PAPER_MODE, WorkingMode
+
+LEG_SINGULARITY_TOLERANCE = 1e-6
+"""|sin(alpha_i - theta_i)| below this is a stretched or folded leg [-]."""
+
+DIRECT_SINGULARITY_TOLERANCE = 1e-6
+"""|det Jx| / b4 below this is a direct-kinematics singularity [-]."""
+
+CENTRE_POSE = np.array([0.0, 0.24, 0.0])
+"""A pose mid-way along the paper's trajectory (x_p, z_p, gamma) [m, m, rad]."""
+
+
+def _leg_lengths(params: Parameters) -> tuple[np.ndarray, np.ndarray]:
+    l1 = np.array([params.l11, params.l21, params.l31])
+    l2 = np.array([params.l12, params.l22, params.l32])
+    return l1, l2
+
+
+def _as_samples(x) -> tuple[np.ndarray, bool]:
+    x = np.asarray(x, dtype=float)
+    if x.shape[-1:] != (3,) or x.ndim > 2:
+        raise ValueError(f"expected shape (3,) or (N, 3), got {x.shape}")
+    return np.atleast_2d(x), x.ndim == 1
+
+
+def _pose_text(pose: np.ndarray) -> str:
+    return "(x_p, z_p, gamma) = ({:.6g}, {:.6g}, {:.6g})".format(*pose)
+
+
+def leg_targets(params: Parameters, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leg-plane coordinates (u, w) of each leg's target P_i (Eq. 10-12), each (N, 3) [m]."""
+    x, z, g = pose[:, 0], pose[:, 1], pose[:, 2]
+    c, s = np.cos(g), np.sin(g)
+    b4 = params.b4
+    u = np.stack([x + params.b3 - params.b1, b4 * c - params.b2, params.b2 - b4 * c], axis=1)
+    w = np.stack([z, z + b4 * s, z - b4 * s], axis=1)
+    return u, w
+
+
+def _target_jacobian(params: Parameters, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """E = d(u, w)/dx, shape (N, 3 legs, 2, 3), and the shape (N, 3, 2, 3) tensor dE/dgamma."""
+    g = pose[:, 2]
+    c, s, b4 = np.cos(g), np.sin(g), params.b4
+    n = len(pose)
+    E = np.zeros((n, 3, 2, 3))
+    E[:, 0, 0, 0] = 1.0
+    E[:, 0, 1, 1] = 1.0
+    E[:, 1, 0, 2], E[:, 1, 1, 1], E[:, 1, 1, 2] = -b4 * s, 1.0, b4 * c
+    E[:, 2, 0, 2], E[:, 2, 1, 1], E[:, 2, 1, 2] = b4 * s, 1.0, -b4 * c
+    dE = np.zeros((n, 3, 2, 3))
+    dE[:, 1, 0, 2], dE[:, 1, 1, 2] = -b4 * c, -b4 * s
+    dE[:, 2, 0, 2], dE[:, 2, 1, 2] = b4 * c, b4 * s
+    return E, dE
+
+
+def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form inverse kinematics of the three legs (Eq. 13-15, corrected).
+
+    theta_i = phi_i -+ kappa_i with phi_i = atan2(w_i, u_i) and kappa_i the
+    law-of-cosines angle at B_i, the sign chosen by ``mode``; then
+    alpha_i = atan2(w_i - l1 sin theta_i, u_i - l1 cos theta_i). This departs
+    from the printed Eq. 13, whose sign gives -theta_1, and its "arctan" for
+    alpha_i, which must be quadrant-correct.
+
+    Args:
+        params: the mechanism's parameters.
+        pose: (x_p, z_p, gamma), shape (3,) or (N, 3) [m, m, rad].
+        mode: the working mode.
+
+    Returns:
+        (theta, alpha), each of the pose's shape [rad].
+
+    Raises:
+        UnreachablePoseError: a leg's target is out of its reach.
+        SingularConfigurationError: a leg is stretched or folded.
+    """
+    pose, single = _as_samples(pose)
+    if not np.all(np.isfinite(pose)):
+        raise ValueError("pose contains NaN or infinity")
+    l1, l2 = _leg_lengths(params)
+    u, w = leg_targets(params, pose)
+    r = np.hypot(u, w)
+    outer, inner = l1 + l2, np.abs(l1 - l2)
+    excess = np.maximum(r - outer, inner - r)
+    if np.any(excess > 0):
+        k, leg = np.argwhere(excess > 0)[0]
+        far = r[k, leg] > outer[leg]
+        limit = f"the leg reaches at most {outer[leg]:.6g} m" if far else f"the leg reaches no closer than {inner[leg]:.6g} m"
+        error = UnreachablePoseError(
+            f"leg {leg + 1} cannot reach {_pose_text(pose[k])}: needs {r[k, leg]:.6g} m, {limit}",
+            leg=leg + 1, pose=pose[k], excess=excess[k, leg],
+        )
+        error.index = int(k)
+        raise error
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_kappa = np.clip((l1**2 + r**2 - l2**2) / (2 * l1 * r), -1.0, 1.0)
+    kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
+    sign = np.array([knee.kappa_sign for knee in mode])
+    theta = np.arctan2(w, u) + sign * kappa
+    alpha = np.arctan2(w - l1 * np.sin(theta), u - l1 * np.cos(theta))
+    sin_knee = np.abs(np.sin(alpha - theta))
+    if np.any(sin_knee < LEG_SINGULARITY_TOLERANCE) or np.any(r == 0):
+        k, leg = np.argwhere((sin_knee < LEG_SINGULARITY_TOLERANCE) | (r == 0))[0]
+        state = "stretched" if r[k, leg] > 0.5 * outer[leg] else "folded"
+        raise SingularConfigurationError(
+            f"leg {leg + 1} is {state} at {_pose_text(pose[k])}: |sin(alpha - theta)| = {sin_knee[k, leg]:.3g} "
+            f"< {LEG_SINGULARITY_TOLERANCE:g}; its joint rates are unbounded there"
+        )
+    return (theta[0], alpha[0]) if single else (theta, alpha)
+
+
+@dataclasses.dataclass(frozen=True)
+class LegMotion:
+    """Angles, rates and accelerations of the legs' links, each (N, 3) [rad, rad/s, rad/s^2].
+
+    theta_i is link B_iC_i's angle (the actuator), alpha_i link C_iP_i's.
+    """
+
+    theta: np.ndarray
+    alpha: np.ndarray
+    theta_dot: np.ndarray
+    alpha_dot: np.ndarray
+    theta_ddot: np.ndarray
+    alpha_ddot: np.ndarray
+
+
+def _leg_frames(theta, alpha):
+    """n_theta, n_alpha (N, 3, 2) and sin, cos of alpha - theta (N, 3)."""
+    n_theta = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    n_alpha = np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
+    return n_theta, n_alpha, np.sin(alpha - theta), np.cos(alpha - theta)
+
+
+def leg_motion(
+    params: Parameters, pose, pose_dot, pose_ddot, mode: WorkingMode = PAPER_MODE
+) -> LegMotion:
+    """Inverse velocity and acceleration maps: the platform's motion -> the links' motion.
+
+    With e_i the leg's target (u, w), e_dot = E x_dot and
+    e_ddot = E x_ddot + (dE/dgamma) gamma_dot x_dot. Projecting the leg's
+    kinematics on n_alpha and n_theta:
+
+        l1 s theta_ddot = n_alpha . e_ddot + l1 c theta_dot^2 + l2 alpha_dot^2
+        l2 s alpha_ddot = -(n_theta . e_ddot + l1 theta_dot^2 + l2 c alpha_dot^2)
+
+    with s, c = sin, cos(alpha - theta); the rates follow the same pattern.
+
+    Args:
+        params: the parameters.
+        pose, pose_dot, pose_ddot: x, x_dot, x_ddot, shape (3,) or (N, 3).
+        mode: the working mode.
+    """
+    single = np.asarray(pose).ndim == 1
+    theta, alpha = solve_legs(params, np.atleast_2d(pose), mode)
+    xd, _ = _as_samples(pose_dot)
+    xdd, _ = _as_samples(pose_ddot)
+    pose2 = np.atleast_2d(np.asarray(pose, dtype=float))
+    l1, l2 = _leg_lengths(params)
+    E, dE = _target_jacobian(params, pose2)
+    e_dot = np.einsum("nlij,nj->nli", E, xd)
+    e_ddot = np.einsum("nlij,nj->nli", E, xdd) + np.einsum("nlij,nj->nli", dE, xd) * xd[:, 2, None, None]
+    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
+    theta_dot = np.einsum("nli,nli->nl", n_alpha, e_dot) / (l1 * s)
+    alpha_dot = -np.einsum("nli,nli->nl", n_theta, e_dot) / (l2 * s)
+    theta_ddot = (np.einsum("nli,nli->nl", n_alpha, e_ddot) + l1 * c * theta_dot**2 + l2 * alpha_dot**2) / (l1 * s)
+    alpha_ddot = -(np.einsum("nli,nli->nl", n_theta, e_ddot) + l1 * theta_dot**2 + l2 * c * alpha_dot**2) / (l2 * s)
+    fields = (theta, alpha, theta_dot, alpha_dot, theta_ddot, alpha_ddot)
+    return LegMotion(*(f[0] for f in fields)) if single else LegMotion(*fields)
+
+
+def _direct_jacobians(params: Parameters, pose: np.ndarray, mode: WorkingMode):
+    """theta, alpha and the velocity-map factors Jx (N,3,3), Jq diag (N,3), plus E, dE."""
+    theta, alpha = solve_legs(params, pose, mode)
+    l1, l2 = _leg_lengths(params)
+    E, dE = _target_jacobian(params, pose)
+    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
+    Jx = np.einsum("nli,nlij->nlj", n_alpha, E)
+    det = np.linalg.det(Jx)
+    if np.any(np.abs(det) / params.b4 < DIRECT_SINGULARITY_TOLERANCE):
+        k = int(np.argmax(np.abs(det) / params.b4 < DIRECT_SINGULARITY_TOLERANCE))
+        raise SingularConfigurationError(
+            f"direct-kinematics singularity at {_pose_text(pose[k])}: |det Jx| / b4 = {abs(det[k]) / params.b4:.3g} "
+            f"< {DIRECT_SINGULARITY_TOLERANCE:g}; the actuators do not hold the platform there"
+        )
+    return theta, alpha, Jx, l1 * s, E, dE
+
+
+def pose_jacobian(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """K = dx/dtheta, shape (3, 3) or (N, 3, 3): x_dot = K theta_dot (x = (x_p, z_p, gamma)).
+
+    Raises:
+        SingularConfigurationError: at a leg or direct-kinematics singularity.
+    """
+    pose2, single = _as_samples(pose)
+    _, _, Jx, jq, _, _ = _direct_jacobians(params, pose2, mode)
+    K = np.linalg.solve(Jx, jq[:, :, None] * np.eye(3))
+    return K[0] if single else K
+
+
+def platform_rates(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """Forward velocity map: theta_dot -> x_dot = (x_p_dot, z_p_dot, gamma_dot)."""
+    pose2, single = _as_samples(pose)
+    td, _ = _as_samples(theta_dot)
+    xd = np.einsum("nij,nj->ni", pose_jacobian(params, pose2, mode), td)
+    return xd[0] if single else xd
+
+
+def platform_accelerations(params: Parameters, pose, pose_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """Forward acceleration map: (x, x_dot, theta_ddot) -> x_ddot.
+
+    Solves Jx x_ddot = l1 s theta_ddot - l1 c theta_dot^2 - l2 alpha_dot^2
+    - n_alpha . (dE/dgamma) gamma_dot x_dot, the projected leg kinematics.
+    """
+    pose2, single = _as_samples(pose)
+    xd, _ = _as_samples(pose_dot)
+    tdd, _ = _as_samples(theta_ddot)
+    theta, alpha, Jx, jq, E, dE = _direct_jacobians(params, pose2, mode)
+    l1, l2 = _leg_lengths(params)
+    motion = leg_motion(params, pose2, xd, np.zeros_like(xd), mode)
+    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
+    quad = np.einsum("nli,nlij,nj->nl", n_alpha, dE, xd) * xd[:, 2, None]
+    rhs = jq * tdd - l1 * c * motion.theta_dot**2 - l2 * motion.alpha_dot**2 - quad
+    xdd = np.linalg.solve(Jx, rhs[..., None])[..., 0]
+    return xdd[0] if single else xdd
+
+
+# --- The tree's coordinates -------------------------------------------------
+# The URDF's joints in terms of the closed form (see rrc_rrs_pin/urdf.py). The
+# map is linear in (theta, alpha, x_p, gamma), so the same table turns rates
+# into v and accelerations into a.
+TREE_COORDINATES = {
+    "leg1_hip": lambda th, al, x: th[:, 0],
+    "leg1_knee": lambda th, al, x: al[:, 0] - th[:, 0],
+    "leg2_hip": lambda th, al, x: th[:, 1],
+    "leg2_knee": lambda th, al, x: al[:, 1] - th[:, 1],
+    "leg2_slide": lambda th, al, x: x[:, 0],
+    "leg2_roll": lambda th, al, x: x[:, 2] - al[:, 1],
+    "leg3_hip": lambda th, al, x: th[:, 2],
+    "leg3_knee": lambda th, al, x: al[:, 2] - th[:, 2],
+    "leg3_slide": lambda th, al, x: x[:, 0],
+    "leg3_roll": lambda th, al, x: x[:, 2] - al[:, 2],
+}
+
+
+def tree_vector(mech: Mechanism, theta, alpha, pose) -> np.ndarray:
+    """Assemble q (or v, or a) of the tree from theta, alpha and the pose (or their derivatives).
+
+    Args:
+        theta, alpha, pose: shape (3,) or (N, 3) each.
+
+    Returns:
+        shape (nq,) or (N, nq); nq = nv = 10 here, as every joint is 1-DOF.
+    """
+    single = np.asarray(theta).ndim == 1
+    th, al, x = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (theta, alpha, pose))
+    out = np.zeros((len(th), mech.model.nq))
+    for name, value in TREE_COORDINATES.items():
+        out[:, mech.joint_index_q(name)] = value(th, al, x)
+    return out[0] if single else out
+
+
+@dataclasses.dataclass(frozen=True)
+class InverseKinematics:
+    """Closed-form IK of a pose or of N poses.
+
+    Attributes:
+        pose: (x_p, z_p, gamma), shape (3,) or (N, 3).
+        theta: actuator angles theta_i, same shape [rad].
+        alpha: distal link angles alpha_i, same shape [rad].
+        q: the tree configuration, shape (nq,) or (N, nq).
+        mode: the working mode.
+    """
+
+    pose: np.ndarray
+    theta: np.ndarray
+    alpha: np.ndarray
+    q: np.ndarray
+    mode: WorkingMode
+
+
+def inverse_kinematics(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> InverseKinematics:
+    """Platform pose(s) -> theta, alpha and the full tree configuration q (Eq. 13-15).
+
+    Raises:
+        UnreachablePoseError, SingularConfigurationError: see :func:`solve_legs`.
+    """
+    pose = np.asarray(pose, dtype=float)
+    theta, alpha = solve_legs(mech.params, pose, mode)
+    return InverseKinematics(pose, theta, alpha, tree_vector(mech, theta, alpha, pose), mode)
+
+
+@dataclasses.dataclass(frozen=True)
+class TreeMotion:
+    """The tree's q, v, a and the velocity basis G along N samples.
+
+    Attributes:
+        q, v, a: shape (N, nv) each.
+        G: shape (N, nv, 3), v = G theta_dot, with J_c G = 0 and S G = I.
+        legs: the links' angles, rates and accelerations.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    G: np.ndarray
+    legs: LegMotion
+
+
+def velocity_basis(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """Analytic G = dv/dtheta_dot, shape (nv, 3) or (N, nv, 3).
+
+    Column j is the tree velocity when theta_dot = e_j: x_dot = K e_j, the
+    legs' rates follow from x_dot, and the tree map assembles v.
+    """
+    pose2, single = _as_samples(pose)
+    K = pose_jacobian(mech.params, pose2, mode)
+    n = len(pose2)
+    G = np.zeros((n, mech.model.nv, 3))
+    for j in range(3):
+        xd = K[:, :, j]
+        m = leg_motion(mech.params, pose2, xd, np.zeros_like(xd), mode)
+        G[:, :, j] = tree_vector(mech, m.theta_dot, m.alpha_dot, xd)
+    return G[0] if single else G
+
+
+def tree_motion(mech: Mechanism, pose, pose_dot, pose_ddot, mode: WorkingMode = PAPER_MODE) -> TreeMotion:
+    """q, v, a and G of the tree along N platform samples, all analytic and vectorised."""
+    pose, pose_dot, pose_ddot = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (pose, pose_dot, pose_ddot))
+    legs = leg_motion(mech.params, pose, pose_dot, pose_ddot, mode)
+    q = tree_vector(mech, legs.theta, legs.alpha, pose)
+    v = tree_vector(mech, legs.theta_dot, legs.alpha_dot, pose_dot)
+    a = tree_vector(mech, legs.theta_ddot, legs.alpha_ddot, pose_ddot)
+    return TreeMotion(q, v, a, velocity_basis(mech, pose, mode), legs)
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardKinematics:
+    """Forward kinematics of one actuator configuration.
+
+    Attributes:
+        pose: (x_p, z_p, gamma) [m, m, rad].
+        q: the tree configuration on the closures.
+        residual: the closure residual norm reached [m, rad].
+        iterations: Newton iterations used.
+    """
+
+    pose: np.ndarray
+    q: np.ndarray
+    residual: float
+    iterations: int
+
+
+def platform_pose(mech: Mechanism, q: np.ndarray) -> np.ndarray:
+    """Read (x_p, z_p, gamma) off the platform frame of a tree configuration."""
+    import pinocchio as pin
+
+    data = mech.create_data()
+    pin.framesForwardKinematics(mech.model, data, q)
+    oMp = data.oMf[mech.frame_id("platform")]
+    R = oMp.rotation
+    return np.array([oMp.translation[0], oMp.translation[2], np.arctan2(R[2, 1], R[1, 1])])
+
+
+def forward_kinematics(
+    mech: Mechanism,
+    theta,
+    mode: WorkingMode = PAPER_MODE,
+    guess=None,
+    tol: float = 1e-13,
+    max_iter: int = 50,
+) -> ForwardKinematics:
+    """Actuator angles theta -> platform pose and q, by Newton on the closure residual.
+
+    The start is the closed-form IK of ``guess`` (default: the trajectory's
+    centre pose) in ``mode``, with its hip angles replaced by ``theta``; Newton
+    then moves the passive joints only, with Pinocchio's closure residual and
+    Jacobian.
+
+    Raises:
+        ClosureError: when Newton does not reach ``tol`` (theta outside the
+            workspace of this assembly branch).
+    """
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (3,) or not np.all(np.isfinite(theta)):
+        raise ValueError(f"theta must be 3 finite angles, got {theta!r}")
+    start = inverse_kinematics(mech, CENTRE_POSE if guess is None else guess, mode)
+    q0 = start.q.copy()
+    q0[[mech.joint_index_q(name) for name in mech.actuated]] = theta
+    result = project_configuration(mech, q0, fixed_v=mech.actuated_v, tol=tol, max_iter=max_iter)
+    return ForwardKinematics(platform_pose(mech, result.q), result.q, result.residual, result.iterations)

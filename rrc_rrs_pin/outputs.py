@@ -1,0 +1,399 @@
+"""Atomic file writers: CSV time series, JSON summaries, and any other file.
+
+Every writer here goes through :func:`atomic_open`: the content is written to
+a temporary file in the target's own folder, flushed and fsynced, then moved
+over the target with :func:`os.replace`, which is atomic on POSIX and Windows
+within one file system. A reader therefore sees either the old file or the
+complete new one, never a half-written file. When anything fails, the
+temporary file is removed and a file that was already there is left as it
+was.
+
+A file that cannot be written (missing or read-only folder, a path through a
+regular file, a full disk) raises :class:`OutputError`, which is both an
+:class:`~rrc_rrs_pin.errors.RrcRrsError` and an :class:`OSError`, with a
+one-line message that names the path.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import secrets
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from .errors import ParameterError, RrcRrsError
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "OutputError",
+    "atomic_open",
+    "atomic_write",
+    "ensure_directory",
+    "read_csv",
+    "write_csv",
+    "write_json",
+]
+
+
+class OutputError(RrcRrsError, OSError):
+    """An output file or folder could not be written.
+
+    Attributes:
+        path: the file or folder that could not be written.
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str]):
+        super().__init__(message)
+        self.path = Path(path)
+
+
+def _reason(error: OSError) -> str:
+    """Return the short reason of an OSError, e.g. "Not a directory"."""
+    return error.strerror or str(error) or type(error).__name__
+
+
+def _output_error(path: Path, error: OSError) -> OutputError:
+    """Wrap an OSError into a one-line OutputError naming ``path`` and its folder."""
+    return OutputError(
+        f"cannot write {path}: {_reason(error)} (check that the folder {path.parent} exists and is writable)",
+        path=path,
+    )
+
+
+def ensure_directory(path: str | os.PathLike[str]) -> Path:
+    """Create a folder and its parents if missing, and return it.
+
+    Args:
+        path: the folder to create.
+
+    Returns:
+        The folder as a :class:`~pathlib.Path`.
+
+    Raises:
+        OutputError: when the folder cannot be created, e.g. a regular file
+            stands in its place or in the place of one of its parents.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"cannot create folder {path}: {_reason(error)}", path=path) from None
+    return path
+
+
+def _create_temporary(path: Path) -> tuple[int, Path]:
+    """Create a fresh, hidden temporary file beside ``path`` and return (fd, temp path).
+
+    The file is created with ``os.open(..., 0o666)`` so that the process umask
+    applies, as it would for a plain ``open``: unlike :mod:`tempfile`, whose
+    files are 0600, the final file then gets the usual permissions.
+    """
+    for _ in range(100):
+        temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        except FileExistsError:
+            continue
+        return fd, temporary
+    raise FileExistsError(f"no free temporary name beside {path}")
+
+
+def _fsync_directory(folder: Path) -> None:
+    """Best-effort fsync of a folder, so that the rename itself survives a crash (POSIX only)."""
+    if os.name != "posix":
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | os.PathLike[str],
+    mode: str = "w",
+    *,
+    encoding: str | None = "utf-8",
+    newline: str | None = "\n",
+) -> Iterator[IO[Any]]:
+    """Open a file for writing so that it appears complete or not at all.
+
+    Yields a file object on a temporary file in the target's folder. When the
+    ``with`` block ends normally, the file is flushed, fsynced and renamed over
+    ``path``. When the block raises (any exception, KeyboardInterrupt too), the
+    temporary file is removed, ``path`` keeps its old content (or stays
+    absent), and the exception propagates.
+
+    Example:
+        >>> with atomic_open(tmp / "notes.txt") as f:   # doctest: +SKIP
+        ...     f.write("hello\\n")
+
+    Args:
+        path: the file to write. Its folder must exist.
+        mode: "w" for text or "wb" for bytes.
+        encoding: text encoding; ignored in binary mode.
+        newline: newline translation of text mode; "\\n" writes Unix line
+            endings on every platform. Ignored in binary mode.
+
+    Yields:
+        The open file object.
+
+    Raises:
+        OutputError: when the temporary file cannot be created, written or
+            moved into place. An OSError raised inside the block is reported
+            the same way; any other exception propagates unchanged.
+        ParameterError: when ``mode`` is neither "w" nor "wb".
+    """
+    path = Path(path)
+    if mode not in ("w", "wb"):
+        raise ParameterError(f"atomic_open mode must be 'w' (text) or 'wb' (bytes), got {mode!r}")
+    try:
+        fd, temporary = _create_temporary(path)
+    except OSError as error:
+        raise _output_error(path, error) from None
+
+    try:
+        if mode == "wb":
+            handle: IO[Any] = os.fdopen(fd, "wb")
+        else:
+            handle = os.fdopen(fd, "w", encoding=encoding, newline=newline)
+    except BaseException:
+        os.close(fd)
+        _remove_quietly(temporary)
+        raise
+
+    try:
+        with handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except OutputError:
+        _remove_quietly(temporary)
+        raise
+    except OSError as error:
+        _remove_quietly(temporary)
+        raise _output_error(path, error) from error
+    except BaseException:
+        _remove_quietly(temporary)
+        raise
+    _fsync_directory(path.parent)
+    logger.debug("wrote %s", path)
+
+
+def _remove_quietly(path: Path) -> None:
+    """Remove a temporary file, ignoring that it may already be gone."""
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    except OSError as error:  # pragma: no cover - only on exotic file systems
+        logger.warning("could not remove temporary file %s: %s", path, _reason(error))
+
+
+def atomic_write(
+    path: str | os.PathLike[str],
+    writer: Callable[[IO[Any]], object],
+    *,
+    binary: bool = False,
+) -> Path:
+    """Write a file atomically by calling ``writer`` on an open temporary file.
+
+    Args:
+        path: the file to write. Its folder must exist.
+        writer: called once with the open file object; what it writes becomes
+            the file's content. If it raises, nothing is written.
+        binary: open the file in bytes mode ("wb") instead of text mode.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        OutputError: when the file cannot be written (see :func:`atomic_open`).
+    """
+    path = Path(path)
+    with atomic_open(path, "wb" if binary else "w") as handle:
+        writer(handle)
+    return path
+
+
+def _check_header(names: Sequence[str]) -> list[str]:
+    """Validate CSV column names: non-empty, unique strings without comma, quote or newline."""
+    names = list(names)
+    if not names:
+        raise ParameterError("a CSV needs at least one column")
+    for name in names:
+        if not isinstance(name, str) or not name or any(c in name for c in ',"\r\n'):
+            raise ParameterError(
+                f"CSV column name {name!r} must be a non-empty string without commas, quotes or newlines"
+            )
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ParameterError(f"CSV column names must be unique, repeated: {', '.join(duplicates)}")
+    return names
+
+
+def _csv_table(columns: Mapping[str, Any] | Sequence[str], data: Any | None) -> tuple[list[str], np.ndarray]:
+    """Return (header, table (N, k)) from either a {name: (N,)} mapping or a header and an (N, k) array."""
+    if isinstance(columns, Mapping):
+        if data is not None:
+            raise ParameterError("write_csv takes either a {name: column} mapping or a header with data, not both")
+        names = _check_header(list(columns))
+        arrays = []
+        for name in names:
+            column = np.asarray(columns[name], dtype=float)
+            if column.ndim != 1:
+                raise ParameterError(f"CSV column '{name}' must be 1-D (N,), got shape {column.shape}")
+            arrays.append(column)
+        lengths = {name: len(a) for name, a in zip(names, arrays)}
+        if len(set(lengths.values())) > 1:
+            listing = ", ".join(f"{n}={k}" for n, k in lengths.items())
+            raise ParameterError(f"CSV columns must have the same length, got {listing}")
+        return names, np.column_stack(arrays)
+    if isinstance(columns, str) or data is None:
+        raise ParameterError(
+            "write_csv needs a {name: column} mapping, or a sequence of column names and a 2-D data array"
+        )
+    names = _check_header(columns)
+    table = np.asarray(data, dtype=float)
+    if table.ndim != 2 or table.shape[1] != len(names):
+        raise ParameterError(f"CSV data must have shape (N, {len(names)}) to match the header, got {table.shape}")
+    return names, table
+
+
+def write_csv(
+    path: str | os.PathLike[str],
+    columns: Mapping[str, Any] | Sequence[str],
+    data: Any | None = None,
+) -> Path:
+    """Write a table of floats to a CSV file, atomically and without loss of precision.
+
+    The first line is the header, e.g. ``t,x_p,z_p,gamma``; each further line
+    is one sample. Every value is written as Python's ``repr`` of the float,
+    the shortest text that reads back to the very same double, so
+    ``float(text) == value`` holds exactly for every cell. Integers are
+    written as floats (``3`` becomes ``3.0``).
+
+    Example:
+        >>> write_csv(out / "pose.csv", {"t": t, "x_p": x, "z_p": z})   # doctest: +SKIP
+        >>> write_csv(out / "tau.csv", ["t", "tau1"], np.column_stack([t, tau1]))   # doctest: +SKIP
+
+    Args:
+        path: the CSV file to write. Its folder must exist.
+        columns: either a mapping {name: values (N,)} kept in its order, or a
+            sequence of k column names when ``data`` is given.
+        data: the table (N, k) matching ``columns`` when that is a sequence
+            of names; None when ``columns`` is a mapping.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ParameterError: when names are empty, repeated or contain a comma,
+            quote or newline; when shapes do not match; or when a value is
+            not finite (NaN or inf would hide an upstream failure).
+        OutputError: when the file cannot be written.
+    """
+    path = Path(path)
+    names, table = _csv_table(columns, data)
+    bad = np.argwhere(~np.isfinite(table))
+    if bad.size:
+        row, col = bad[0]
+        raise ParameterError(
+            f"cannot write {path}: column '{names[col]}' holds {table[row, col]!r} at row {row} "
+            f"({len(bad)} non-finite value(s) in all); the data must be finite"
+        )
+
+    def write(handle: IO[str]) -> None:
+        handle.write(",".join(names) + "\n")
+        for row in table.tolist():
+            handle.write(",".join(map(repr, row)) + "\n")
+
+    return atomic_write(path, write)
+
+
+def read_csv(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read a CSV written by :func:`write_csv` back into {name: values (N,)}.
+
+    Args:
+        path: the CSV file.
+
+    Returns:
+        The columns in file order, as float64 arrays.
+
+    Raises:
+        ParameterError: when the file cannot be read or is not a rectangular
+            table of floats under a header line.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as error:
+        raise ParameterError(f"cannot read CSV {path}: {_reason(error)}") from None
+    if not lines:
+        raise ParameterError(f"CSV {path} is empty; expected a header line")
+    names = lines[0].split(",")
+    rows = []
+    for number, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != len(names):
+            raise ParameterError(f"CSV {path} line {number}: {len(cells)} values, the header has {len(names)}")
+        try:
+            rows.append([float(c) for c in cells])
+        except ValueError:
+            raise ParameterError(f"CSV {path} line {number} holds a value that is not a float: {line!r}") from None
+    table = np.array(rows, dtype=float).reshape(len(rows), len(names))
+    return {name: table[:, k].copy() for k, name in enumerate(names)}
+
+
+def _json_default(value: Any) -> Any:
+    """Convert numpy scalars and arrays, and paths, to plain JSON types."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int = 2) -> Path:
+    """Write an object as JSON, atomically, ending with a newline.
+
+    Numpy scalars and arrays become plain numbers and lists, and paths become
+    strings. NaN and infinity are refused, since strict JSON has no such
+    values and they would hide an upstream failure.
+
+    Args:
+        path: the JSON file to write. Its folder must exist.
+        obj: dicts, lists, strings, numbers, booleans, None, numpy values.
+        indent: spaces per nesting level.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ParameterError: when ``obj`` holds a value JSON cannot represent.
+        OutputError: when the file cannot be written.
+    """
+    path = Path(path)
+    try:
+        text = json.dumps(obj, indent=indent, allow_nan=False, default=_json_default)
+    except (TypeError, ValueError) as error:
+        # Serialise before opening, so a bad object never even creates a temporary file.
+        raise ParameterError(f"cannot write {path} as JSON: {error}") from None
+    return atomic_write(path, lambda handle: handle.write(text + "\n"))
+

@@ -1,0 +1,23 @@
+"""Write urdf/rrc_rrs.urdf from the paper's parameters (or a TOML file given as argument)."""
+
+import argparse
+from pathlib import Path
+
+from rrc_rrs_pin.parameters import Parameters
+from rrc_rrs_pin.resources import URDF_PATH
+from rrc_rrs_pin.urdf import generate_urdf
+from rrc_rrs_pin.outputs import write_text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("parameters", nargs="?", type=Path, help="TOML file of parameters (default: the paper's)")
+    parser.add_argument("--out", type=Path, default=URDF_PATH, help=f"URDF to write (default: {URDF_PATH})")
+    args = parser.parse_args()
+    params = Parameters.from_toml(args.parameters) if args.parameters else Parameters()
+    write_text(args.out, generate_urdf(params))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
