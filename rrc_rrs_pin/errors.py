@@ -57,6 +57,6 @@ class ClosureError(RrcRrsError, RuntimeError):
 def unknown_name_message(kind: str, name: str, valid: Iterable[str]) -> str:
     """Return "unknown <kind> 'name'; did you mean 'x'? valid: ..." for a missing name."""
     valid = sorted(valid)
-    close = difflib.get_close_matches(name, valid, n=1)
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
     hint = f"; did you mean '{close[0]}'?" if close else ""
     return f"unknown {kind} '{name}'{hint} (valid: {', '.join(valid)})"

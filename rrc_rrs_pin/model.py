@@ -188,6 +188,9 @@ def build_mechanism(
             or an actuated joint is not one-dimensional.
     """
     model = pin.buildModelFromXML(urdf)
+    if params is not None:
+        # Pinocchio defaults to 9.81; the paper's tables use params.g (9.8).
+        model.gravity = pin.Motion(np.array([0.0, 0.0, -params.g]), np.zeros(3))
     visual_model = pin.buildGeomFromUrdfString(model, urdf, pin.GeometryType.VISUAL, package_dirs=package_dirs or [])
     pairs, cmodels = [], []
     for closure in closures.closures:

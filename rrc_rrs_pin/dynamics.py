@@ -1,0 +1,465 @@
+"""Constrained dynamics of a closed-loop mechanism: inverse, forward, simulation.
+
+Equations of motion of the tree with its closures (rows J_c, see closures.py):
+
+    M(q) a + h(q, v) = S^T tau + J_c^T lam,     J_c v = 0,     J_c a + Jdot_c v = 0
+
+where S selects the actuated joints and lam is the closure reaction: for each
+closure, the force (3d) or wrench (6d, force then moment) that frame2's body
+exerts on frame1's body, in world axes at the closure point [N, N m].
+
+Inverse dynamics (Pinocchio has none for closed loops, its issue #2356). With
+v = G theta_dot (J_c G = 0, S G = I), premultiplying by G^T removes lam:
+
+    tau = G^T rnea(q, v, a).
+
+tau is unique. lam solves J_c^T lam = rnea - S^T tau; here J_c has 9 rows of
+rank 7, so lam is determined only up to the 2-dimensional left null space of
+J_c. The redundant rows are the weld's moments about Y and Z: no joint of the
+tree turns about those axes, so those two moment components are statically
+indeterminate. The library reports the minimum-norm lam, in which they are 0.
+
+Forward dynamics uses Pinocchio's loop-constrained ABA (``lcaba``), with a
+small proximal damping mu because the rows are redundant (mu = 0 gives NaN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from . import closures, kinematics
+from .errors import ClosureError, ParameterError, RrcRrsError
+from .model import Mechanism
+from .trajectory import PoseSamples
+from .working_modes import PAPER_MODE, WorkingMode
+
+PROXIMAL_MU = 1e-3
+"""Proximal damping of lcaba/constraintDynamics [-].
+
+It must be > 0 since the closure rows are redundant. The proximal iterations
+converge to the exact constrained solution for any mu > 0; mu only trades
+iterations for conditioning. Measured on this mechanism, lcaba's error in a
+against the closed form is 1e-4 at mu = 1e-10, 8e-9 at 1e-6 and 2e-12 at
+1e-3 (8 iterations), so 1e-3 it is.
+"""
+
+PROXIMAL_ACCURACY = 1e-13
+"""Target accuracy of the proximal iterations."""
+
+PROXIMAL_MAX_ITER = 100
+
+
+def _symmetric(M: np.ndarray) -> np.ndarray:
+    """crba fills only the upper triangle."""
+    return np.triu(M) + np.triu(M, 1).T
+
+
+@dataclasses.dataclass(frozen=True)
+class InverseDynamics:
+    """Driving torques along N samples.
+
+    Attributes:
+        tau: actuator torques, shape (N, na) [N m].
+        reactions: minimum-norm closure reactions lam, shape (N, m), or None
+            when not asked for (see the module docstring for the convention).
+        motion: the tree's q, v, a, G and the legs' motion.
+    """
+
+    tau: np.ndarray
+    reactions: np.ndarray | None
+    motion: kinematics.TreeMotion
+
+
+def _rnea_samples(model: pin.Model, data: pin.Data, q, v, a) -> np.ndarray:
+    # The one per-sample Pinocchio call of the inverse dynamics; everything
+    # else is vectorised over samples.
+    out = np.empty_like(q)
+    rnea = pin.rnea
+    for k in range(len(q)):
+        out[k] = rnea(model, data, q[k], v[k], a[k])
+    return out
+
+
+def reactions_from_generalized(mech: Mechanism, data: pin.Data, q: np.ndarray, residual_force: np.ndarray) -> np.ndarray:
+    """Minimum-norm lam with J_c^T lam = residual_force (= rnea - S^T tau), shape (m,)."""
+    J = closures.closure_jacobian(mech, data, q)
+    return np.linalg.lstsq(J.T, residual_force, rcond=None)[0]
+
+
+def driving_torques(
+    mech: Mechanism,
+    samples: PoseSamples,
+    mode: WorkingMode = PAPER_MODE,
+    *,
+    reactions: bool = False,
+) -> InverseDynamics:
+    """Constrained inverse dynamics along a platform trajectory.
+
+    Args:
+        mech: the 2-RRC/1-RRS mechanism.
+        samples: platform pose, rate and acceleration at N instants.
+        mode: the working mode.
+        reactions: also compute the minimum-norm closure reactions (costs a
+            closure Jacobian per sample).
+
+    Returns:
+        tau (N, 3) [N m], and lam (N, 9) if asked.
+
+    Raises:
+        UnreachablePoseError, SingularConfigurationError: from the kinematics.
+    """
+    motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode)
+    data = mech.create_data()
+    generalized = _rnea_samples(mech.model, data, motion.q, motion.v, motion.a)
+    tau = np.einsum("nvj,nv->nj", motion.G, generalized)
+    lam = None
+    if reactions:
+        residual = generalized.copy()
+        residual[:, mech.actuated_v] -= tau
+        lam = np.array([reactions_from_generalized(mech, data, q, r) for q, r in zip(motion.q, residual)])
+    return InverseDynamics(tau, lam, motion)
+
+
+def driving_torques_from_actuators(
+    mech: Mechanism, theta, theta_dot, theta_ddot, mode: WorkingMode = PAPER_MODE
+) -> InverseDynamics:
+    """Inverse dynamics of one actuator state (theta, theta_dot, theta_ddot) [rad, rad/s, rad/s^2].
+
+    Forward kinematics gives the pose, the forward velocity and acceleration
+    maps its derivatives, and :func:`driving_torques` does the rest.
+    """
+    fk = kinematics.forward_kinematics(mech, theta, mode)
+    pose_dot = kinematics.platform_rates(mech.params, fk.pose, theta_dot, mode)
+    pose_ddot = kinematics.platform_accelerations(mech.params, fk.pose, pose_dot, theta_ddot, mode)
+    samples = PoseSamples(np.zeros(1), fk.pose[None], pose_dot[None], pose_ddot[None])
+    return driving_torques(mech, samples, mode, reactions=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class StateInverseDynamics:
+    """Inverse dynamics of one tree state, from the numerical closure Jacobian.
+
+    Attributes:
+        tau: actuator torques, shape (na,) [N m].
+        reactions: minimum-norm closure reactions, shape (m,).
+        G: the velocity basis, shape (nv, na).
+        balance_residual: |M a + h - S^T tau - J_c^T lam|, which vanishes
+            when a is consistent with the closures [N, N m].
+    """
+
+    tau: np.ndarray
+    reactions: np.ndarray
+    G: np.ndarray
+    balance_residual: float
+
+
+def inverse_dynamics(mech: Mechanism, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> StateInverseDynamics:
+    """Generic constrained inverse dynamics of one state (q, v, a) on the closures.
+
+    Works for any Mechanism: G comes from the closure Jacobian
+    (closures.velocity_basis), not from a closed form.
+    """
+    data = mech.create_data()
+    J = closures.closure_jacobian(mech, data, q)
+    G = closures.velocity_basis(mech, J)
+    generalized = pin.rnea(mech.model, data, q, v, a).copy()
+    tau = G.T @ generalized
+    residual = generalized.copy()
+    residual[mech.actuated_v] -= tau
+    lam = np.linalg.lstsq(J.T, residual, rcond=None)[0]
+    return StateInverseDynamics(tau, lam, G, float(np.linalg.norm(J.T @ lam - residual)))
+
+
+def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """J-hat = G^T M G, the inertia in theta coordinates (Eq. 25), shape (3, 3) or (N, 3, 3) [kg m^2]."""
+    single = np.asarray(pose).ndim == 1
+    pose = np.atleast_2d(np.asarray(pose, dtype=float))
+    ik = kinematics.inverse_kinematics(mech, pose, mode)
+    G = kinematics.velocity_basis(mech, pose, mode)
+    data = mech.create_data()
+    J_hat = np.empty((len(pose), 3, 3))
+    for k in range(len(pose)):
+        M = _symmetric(pin.crba(mech.model, data, ik.q[k]))
+        J_hat[k] = G[k].T @ M @ G[k]
+    return J_hat[0] if single else J_hat
+
+
+INERTIA_ENTRIES = (("J11", 0, 0), ("J22", 1, 1), ("J33", 2, 2), ("J12", 0, 1), ("J13", 0, 2), ("J23", 1, 2))
+"""The six distinct entries of J-hat in the paper's order (Table 2)."""
+
+
+def inertia_entries(J_hat: np.ndarray) -> np.ndarray:
+    """The six entries J11, J22, J33, J12, J13, J23 of J-hat (N, 3, 3) -> (N, 6), signed."""
+    return np.stack([J_hat[..., i, j] for _, i, j in INERTIA_ENTRIES], axis=-1)
+
+
+# --- Forward dynamics -------------------------------------------------------
+
+
+class DynamicsSolver:
+    """Pinocchio workspace for repeated constrained forward dynamics of one mechanism.
+
+    Holds the Data, the constraint datas and the proximal settings, so that a
+    simulation loop allocates nothing per call.
+    """
+
+    def __init__(self, mech: Mechanism, mu: float = PROXIMAL_MU):
+        if not mu > 0:
+            raise ParameterError(f"proximal mu must be > 0 (the closure rows are redundant), got {mu!r}")
+        self.mech = mech
+        self.mu = mu
+        self.data = mech.create_data()
+        self.cdatas = mech.create_constraint_datas()
+        pin.computeJointMinimalOrdering(mech.model, self.data, mech.constraint_models)
+        self.settings = pin.ProximalSettings(PROXIMAL_ACCURACY, mu, PROXIMAL_MAX_ITER)
+        self._S_T = mech.selection.T
+
+    def generalized_torque(self, tau: np.ndarray) -> np.ndarray:
+        """S^T tau, shape (nv,)."""
+        return self._S_T @ tau
+
+    def lcaba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Tree acceleration a under actuator torques tau, by Pinocchio's lcaba."""
+        a = pin.lcaba(
+            self.mech.model, self.data, q, v, self._S_T @ tau, self.mech.constraint_models, self.cdatas, self.settings
+        )
+        if not np.all(np.isfinite(a)):
+            raise RrcRrsError("lcaba returned a non-finite acceleration (singular configuration or mu too small)")
+        return a
+
+    def constraint_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Tree acceleration a by Pinocchio's constraintDynamics (a cross-check of lcaba)."""
+        pin.initConstraintDynamics(self.mech.model, self.data, self.mech.constraint_models, self.cdatas)
+        a = pin.constraintDynamics(
+            self.mech.model, self.data, q, v, self._S_T @ tau, self.mech.constraint_models, self.cdatas, self.settings
+        )
+        pin.computeJointMinimalOrdering(self.mech.model, self.data, self.mech.constraint_models)
+        if not np.all(np.isfinite(a)):
+            raise RrcRrsError("constraintDynamics returned a non-finite acceleration (singular mass matrix?)")
+        return a.copy()
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardDynamics:
+    """Constrained forward dynamics of one state.
+
+    Attributes:
+        a: tree acceleration, shape (nv,).
+        theta_ddot: actuator accelerations S a, shape (na,) [rad/s^2].
+        reactions: minimum-norm closure reactions lam, shape (m,), in the
+            convention of the module docstring.
+    """
+
+    a: np.ndarray
+    theta_ddot: np.ndarray
+    reactions: np.ndarray
+
+
+def forward_dynamics(mech: Mechanism, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mu: float = PROXIMAL_MU) -> ForwardDynamics:
+    """theta_ddot (with a and lam) from the state (q, v) and actuator torques tau, by lcaba."""
+    solver = DynamicsSolver(mech, mu)
+    a = solver.lcaba(q, v, tau)
+    residual = pin.rnea(mech.model, solver.data, q, v, a).copy() - solver.generalized_torque(tau)
+    lam = reactions_from_generalized(mech, solver.data, q, residual)
+    return ForwardDynamics(a, a[mech.actuated_v], lam)
+
+
+# --- Simulation -------------------------------------------------------------
+
+TorqueLaw = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+"""tau = law(t, q, v): actuator torques [N m] at time t [s] and state (q, v)."""
+
+
+class TabulatedTorqueLaw:
+    """Torques known on a time grid, e.g. feed-forward from inverse dynamics, plus optional PD on theta.
+
+    tau(t) = tau_ff(t) + kp (theta_d(t) - theta) + kd (theta_dot_d(t) - theta_dot),
+    with the tabulated values interpolated linearly between grid times (exact
+    on the grid, which a fixed-step simulation with dt a multiple of the grid
+    spacing hits every time).
+    """
+
+    def __init__(self, mech: Mechanism, t, tau_ff, theta_d=None, theta_dot_d=None, kp: float = 0.0, kd: float = 0.0):
+        self.t = np.asarray(t, dtype=float)
+        self.tau_ff = np.asarray(tau_ff, dtype=float)
+        self.theta_d = None if theta_d is None else np.asarray(theta_d, dtype=float)
+        self.theta_dot_d = None if theta_dot_d is None else np.asarray(theta_dot_d, dtype=float)
+        if (kp or kd) and (self.theta_d is None or self.theta_dot_d is None):
+            raise ParameterError("PD feedback needs the desired theta and theta_dot")
+        self.kp, self.kd = float(kp), float(kd)
+        self._q_act = np.array([mech.joint_index_q(name) for name in mech.actuated])
+        self._v_act = mech.actuated_v
+
+    def _at(self, table: np.ndarray, t: float) -> np.ndarray:
+        k = np.searchsorted(self.t, t)
+        if k < len(self.t) and abs(self.t[k] - t) < 1e-12:
+            return table[k]
+        return np.array([np.interp(t, self.t, column) for column in table.T])
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        tau = self._at(self.tau_ff, t).copy()
+        if self.kp or self.kd:
+            tau += self.kp * (self._at(self.theta_d, t) - q[self._q_act])
+            tau += self.kd * (self._at(self.theta_dot_d, t) - v[self._v_act])
+        return tau
+
+
+def computed_torque(
+    mech: Mechanism,
+    trajectory,
+    dt: float,
+    mode: WorkingMode = PAPER_MODE,
+    kp: float = 400.0,
+    kd: float = 20.0,
+    duration: float | None = None,
+) -> TabulatedTorqueLaw:
+    """Computed torque with PD on theta along ``trajectory``, tabulated on the RK4 half-step grid.
+
+    The defaults Kp = 400 N m/rad and Kd = 20 N m s/rad dominate the
+    mechanism's gravity stiffness along the paper's example (about -150 N m/rad),
+    which makes open-loop feed-forward diverge within seconds.
+    """
+    duration = trajectory.duration if duration is None else duration
+    t = np.linspace(0.0, duration, 2 * int(round(duration / dt)) + 1)
+    samples = trajectory.sample(t)
+    inverse = driving_torques(mech, samples, mode)
+    legs = inverse.motion.legs
+    return TabulatedTorqueLaw(mech, t, inverse.tau, legs.theta, legs.theta_dot, kp, kd)
+
+
+@dataclasses.dataclass(frozen=True)
+class Simulation:
+    """A simulated motion.
+
+    Attributes:
+        t: times, shape (N,) [s].
+        q, v: tree states, shape (N, nq), (N, nv).
+        tau: the torques applied over each step (at its start), shape (N, na) [N m].
+        closure_drift: max closure residual of the stored states [m, rad].
+        step_drift: max closure residual an RK4 step left before stabilisation [m, rad].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    closure_drift: float
+    step_drift: float
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Not available without the mechanism; use ``q[:, mech.actuated q indices]``."""
+        raise AttributeError("use actuator_angles(mech, simulation)")
+
+
+def actuator_angles(mech: Mechanism, q: np.ndarray) -> np.ndarray:
+    """theta from tree configurations q, shape (..., nq) -> (..., na)."""
+    return np.asarray(q)[..., [mech.joint_index_q(name) for name in mech.actuated]]
+
+
+STABILISATIONS = ("projection", "none")
+
+
+def simulate(
+    mech: Mechanism,
+    q0: np.ndarray,
+    v0: np.ndarray,
+    torque_law: TorqueLaw,
+    *,
+    dt: float,
+    duration: float,
+    stabilisation: str = "projection",
+    projection_tolerance: float = 1e-12,
+    mu: float = PROXIMAL_MU,
+) -> Simulation:
+    """Integrate the constrained dynamics from (q0, v0) under ``torque_law``.
+
+    The integrator is classical fixed-step RK4 on (q, v), with q advanced by
+    Pinocchio's ``integrate``: its O(dt^4) global error keeps a 1 ms step far
+    below the 1e-6 rad tracking budget, where semi-implicit Euler would not.
+    lcaba's Baumgarte gains default to 0, so RK4 alone drifts off the closures
+    by its truncation error; with ``stabilisation="projection"`` each step
+    ends with a Newton projection of q onto the closures (to
+    ``projection_tolerance``) and a least-squares projection of v onto
+    J_c v = 0. ``"none"`` leaves the drift in, to measure it.
+
+    Raises:
+        ParameterError: on a bad step, duration or stabilisation name.
+        ClosureError: when a projection fails to converge.
+    """
+    if stabilisation not in STABILISATIONS:
+        raise ParameterError(f"stabilisation {stabilisation!r} is not one of {', '.join(STABILISATIONS)}")
+    if not (dt > 0 and duration > 0):
+        raise ParameterError(f"dt and duration must be > 0, got dt={dt!r}, duration={duration!r}")
+    model = mech.model
+    solver = DynamicsSolver(mech, mu)
+    kdata = mech.create_data()
+    steps = int(round(duration / dt))
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    Q, V, TAU = np.empty((steps + 1, model.nq)), np.empty((steps + 1, model.nv)), np.empty((steps + 1, len(mech.actuated)))
+    step_drift = 0.0
+    integrate = pin.integrate
+
+    def accel(t, q, v):
+        return solver.lcaba(q, v, torque_law(t, q, v))
+
+    for k in range(steps + 1):
+        t = k * dt
+        Q[k], V[k] = q, v
+        TAU[k] = torque_law(t, q, v)
+        if k == steps:
+            break
+        a1 = accel(t, q, v)
+        q2, v2 = integrate(model, q, 0.5 * dt * v), v + 0.5 * dt * a1
+        a2 = accel(t + 0.5 * dt, q2, v2)
+        q3, v3 = integrate(model, q, 0.5 * dt * v2), v + 0.5 * dt * a2
+        a3 = accel(t + 0.5 * dt, q3, v3)
+        q4, v4 = integrate(model, q, dt * v3), v + dt * a3
+        a4 = accel(t + dt, q4, v4)
+        q = integrate(model, q, dt / 6 * (v + 2 * v2 + 2 * v3 + v4))
+        v = v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        r = closures.closure_residual(mech, kdata, q)
+        step_drift = max(step_drift, float(np.max(np.abs(r))))
+        if stabilisation == "projection":
+            if np.max(np.abs(r)) > projection_tolerance:
+                q = closures.project_configuration(mech, q, tol=projection_tolerance).q
+            J = closures.closure_jacobian(mech, kdata, q)
+            v = v - np.linalg.lstsq(J, J @ v, rcond=None)[0]
+    t = dt * np.arange(steps + 1)
+    drift = max(float(np.max(np.abs(closures.closure_residual(mech, kdata, qk)))) for qk in Q)
+    return Simulation(t, Q, V, TAU, drift, step_drift)
+
+
+def mechanical_energy(mech: Mechanism, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """T + V of tree states, shape (N,) [J], by Pinocchio (V is zero on the OXY plane)."""
+    data = mech.create_data()
+    q, v = np.atleast_2d(q), np.atleast_2d(v)
+    return np.array(
+        [pin.computeKineticEnergy(mech.model, data, qk, vk) + pin.computePotentialEnergy(mech.model, data, qk) for qk, vk in zip(q, v)]
+    )
+
+
+__all__ = [
+    "ClosureError",
+    "DynamicsSolver",
+    "ForwardDynamics",
+    "INERTIA_ENTRIES",
+    "InverseDynamics",
+    "Simulation",
+    "StateInverseDynamics",
+    "TabulatedTorqueLaw",
+    "actuator_angles",
+    "computed_torque",
+    "driving_torques",
+    "driving_torques_from_actuators",
+    "forward_dynamics",
+    "generalized_inertia",
+    "inertia_entries",
+    "inverse_dynamics",
+    "mechanical_energy",
+    "simulate",
+]

@@ -1,0 +1,334 @@
+"""The paper's figures 2 to 6 as PNG files, drawn with matplotlib's Agg renderer.
+
+Each figure has a builder that returns a :class:`matplotlib.figure.Figure`
+(``pose_figure``, ``theta_figure``, ...) and a writer that saves it to a PNG
+atomically (``plot_platform_pose``, ``plot_theta``, ...), through
+:func:`rrc_rrs_pin.outputs.atomic_open`. :func:`write_all_figures` writes all
+five under fixed names.
+
+Figures are built on a bare :class:`~matplotlib.figure.Figure` with its own
+:class:`~matplotlib.backends.backend_agg.FigureCanvasAgg`, never through
+``pyplot``: nothing here selects a global backend, opens a window, or keeps
+figures alive in pyplot's registry, so importing this module changes nothing
+for a user's own plotting.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .analysis import J_HAT_NAMES, as_samples, as_time
+from .outputs import atomic_open, ensure_directory
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "DPI",
+    "FIGURE_FILES",
+    "FIGURE_SIZE",
+    "inertia_figure",
+    "omega_figure",
+    "plot_inertia",
+    "plot_omega",
+    "plot_platform_pose",
+    "plot_theta",
+    "plot_torque",
+    "pose_figure",
+    "save_figure",
+    "theta_figure",
+    "torque_figure",
+    "write_all_figures",
+]
+
+FIGURE_SIZE = (8.0, 4.5)
+"""Figure size [in]: 16:9, readable on a screen and in a report."""
+
+DPI = 150
+"""Resolution [dots per inch]; with FIGURE_SIZE it gives 1200 x 675 pixels."""
+
+FIGURE_FILES = {
+    "pose": "fig2_platform_pose.png",
+    "theta": "fig3_theta.png",
+    "omega": "fig4_omega.png",
+    "torque": "fig5_torque.png",
+    "inertia": "fig6_inertia.png",
+}
+"""The file name of each figure written by :func:`write_all_figures`."""
+
+_MOTOR_COLOURS = ("tab:blue", "tab:orange", "tab:green")
+_MOTOR_STYLES = ("-", "--", "-.")
+
+
+def _new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
+    """Return a figure with its own Agg canvas and ``nrows`` stacked axes sharing the time axis."""
+    figure = Figure(figsize=FIGURE_SIZE, dpi=DPI, layout="constrained")
+    # The last time tick label overhangs the axes' right end, which the
+    # constrained layout does not count; a wider pad keeps it on the canvas.
+    figure.get_layout_engine().set(w_pad=0.12, h_pad=0.08)
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax in axes:
+        ax.grid(True, alpha=0.4)
+    axes[-1].set_xlabel("time t [s]")
+    return figure, list(axes)
+
+
+def _finish(ax: Axes, t: np.ndarray, *, legend: bool = True) -> None:
+    """Fit the time axis to the samples and place the legend outside, right of the axes.
+
+    Outside, the legend can never hide a curve, whatever the data; the
+    constrained layout makes room for it.
+    """
+    ax.set_xlim(t[0], t[-1])
+    if legend:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def _plot_motors(ax: Axes, t: np.ndarray, x: np.ndarray, symbol: str) -> None:
+    """Plot the three motor columns of x with symbol_1..3 in the legend, e.g. symbol = r"\\theta"."""
+    for i in range(x.shape[1]):
+        ax.plot(t, x[:, i], _MOTOR_STYLES[i], color=_MOTOR_COLOURS[i], lw=1.6, label=rf"${symbol}_{i + 1}$")
+
+
+def _series(t: Any, x: Any, name: str, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Check a time grid (N,) and its samples (N, n_columns)."""
+    t = as_time(t)
+    return t, as_samples(x, name, t.size, n_columns)
+
+
+def pose_figure(t: Any, pose: Any) -> Figure:
+    """Build Fig. 2: the platform pose x_p, z_p and gamma against time.
+
+    x_p and z_p share the top panel in millimetres; gamma has the bottom
+    panel in radians, with its degrees on a secondary axis.
+
+    Args:
+        t: sample times (N,) [s].
+        pose: platform pose (N, 3): x_p [m], z_p [m], gamma [rad].
+
+    Returns:
+        The figure.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+    """
+    t, pose = _series(t, pose, "pose", 3)
+    figure, (top, bottom) = _new_figure(2)
+    figure.suptitle("Fig. 2  Platform pose against time")
+    top.plot(t, 1e3 * pose[:, 0], "-", color="tab:blue", lw=1.6, label=r"$x_p$")
+    top.plot(t, 1e3 * pose[:, 1], "--", color="tab:red", lw=1.6, label=r"$z_p$")
+    top.set_ylabel("position [mm]")
+    _finish(top, t)
+    bottom.plot(t, pose[:, 2], "-", color="tab:purple", lw=1.6, label=r"$\gamma$")
+    bottom.set_ylabel(r"rotation about X, $\gamma$ [rad]")
+    degrees = bottom.secondary_yaxis("right", functions=(np.rad2deg, np.deg2rad))
+    degrees.set_ylabel(r"$\gamma$ [deg]")
+    # One curve, named by its axis labels: a legend would only collide with
+    # the degree axis on the right.
+    _finish(bottom, t, legend=False)
+    return figure
+
+
+def theta_figure(t: Any, theta: Any) -> Figure:
+    """Build Fig. 3: the actuated joint angles theta_1..3 against time.
+
+    Args:
+        t: sample times (N,) [s].
+        theta: actuated joint angles (N, 3) [rad].
+
+    Returns:
+        The figure.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+    """
+    t, theta = _series(t, theta, "theta", 3)
+    figure, (ax,) = _new_figure()
+    ax.set_title(r"Fig. 3  Actuated joint angles $\theta_i$")
+    _plot_motors(ax, t, theta, r"\theta")
+    ax.set_ylabel(r"joint angle $\theta_i$ [rad]")
+    _finish(ax, t)
+    return figure
+
+
+def omega_figure(t: Any, omega: Any) -> Figure:
+    """Build Fig. 4: the actuated joint rates omega_1..3 against time.
+
+    Args:
+        t: sample times (N,) [s].
+        omega: actuated joint rates (N, 3) [rad/s].
+
+    Returns:
+        The figure.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+    """
+    t, omega = _series(t, omega, "omega", 3)
+    figure, (ax,) = _new_figure()
+    ax.set_title(r"Fig. 4  Actuated joint rates $\omega_i$")
+    _plot_motors(ax, t, omega, r"\omega")
+    ax.set_ylabel(r"joint rate $\omega_i$ [rad/s]")
+    _finish(ax, t)
+    return figure
+
+
+def torque_figure(t: Any, tau: Any) -> Figure:
+    """Build Fig. 5: the driving torques tau_1..3 against time.
+
+    Args:
+        t: sample times (N,) [s].
+        tau: driving torques (N, 3) [N m].
+
+    Returns:
+        The figure.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+    """
+    t, tau = _series(t, tau, "tau", 3)
+    figure, (ax,) = _new_figure()
+    ax.set_title(r"Fig. 5  Driving torques $\tau_i$")
+    _plot_motors(ax, t, tau, r"\tau")
+    ax.axhline(0.0, color="0.3", lw=0.8)
+    ax.set_ylabel(r"driving torque $\tau_i$ [N m]")
+    _finish(ax, t)
+    return figure
+
+
+def inertia_figure(t: Any, J_hat_entries: Any) -> Figure:
+    """Build Fig. 6: the six entries of the generalized inertia J-hat (Eq. 25) against time.
+
+    The entries are drawn signed, as computed: the diagonal J-hat_11, _22,
+    _33 in the top panel, the coupling terms J-hat_12, _13, _23 in the bottom
+    one, since they are an order of magnitude smaller and may be negative.
+
+    Args:
+        t: sample times (N,) [s].
+        J_hat_entries: J-hat entries (N, 6) [kg m^2], columns J11, J22, J33,
+            J12, J13, J23.
+
+    Returns:
+        The figure.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+    """
+    t, J = _series(t, J_hat_entries, "J_hat_entries", len(J_HAT_NAMES))
+    figure, (top, bottom) = _new_figure(2)
+    figure.suptitle(r"Fig. 6  Generalized inertia $\hat{J}_{ij}$ in $\theta$ coordinates (signed)")
+    for panel, columns, label in ((top, (0, 1, 2), "diagonal"), (bottom, (3, 4, 5), "coupling")):
+        for style, colour, k in zip(_MOTOR_STYLES, _MOTOR_COLOURS, columns):
+            name = J_HAT_NAMES[k]
+            panel.plot(t, J[:, k], style, color=colour, lw=1.6, label=rf"$\hat{{J}}_{{{name[1:]}}}$")
+        panel.set_ylabel(f"{label}\n" + r"$\hat{J}_{ij}$ [kg m$^2$]")
+        _finish(panel, t)
+    bottom.axhline(0.0, color="0.3", lw=0.8)
+    return figure
+
+
+def save_figure(figure: Figure, path: str | os.PathLike[str], *, dpi: float = DPI) -> Path:
+    """Save a figure to a PNG file atomically.
+
+    Args:
+        figure: the figure to render.
+        path: the PNG file to write. Its folder must exist.
+        dpi: resolution [dots per inch].
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        OutputError: when the file cannot be written; no partial file is left.
+    """
+    path = Path(path)
+    with atomic_open(path, "wb") as handle:
+        # No "Software" stamp: it carries the matplotlib version, which would
+        # make otherwise identical runs give different bytes.
+        figure.savefig(handle, format="png", dpi=dpi, metadata={"Software": None})
+    logger.info("wrote figure %s", path)
+    return path
+
+
+def plot_platform_pose(path: str | os.PathLike[str], t: Any, pose: Any) -> Path:
+    """Write Fig. 2, the platform pose (see :func:`pose_figure`), to a PNG. Returns the path."""
+    return save_figure(pose_figure(t, pose), path)
+
+
+def plot_theta(path: str | os.PathLike[str], t: Any, theta: Any) -> Path:
+    """Write Fig. 3, theta_i(t) [rad] (see :func:`theta_figure`), to a PNG. Returns the path."""
+    return save_figure(theta_figure(t, theta), path)
+
+
+def plot_omega(path: str | os.PathLike[str], t: Any, omega: Any) -> Path:
+    """Write Fig. 4, omega_i(t) [rad/s] (see :func:`omega_figure`), to a PNG. Returns the path."""
+    return save_figure(omega_figure(t, omega), path)
+
+
+def plot_torque(path: str | os.PathLike[str], t: Any, tau: Any) -> Path:
+    """Write Fig. 5, tau_i(t) [N m] (see :func:`torque_figure`), to a PNG. Returns the path."""
+    return save_figure(torque_figure(t, tau), path)
+
+
+def plot_inertia(path: str | os.PathLike[str], t: Any, J_hat_entries: Any) -> Path:
+    """Write Fig. 6, the J-hat_ij(t) [kg m^2] (see :func:`inertia_figure`), to a PNG. Returns the path."""
+    return save_figure(inertia_figure(t, J_hat_entries), path)
+
+
+def write_all_figures(
+    out_dir: str | os.PathLike[str],
+    t: Any,
+    pose: Any,
+    theta: Any,
+    omega: Any,
+    tau: Any,
+    J_hat_entries: Any,
+) -> list[Path]:
+    """Write Fig. 2 to 6 into a folder under the names of :data:`FIGURE_FILES`.
+
+    All inputs are checked before any file is written, so bad data leaves
+    the folder as it was.
+
+    Args:
+        out_dir: the folder; created with its parents if missing.
+        t: sample times (N,) [s].
+        pose: platform pose (N, 3): x_p [m], z_p [m], gamma [rad].
+        theta: actuated joint angles (N, 3) [rad].
+        omega: actuated joint rates (N, 3) [rad/s].
+        tau: driving torques (N, 3) [N m].
+        J_hat_entries: J-hat entries (N, 6) [kg m^2], columns J11, J22, J33,
+            J12, J13, J23.
+
+    Returns:
+        The five PNG paths, Fig. 2 first.
+
+    Raises:
+        ParameterError: on a bad time grid or a wrong shape or non-finite value.
+        OutputError: when the folder or a file cannot be written.
+    """
+    t = as_time(t)
+    checked: Sequence[tuple[str, Any, int]] = (
+        ("pose", pose, 3),
+        ("theta", theta, 3),
+        ("omega", omega, 3),
+        ("tau", tau, 3),
+        ("J_hat_entries", J_hat_entries, len(J_HAT_NAMES)),
+    )
+    pose, theta, omega, tau, J_hat_entries = (as_samples(x, name, t.size, k) for name, x, k in checked)
+    folder = ensure_directory(out_dir)
+    return [
+        plot_platform_pose(folder / FIGURE_FILES["pose"], t, pose),
+        plot_theta(folder / FIGURE_FILES["theta"], t, theta),
+        plot_omega(folder / FIGURE_FILES["omega"], t, omega),
+        plot_torque(folder / FIGURE_FILES["torque"], t, tau),
+        plot_inertia(folder / FIGURE_FILES["inertia"], t, J_hat_entries),
+    ]

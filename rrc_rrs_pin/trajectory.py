@@ -1,0 +1,183 @@
+"""The screening motions: the paper's cycloid (Eq. 30) and a periodic vibration.
+
+Both give the platform pose x = (x_p, z_p, gamma) [m, m, rad] and its first
+two time derivatives in closed form, vectorised over times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError, unknown_name_message
+
+
+@dataclasses.dataclass(frozen=True)
+class PoseSamples:
+    """Platform motion at N instants.
+
+    Attributes:
+        t: times, shape (N,) [s].
+        pose: (x_p, z_p, gamma), shape (N, 3) [m, m, rad].
+        pose_dot: its rate, shape (N, 3) [m/s, m/s, rad/s].
+        pose_ddot: its acceleration, shape (N, 3) [m/s^2, m/s^2, rad/s^2].
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    pose_dot: np.ndarray
+    pose_ddot: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _check_positive(source: str, **values: float) -> None:
+    for name, value in values.items():
+        if not value > 0:
+            raise ParameterError(f"{source}: '{name}' must be > 0, got {value!r}")
+
+
+def _from_mapping(cls, data: Mapping[str, Any], source: str):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in data.items():
+        if key not in fields:
+            raise ParameterError(f"{source}: " + unknown_name_message("trajectory key", key, fields))
+        default = getattr(cls(), key)
+        if isinstance(default, tuple):
+            if not isinstance(value, list) or len(value) != 3 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+            ):
+                raise ParameterError(f"{source}: '{key}' must be a list of 3 numbers (x_p, z_p, gamma), got {value!r}")
+            value = tuple(float(v) for v in value)
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
+        values[key] = value
+    return cls(**values)
+
+
+@dataclasses.dataclass(frozen=True)
+class CycloidTrajectory:
+    """The paper's screening trajectory (Eq. 30), a cycloidal rest-to-rest motion.
+
+    s(t) = t/T1 - sin(2 pi t/T1)/(2 pi), and
+    x_p = x_start + x_travel s, z_p = z_start + z_travel s,
+    gamma = gamma_travel (s - 1/2). Defaults are the paper's.
+
+    Attributes:
+        T1: duration [s].
+        x_start, x_travel: x_p at t = 0 and its travel [m].
+        z_start, z_travel: z_p at t = 0 and its travel [m].
+        gamma_travel: the rotation's travel, centred on 0 [rad].
+    """
+
+    T1: float = 20.0
+    x_start: float = 0.05
+    x_travel: float = -0.1
+    z_start: float = 0.18
+    z_travel: float = 0.12
+    gamma_travel: float = math.pi / 9
+
+    def __post_init__(self) -> None:
+        _check_positive("cycloid trajectory", T1=self.T1)
+
+    @property
+    def duration(self) -> float:
+        """Length of the motion [s]."""
+        return self.T1
+
+    def sample(self, t) -> PoseSamples:
+        """Pose, rate and acceleration at times ``t`` [s], each (N, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        w = 2 * math.pi / self.T1
+        s = t / self.T1 - np.sin(w * t) / (2 * math.pi)
+        s_dot = (1 - np.cos(w * t)) / self.T1
+        s_ddot = w * np.sin(w * t) / self.T1
+        travel = np.array([self.x_travel, self.z_travel, self.gamma_travel])
+        start = np.array([self.x_start, self.z_start, -0.5 * self.gamma_travel])
+        return PoseSamples(t, start + s[:, None] * travel, s_dot[:, None] * travel, s_ddot[:, None] * travel)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "trajectory") -> CycloidTrajectory:
+        """Build from a TOML table keyed by the field names."""
+        return _from_mapping(cls, data, source)
+
+
+@dataclasses.dataclass(frozen=True)
+class PeriodicScreening:
+    """A vibrating screen's motion: sinusoids about a centre pose, smoothly started.
+
+    x(t) = centre + w(t) amplitude sin(2 pi f t + phase), per coordinate, where
+    w rises from 0 to 1 over ``ramp`` seconds as the quintic smoothstep
+    10 u^3 - 15 u^4 + 6 u^5 (u = t / ramp), so position, rate and acceleration
+    all start from rest.
+
+    Attributes:
+        centre: (x_p, z_p, gamma) about which the platform vibrates [m, m, rad].
+        amplitude: per-coordinate amplitude [m, m, rad].
+        phase: per-coordinate phase [rad].
+        frequency: vibration frequency [Hz].
+        ramp: start-up time [s].
+        duration: length of the motion [s].
+    """
+
+    centre: tuple[float, float, float] = (0.0, 0.24, 0.0)
+    amplitude: tuple[float, float, float] = (0.01, 0.01, 0.05)
+    phase: tuple[float, float, float] = (0.0, math.pi / 2, 0.0)
+    frequency: float = 3.0
+    ramp: float = 0.5
+    duration: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check_positive("periodic trajectory", frequency=self.frequency, ramp=self.ramp, duration=self.duration)
+
+    def _envelope(self, t: np.ndarray):
+        u = np.clip(t / self.ramp, 0.0, 1.0)
+        inside = (t > 0) & (t < self.ramp)
+        w = u**3 * (10 - 15 * u + 6 * u**2)
+        w_dot = np.where(inside, 30 * u**2 * (1 - u) ** 2 / self.ramp, 0.0)
+        w_ddot = np.where(inside, 60 * u * (1 - u) * (1 - 2 * u) / self.ramp**2, 0.0)
+        return w, w_dot, w_ddot
+
+    def sample(self, t) -> PoseSamples:
+        """Pose, rate and acceleration at times ``t`` [s], each (N, 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        w, w_dot, w_ddot = (e[:, None] for e in self._envelope(t))
+        omega = 2 * math.pi * self.frequency
+        A = np.array(self.amplitude)
+        arg = omega * t[:, None] + np.array(self.phase)
+        sin, cos = A * np.sin(arg), A * np.cos(arg)
+        pose = np.array(self.centre) + w * sin
+        pose_dot = w_dot * sin + w * omega * cos
+        pose_ddot = w_ddot * sin + 2 * w_dot * omega * cos - w * omega**2 * sin
+        return PoseSamples(t, pose, pose_dot, pose_ddot)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "trajectory") -> PeriodicScreening:
+        """Build from a TOML table keyed by the field names."""
+        return _from_mapping(cls, data, source)
+
+
+TRAJECTORIES = {"cycloid": CycloidTrajectory, "periodic": PeriodicScreening}
+"""Trajectory kinds by their config name."""
+
+
+def trajectory_from_mapping(data: Mapping[str, Any], source: str = "trajectory"):
+    """Build a trajectory from a TOML table with ``kind = "cycloid" | "periodic"`` and its fields."""
+    data = dict(data)
+    kind = data.pop("kind", "cycloid")
+    if kind not in TRAJECTORIES:
+        raise ParameterError(f"{source}: " + unknown_name_message("trajectory kind", str(kind), TRAJECTORIES))
+    return TRAJECTORIES[kind].from_mapping(data, source)
+
+
+def sample_times(duration: float, samples: int) -> np.ndarray:
+    """``samples`` equally spaced times over [0, duration] [s]."""
+    if samples < 2:
+        raise ParameterError(f"samples must be >= 2, got {samples}")
+    return np.linspace(0.0, duration, samples)

@@ -1,0 +1,249 @@
+"""Kinematics: closed-form IK against Pinocchio, FK, and the velocity and acceleration maps."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rrc_rrs_pin import closures, kinematics
+from rrc_rrs_pin.errors import ClosureError, SingularConfigurationError, UnreachablePoseError
+from rrc_rrs_pin.working_modes import PAPER_MODE, Knee, WorkingMode
+
+from .conftest import random_poses
+
+CLOSURE_TOLERANCE = 1e-12  # [m, rad]: the acceptance bound; IK is exact to rounding
+ROUND_TRIP_TOLERANCE = 1e-10  # [m, rad]: FK is Newton to 1e-13 on a well-conditioned map
+FD_STEP = 1e-6  # [s]: central differences, error O(h^2) ~ 1e-12 times third derivatives
+FD_TOLERANCE = 1e-7  # relative; central-difference truncation plus rounding/h ~ 1e-10
+CONSTRAINT_TOLERANCE = 1e-10  # the acceptance bound on J_c v and J_c a + Jdot_c v
+MODES = WorkingMode.all()
+
+
+def platform_placement_error(mech, q, pose):
+    data = mech.create_data()
+    pin.framesForwardKinematics(mech.model, data, q)
+    x, z, gamma = pose
+    expected = pin.SE3(pin.utils.rotate("x", gamma), np.array([x, 0.0, z]))
+    return np.abs(pin.log6(expected.actInv(data.oMf[mech.frame_id("platform")])).vector).max()
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_ik_closes_the_loops_along_the_paper_trajectory(mech, paper_samples, mode):
+    """At IK configurations the closure residual is < 1e-12 and the platform frame is at the commanded pose."""
+    ik = kinematics.inverse_kinematics(mech, paper_samples.pose, mode)
+    data = mech.create_data()
+    for q, pose in zip(ik.q, paper_samples.pose):
+        assert np.abs(closures.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
+        assert platform_placement_error(mech, q, pose) < CLOSURE_TOLERANCE
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_ik_closes_the_loops_at_random_poses(mech, rng, mode):
+    """Same property at 50 seeded random reachable poses."""
+    poses = random_poses(rng, 50)
+    ik = kinematics.inverse_kinematics(mech, poses, mode)
+    data = mech.create_data()
+    for q, pose in zip(ik.q, poses):
+        assert np.abs(closures.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
+        assert platform_placement_error(mech, q, pose) < CLOSURE_TOLERANCE
+
+
+def test_the_eight_modes_are_distinct_solutions(mech, rng):
+    """For one pose the 8 working modes give 8 different theta, each closing the loops."""
+    pose = random_poses(rng, 1)[0]
+    thetas = np.array([kinematics.solve_legs(mech.params, pose, mode)[0] for mode in MODES])
+    distances = np.abs(thetas[:, None, :] - thetas[None, :, :]).max(axis=2)
+    assert np.all(distances[~np.eye(8, dtype=bool)] > 1e-3)
+
+
+def test_paper_mode_matches_the_specs_description(mech, paper_samples):
+    """Paper mode: alpha_i in (pi/2, pi), knee C1 on the +X side and C2, C3 on the +Y side of their reach lines."""
+    p = mech.params
+    theta, alpha = kinematics.solve_legs(p, paper_samples.pose, PAPER_MODE)
+    assert np.all((alpha > np.pi / 2) & (alpha < np.pi))
+    u, w = kinematics.leg_targets(p, paper_samples.pose)
+    l1 = np.array([p.l11, p.l21, p.l31])
+    knee_u, knee_w = l1 * np.cos(theta), l1 * np.sin(theta)
+    # The knee's side of the reach line: sign of the 2D cross product (target x knee).
+    assert np.all(u * knee_w - w * knee_u < 0)
+
+
+def test_equal_links_swap_theta_and_alpha_between_roots(mech, rng):
+    """With l_i1 = l_i2 the other root swaps theta_i and alpha_i (SPEC.md)."""
+    pose = random_poses(rng, 1)[0]
+    theta_r, alpha_r = kinematics.solve_legs(mech.params, pose, WorkingMode.from_name("RRR"))
+    theta_l, alpha_l = kinematics.solve_legs(mech.params, pose, WorkingMode.from_name("LLL"))
+    assert np.allclose(theta_r, alpha_l, atol=1e-12) and np.allclose(alpha_r, theta_l, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", [PAPER_MODE, WorkingMode.from_name("RLR"), WorkingMode.from_name("RRL")], ids=str)
+def test_fk_of_ik_and_ik_of_fk_round_trip(mech, rng, mode):
+    """FK(IK(x)) = x and IK(FK(theta)) = theta to 1e-10."""
+    for pose in random_poses(rng, 10):
+        ik = kinematics.inverse_kinematics(mech, pose, mode)
+        fk = kinematics.forward_kinematics(mech, ik.theta, mode, guess=pose + [0.01, -0.01, 0.05])
+        assert np.abs(fk.pose - pose).max() < ROUND_TRIP_TOLERANCE
+        assert fk.residual < 1e-12 and fk.iterations >= 1
+        theta_back = kinematics.solve_legs(mech.params, fk.pose, mode)[0]
+        assert np.abs(theta_back - ik.theta).max() < ROUND_TRIP_TOLERANCE
+
+
+def test_fk_far_outside_the_workspace_raises_closure_error(mech):
+    """Hip angles no assembly can reach give ClosureError with the residual, not a NaN."""
+    with pytest.raises(ClosureError) as error:
+        kinematics.forward_kinematics(mech, np.array([3.0, -2.0, 0.5]), max_iter=20)
+    assert error.value.residual > error.value.tolerance
+
+
+def _smooth_motion(rng):
+    """A fast random smooth platform motion x(t) and its exact derivatives."""
+    centre = np.array([0.0, 0.24, 0.0])
+    amp, freq, phase = rng.uniform(0.01, 0.04, 3) * [1, 1, 4], rng.uniform(1, 4, 3), rng.uniform(0, 6, 3)
+
+    def x(t):
+        w = 2 * np.pi * freq
+        return (centre + amp * np.sin(w * t + phase), amp * w * np.cos(w * t + phase), -amp * w**2 * np.sin(w * t + phase))
+
+    return x
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_rate_and_acceleration_maps_match_finite_differences(mech, rng, mode):
+    """Analytic theta_dot, v, theta_ddot, a equal central differences of the closed-form IK."""
+    motion = _smooth_motion(rng)
+    h = FD_STEP
+    for t in rng.uniform(0, 1, 5):
+        x, xd, xdd = motion(t)
+        tm = kinematics.tree_motion(mech, x, xd, xdd, mode)
+        q_minus, q0, q_plus = (kinematics.inverse_kinematics(mech, motion(t + s)[0], mode).q for s in (-h, 0.0, h))
+        v_fd = (q_plus - q_minus) / (2 * h)
+        a_fd = (q_plus - 2 * q0 + q_minus) / h**2
+        scale_v, scale_a = max(1.0, np.abs(v_fd).max()), max(1.0, np.abs(a_fd).max())
+        assert np.abs(tm.v[0] - v_fd).max() < FD_TOLERANCE * scale_v
+        # The second difference loses more digits: rounding/h^2 ~ 1e-4.
+        assert np.abs(tm.a[0] - a_fd).max() < 1e-3 * scale_a
+        theta_idx = [mech.joint_index_v(n) for n in mech.actuated]
+        assert np.allclose(tm.legs.theta_dot[0], tm.v[0][theta_idx])
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_acceleration_map_matches_differences_of_the_rate_map(mech, rng, mode):
+    """theta_ddot equals a central difference of the analytic theta_dot (a sharper check than 2nd differences)."""
+    motion = _smooth_motion(rng)
+    h = FD_STEP
+    for t in rng.uniform(0, 1, 5):
+        legs = kinematics.leg_motion(mech.params, *motion(t), mode)
+        plus = kinematics.leg_motion(mech.params, *motion(t + h), mode)
+        minus = kinematics.leg_motion(mech.params, *motion(t - h), mode)
+        for rate, acc, p, m in (("theta_dot", "theta_ddot", plus, minus), ("alpha_dot", "alpha_ddot", plus, minus)):
+            fd = (getattr(p, rate) - getattr(m, rate)) / (2 * h)
+            assert np.abs(getattr(legs, acc) - fd).max() < FD_TOLERANCE * max(1.0, np.abs(fd).max())
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_tree_motion_satisfies_the_closure_rates(mech, rng, mode):
+    """J_c v = 0 and J_c a + Jdot_c v = 0 to 1e-10 at fast random states."""
+    motion = _smooth_motion(rng)
+    data = mech.create_data()
+    for t in rng.uniform(0, 1, 5):
+        tm = kinematics.tree_motion(mech, *motion(t), mode)
+        q, v, a = tm.q[0], tm.v[0], tm.a[0]
+        J = closures.closure_jacobian(mech, data, q)
+        assert np.abs(J @ v).max() < CONSTRAINT_TOLERANCE
+        assert np.abs(J @ a + closures.closure_drift(mech, data, q, v)).max() < CONSTRAINT_TOLERANCE
+
+
+def test_closure_jacobian_annihilates_finite_difference_velocities(mech, rng):
+    """Pinocchio's RigidConstraintModel Jacobian and ours both annihilate an FD velocity of the IK."""
+    motion = _smooth_motion(rng)
+    h = FD_STEP
+    data, cdatas = mech.create_data(), mech.create_constraint_datas()
+    for t in rng.uniform(0, 1, 3):
+        q = kinematics.inverse_kinematics(mech, motion(t)[0]).q
+        v_fd = (kinematics.inverse_kinematics(mech, motion(t + h)[0]).q - kinematics.inverse_kinematics(mech, motion(t - h)[0]).q) / (2 * h)
+        assert np.abs(closures.closure_jacobian(mech, data, q) @ v_fd).max() < 1e-8
+        pin.computeJointJacobians(mech.model, data, q)
+        for cm, cd in zip(mech.constraint_models, cdatas):
+            cm.calc(mech.model, data, cd)
+        J_pin = pin.getConstraintsJacobian(mech.model, data, mech.constraint_models, cdatas)
+        assert np.abs(J_pin @ v_fd).max() < 1e-8
+        assert closures.numerical_rank(J_pin) == 7
+
+
+def test_closure_rank_is_seven_along_the_trajectory(mech, paper_samples):
+    """The 9 closure rows have rank 7 at every sample, so the mechanism has 10 - 7 = 3 DOF."""
+    ik = kinematics.inverse_kinematics(mech, paper_samples.pose)
+    data = mech.create_data()
+    ranks = {closures.numerical_rank(closures.closure_jacobian(mech, data, q)) for q in ik.q}
+    assert ranks == {7}
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_velocity_basis_spans_the_closure_null_space(mech, rng, mode):
+    """Analytic G has J_c G = 0, S G = I and equals the numerical basis from J_c."""
+    data = mech.create_data()
+    poses = random_poses(rng, 5)
+    G = kinematics.velocity_basis(mech, poses, mode)
+    for pose, Gk in zip(poses, G):
+        q = kinematics.inverse_kinematics(mech, pose, mode).q
+        J = closures.closure_jacobian(mech, data, q)
+        assert np.abs(J @ Gk).max() < CONSTRAINT_TOLERANCE
+        assert np.abs(mech.selection @ Gk - np.eye(3)).max() < 1e-14
+        assert np.abs(Gk - closures.velocity_basis(mech, J)).max() < 1e-10
+
+
+def test_forward_rate_and_acceleration_maps_invert_the_inverse_maps(mech, rng):
+    """platform_rates(theta_dot(x_dot)) = x_dot and platform_accelerations(theta_ddot) = x_ddot."""
+    motion = _smooth_motion(rng)
+    for t in rng.uniform(0, 1, 5):
+        x, xd, xdd = motion(t)
+        legs = kinematics.leg_motion(mech.params, x, xd, xdd)
+        assert np.abs(kinematics.platform_rates(mech.params, x, legs.theta_dot) - xd).max() < 1e-12
+        assert np.abs(kinematics.platform_accelerations(mech.params, x, xd, legs.theta_ddot) - xdd).max() < 1e-10
+
+
+def test_vectorised_maps_equal_per_sample_calls(mech, paper_samples):
+    """The (N, 3) forms give the same numbers as N single calls."""
+    s = paper_samples
+    tm = kinematics.tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot)
+    for k in (0, 77, 200):
+        single = kinematics.tree_motion(mech, s.pose[k], s.pose_dot[k], s.pose_ddot[k])
+        assert np.array_equal(single.q[0], tm.q[k]) and np.allclose(single.a[0], tm.a[k], rtol=0, atol=1e-15)
+
+
+def test_unreachable_pose_names_leg_pose_and_excess(mech):
+    """A pose out of reach raises UnreachablePoseError naming the leg, the pose and how far out it is."""
+    with pytest.raises(UnreachablePoseError) as error:
+        kinematics.inverse_kinematics(mech, [0.05, 0.45, 0.1])
+    e = error.value
+    assert e.leg in (1, 2, 3) and e.excess > 0 and e.pose == (0.05, 0.45, 0.1)
+    message = str(e)
+    assert f"leg {e.leg} cannot reach" in message and "0.45" in message and "at most 0.4 m" in message
+
+
+def test_stretched_leg_is_singular(mech):
+    """A pose that stretches leg 1 exactly raises SingularConfigurationError."""
+    p = mech.params
+    z = np.sqrt((p.l11 + p.l12) ** 2 - (0.0 + p.b3 - p.b1) ** 2)
+    with pytest.raises(SingularConfigurationError, match="leg 1 is stretched"):
+        kinematics.inverse_kinematics(mech, [0.0, z, 0.0])
+
+
+def test_direct_singularity_is_reported(mech):
+    """Where link C1P1 is vertical (cos alpha1 = 0) leg 1 cannot push along X: the forward map is singular."""
+    p = mech.params
+    # Choose theta1, alpha1 = pi/2 and read the pose off Eq. 10.
+    theta1 = 0.6
+    x = p.l11 * np.cos(theta1) + p.b1 - p.b3
+    z = p.l11 * np.sin(theta1) + p.l12
+    with pytest.raises(SingularConfigurationError, match="direct-kinematics singularity"):
+        kinematics.pose_jacobian(p, [x, z, 0.0], PAPER_MODE)
+
+
+def test_working_mode_names_parse():
+    """Mode names are three letters R/L; anything else is a ParameterError."""
+    assert WorkingMode.from_name("rrl") == WorkingMode(Knee.RIGHT, Knee.RIGHT, Knee.LEFT)
+    assert len(set(MODES)) == 8 and MODES[0] == PAPER_MODE
+    from rrc_rrs_pin.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="three letters"):
+        WorkingMode.from_name("RRX")

@@ -1,0 +1,221 @@
+"""Tests of rrc_rrs_pin.outputs: atomic writes, exact CSV, strict JSON, clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from rrc_rrs_pin.errors import ParameterError, RrcRrsError
+from rrc_rrs_pin.outputs import (
+    OutputError,
+    atomic_open,
+    atomic_write,
+    ensure_directory,
+    read_csv,
+    write_csv,
+    write_json,
+)
+
+
+class WriterFailed(Exception):
+    """Raised on purpose by a writer, to test what a failing write leaves behind."""
+
+
+def _failing_writer(handle):
+    handle.write("half of the content")
+    raise WriterFailed("the writer broke halfway")
+
+
+def test_atomic_write_writes_the_content(tmp_path):
+    """A successful write leaves exactly the written content and no temporary file."""
+    path = atomic_write(tmp_path / "a.txt", lambda f: f.write("line 1\nline 2\n"))
+    assert path == tmp_path / "a.txt"
+    assert path.read_text() == "line 1\nline 2\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+
+
+def test_atomic_write_binary_mode(tmp_path):
+    """binary=True writes bytes unchanged."""
+    payload = bytes(range(256))
+    atomic_write(tmp_path / "b.bin", lambda f: f.write(payload), binary=True)
+    assert (tmp_path / "b.bin").read_bytes() == payload
+
+
+def test_failing_writer_leaves_no_file_and_no_temporary(tmp_path):
+    """A writer that raises leaves neither the target nor a temporary file, and its error propagates."""
+    with pytest.raises(WriterFailed):
+        atomic_write(tmp_path / "never.csv", _failing_writer)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failing_writer_leaves_an_existing_file_untouched(tmp_path):
+    """A writer that raises over an existing file leaves its old content and nothing else."""
+    path = tmp_path / "keep.csv"
+    path.write_text("old content\n")
+    before = path.stat()
+    with pytest.raises(WriterFailed):
+        atomic_write(path, _failing_writer)
+    assert path.read_text() == "old content\n"
+    assert path.stat().st_ino == before.st_ino, "the old file must not even be replaced"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.csv"]
+
+
+def test_interrupt_inside_atomic_open_cleans_up(tmp_path):
+    """A KeyboardInterrupt inside the with-block also removes the temporary file."""
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_open(tmp_path / "x.txt") as handle:
+            handle.write("partial")
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_write_replaces_an_existing_file(tmp_path):
+    """A successful write replaces the old content completely."""
+    path = tmp_path / "r.txt"
+    path.write_text("a much longer old content that must not survive\n")
+    atomic_write(path, lambda f: f.write("new\n"))
+    assert path.read_text() == "new\n"
+
+
+def test_new_file_gets_the_umask_permissions_not_0600(tmp_path):
+    """The final file has the mode a plain open() would give (0666 & ~umask), unlike a tempfile's 0600."""
+    umask = os.umask(0)
+    os.umask(umask)
+    path = atomic_write(tmp_path / "mode.txt", lambda f: f.write("x"))
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+
+
+def test_folder_under_a_regular_file_raises_output_error(tmp_path):
+    """A path whose 'folder' is a regular file raises a one-line OutputError naming the path.
+
+    Tests run as root, which may write anywhere, so a path through a regular
+    file is the reliable way to get an unwritable folder.
+    """
+    (tmp_path / "afile").write_text("I am a file, not a folder\n")
+    target = tmp_path / "afile" / "x.csv"
+    with pytest.raises(OutputError) as caught:
+        write_csv(target, {"t": [0.0, 1.0]})
+    error = caught.value
+    assert isinstance(error, RrcRrsError) and isinstance(error, OSError)
+    assert str(target) in str(error)
+    assert "\n" not in str(error)
+    assert error.path == target
+    assert (tmp_path / "afile").read_text() == "I am a file, not a folder\n"
+
+
+def test_missing_folder_raises_output_error(tmp_path):
+    """Writing into a folder that does not exist raises OutputError; the folder is not created."""
+    target = tmp_path / "missing" / "s.json"
+    with pytest.raises(OutputError, match="missing"):
+        write_json(target, {"a": 1})
+    assert not (tmp_path / "missing").exists()
+
+
+def test_target_that_is_a_folder_raises_output_error_and_cleans_up(tmp_path):
+    """When the final rename fails (the target is a folder), OutputError is raised and no temporary is left."""
+    (tmp_path / "out.csv").mkdir()
+    with pytest.raises(OutputError, match="out.csv"):
+        write_csv(tmp_path / "out.csv", {"t": [0.0]})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+    assert list((tmp_path / "out.csv").iterdir()) == []
+
+
+def test_ensure_directory_creates_parents_and_rejects_a_file(tmp_path):
+    """ensure_directory makes nested folders, and raises OutputError where a file blocks the way."""
+    folder = ensure_directory(tmp_path / "a" / "b")
+    assert folder.is_dir()
+    assert ensure_directory(folder) == folder  # existing folder: fine
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(OutputError, match="afile"):
+        ensure_directory(tmp_path / "afile" / "sub")
+
+
+def test_csv_header_and_exact_round_trip(tmp_path):
+    """The header is the given names in order, and every float reads back bit-for-bit."""
+    rng = np.random.default_rng(20251211)
+    t = np.linspace(0.0, 20.0, 41)
+    x = rng.normal(size=41) * 10.0 ** rng.integers(-12, 12, size=41)
+    columns = {"t": t, "x_p": x, "z_p": -x / 3.0}
+    path = write_csv(tmp_path / "trajectory.csv", columns)
+    lines = path.read_text().splitlines()
+    assert lines[0] == "t,x_p,z_p"
+    assert len(lines) == 42
+    back = read_csv(path)
+    assert list(back) == ["t", "x_p", "z_p"]
+    for name, values in columns.items():
+        np.testing.assert_array_equal(back[name], values)
+        # Bit-for-bit, not merely close: the text must reparse to the same double.
+        assert all(float(a).hex() == float(b).hex() for a, b in zip(back[name], values))
+
+
+def test_csv_keeps_signs_and_hard_values(tmp_path):
+    """Negative zero, subnormals and extremes survive the CSV unchanged."""
+    values = np.array([-0.0, 5e-324, -1.7976931348623157e308, 0.1, 1.0 / 3.0])
+    write_csv(tmp_path / "hard.csv", ["J12"], values[:, None])
+    back = read_csv(tmp_path / "hard.csv")["J12"]
+    assert [v.hex() for v in back.tolist()] == [v.hex() for v in values.tolist()]
+
+
+def test_csv_header_with_2d_data(tmp_path):
+    """A header plus an (N, k) array writes the same file as the equivalent mapping."""
+    data = np.arange(12.0).reshape(4, 3) / 7.0
+    write_csv(tmp_path / "a.csv", ["t", "tau1", "tau2"], data)
+    write_csv(tmp_path / "b.csv", {"t": data[:, 0], "tau1": data[:, 1], "tau2": data[:, 2]})
+    assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+
+
+@pytest.mark.parametrize(
+    ("columns", "data", "match"),
+    [
+        ({"t": [0.0, 1.0], "x": [0.0]}, None, "same length"),
+        ({"t": [[0.0, 1.0]]}, None, "1-D"),
+        ({"a,b": [0.0]}, None, "commas"),
+        (["t", "x"], np.zeros((3, 3)), r"\(N, 2\)"),
+        (["t", "t"], np.zeros((3, 2)), "unique"),
+        ({}, None, "at least one column"),
+        (["t"], None, "mapping"),
+    ],
+)
+def test_csv_rejects_malformed_tables(tmp_path, columns, data, match):
+    """Mismatched lengths, bad names or shapes raise ParameterError, and no file appears."""
+    with pytest.raises(ParameterError, match=match):
+        write_csv(tmp_path / "bad.csv", columns, data)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_csv_rejects_nan_naming_column_and_row(tmp_path):
+    """A NaN is refused with a message naming its column and row, and nothing is written."""
+    with pytest.raises(ParameterError, match=r"'tau2'.*row 2"):
+        write_csv(tmp_path / "nan.csv", {"tau1": [1.0, 2.0, 3.0], "tau2": [1.0, 2.0, np.nan]})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_json_round_trip_with_numpy_values(tmp_path):
+    """Numpy scalars and arrays are written as plain JSON numbers and lists, with a final newline."""
+    obj = {"samples": np.int64(3), "E1": np.float32(0.5), "theta1": np.array([0.25, 1.5]), "mode": "RRR"}
+    path = write_json(tmp_path / "summary.json", obj)
+    text = path.read_text()
+    assert text.endswith("}\n")
+    assert json.loads(text) == {"samples": 3, "E1": 0.5, "theta1": [0.25, 1.5], "mode": "RRR"}
+
+
+def test_json_refuses_nan_and_leaves_the_old_file(tmp_path):
+    """NaN is not strict JSON: ParameterError, and an existing file keeps its content."""
+    path = tmp_path / "summary.json"
+    path.write_text('{"old": true}\n')
+    with pytest.raises(ParameterError, match="summary.json"):
+        write_json(path, {"E1": float("nan")})
+    assert path.read_text() == '{"old": true}\n'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+
+
+def test_atomic_open_rejects_other_modes(tmp_path):
+    """Only 'w' and 'wb' make sense for a whole-file atomic write."""
+    with pytest.raises(ParameterError, match="'a'"):
+        with atomic_open(tmp_path / "x", "a"):
+            pass
+    assert list(tmp_path.iterdir()) == []
