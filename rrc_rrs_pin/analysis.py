@@ -508,5 +508,7 @@ def format_tables(summary: Mapping[str, Any]) -> str:
         header = ["joint", "min theta [rad]", "max theta [rad]", "max |omega| [rad/s]"]
         lines += [""] + _table("Actuated joints: range of theta_i and peak rate |omega_i|", header, rows)
     except (KeyError, IndexError, TypeError, ValueError) as error:
-        raise ParameterError(f"summary is malformed ({type(error).__name__}: {error}); build it with summarize()") from None
+        raise ParameterError(
+            f"summary is malformed ({type(error).__name__}: {error}); build it with summarize()"
+        ) from None
     return "\n".join(lines) + "\n"

@@ -151,3 +151,19 @@ def project_configuration(
         residual=norm,
         tolerance=tol,
     )
+
+
+def consistent_acceleration(
+    mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray, theta_ddot: np.ndarray
+) -> np.ndarray:
+    """The tree acceleration a with S a = theta_ddot and J_c a + Jdot_c v = 0, shape (nv,).
+
+    a = G theta_ddot + a_0, where a_0 has no actuated part and cancels the
+    drift: J_p a_0p = -Jdot_c v, solved in least squares (exact on the closures).
+    """
+    J = closure_jacobian(mech, data, q)
+    G = velocity_basis(mech, J)
+    drift = closure_drift(mech, data, q, v)
+    a = G @ np.asarray(theta_ddot, dtype=float)
+    a[mech.passive_v] -= np.linalg.lstsq(J[:, mech.passive_v], drift, rcond=None)[0]
+    return a

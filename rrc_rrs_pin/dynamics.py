@@ -217,6 +217,13 @@ class DynamicsSolver:
         pin.computeJointMinimalOrdering(mech.model, self.data, mech.constraint_models)
         self.settings = pin.ProximalSettings(PROXIMAL_ACCURACY, mu, PROXIMAL_MAX_ITER)
         self._S_T = mech.selection.T
+        self._cd_data = self._cd_cdatas = None
+        # pin 4.1's lcaba, reusing one Data, alternates between right and wrong
+        # accelerations when a closure is attached to the universe (seen on the
+        # welded xArm7 here: 4e-12, then 26 rad/s^2 off, then 4e-12 ...). A
+        # fresh Data per call is right every time; closures between two moving
+        # bodies, as in the 2-RRC/1-RRS, do not show the fault.
+        self._fresh_data = any(cm.joint1_id == 0 or cm.joint2_id == 0 for cm in mech.constraint_models)
 
     def generalized_torque(self, tau: np.ndarray) -> np.ndarray:
         """S^T tau, shape (nv,)."""
@@ -224,6 +231,9 @@ class DynamicsSolver:
 
     def lcaba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Tree acceleration a under actuator torques tau, by Pinocchio's lcaba."""
+        if self._fresh_data:
+            self.data = self.mech.create_data()
+            pin.computeJointMinimalOrdering(self.mech.model, self.data, self.mech.constraint_models)
         a = pin.lcaba(
             self.mech.model, self.data, q, v, self._S_T @ tau, self.mech.constraint_models, self.cdatas, self.settings
         )
@@ -232,12 +242,18 @@ class DynamicsSolver:
         return a
 
     def constraint_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Tree acceleration a by Pinocchio's constraintDynamics (a cross-check of lcaba)."""
-        pin.initConstraintDynamics(self.mech.model, self.data, self.mech.constraint_models, self.cdatas)
+        """Tree acceleration a by Pinocchio's constraintDynamics (a cross-check of lcaba).
+
+        It runs on a Data of its own: sharing lcaba's, whose joint ordering
+        computeJointMinimalOrdering set, gives wrong accelerations.
+        """
+        if self._cd_data is None:
+            self._cd_data = self.mech.create_data()
+            self._cd_cdatas = self.mech.create_constraint_datas()
+            pin.initConstraintDynamics(self.mech.model, self._cd_data, self.mech.constraint_models, self._cd_cdatas)
         a = pin.constraintDynamics(
-            self.mech.model, self.data, q, v, self._S_T @ tau, self.mech.constraint_models, self.cdatas, self.settings
+            self.mech.model, self._cd_data, q, v, self._S_T @ tau, self.mech.constraint_models, self._cd_cdatas, self.settings
         )
-        pin.computeJointMinimalOrdering(self.mech.model, self.data, self.mech.constraint_models)
         if not np.all(np.isfinite(a)):
             raise RrcRrsError("constraintDynamics returned a non-finite acceleration (singular mass matrix?)")
         return a.copy()

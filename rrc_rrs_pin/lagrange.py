@@ -33,6 +33,12 @@ differentiation:
 where x = (theta, q). Each equation of Eq. 10-12 is a sum of terms in a single
 coordinate, so its Hessian in x is diagonal (Phi_aa above).
 
+Mass model (Eq. 16-24). Every link is a bar with its centroid at mid-length
+and inertia J_ij about that centroid, about an axis parallel to its joint
+axis (the paper's "about its own centroid"; J11 = 1.3e-3 kg m^2 is close to
+the bar's m l^2 / 12 = 1.2e-3, not to its m l^2 / 3 about the joint). The
+platform is m0 at P with J_x about X; J_y and J_z never enter.
+
 Dynamics. The generalized inertia J-hat is evaluated from the printed Eq. 25.
 It was checked term by term against the kinetic energy of Eq. 23 summed over
 all bodies (see ``tests/test_lagrange.py``), and it agrees: the printed
@@ -108,7 +114,9 @@ def _as_samples(values, name: str, count: int | None = None) -> tuple[np.ndarray
     elif array.ndim != 2 or array.shape[1] != 3:
         raise ParameterError(f"{name} must have shape (3,) or (N, 3), got {array.shape}")
     if count is not None and array.shape[0] != count:
-        raise ParameterError(f"{name} has {array.shape[0]} samples but the pose has {count}; give one row per pose")
+        raise ParameterError(
+            f"{name} has {array.shape[0]} samples but the pose has {count}; give one row per pose"
+        )
     if not np.all(np.isfinite(array)):
         row = int(np.argwhere(~np.isfinite(array))[0, 0])
         raise ParameterError(f"{name} must be finite, got {tuple(array[row])} (sample {row})")
@@ -275,18 +283,20 @@ class _Kinematics(NamedTuple):
     second: np.ndarray | None  # (N, 9, 3, 3): d^2 x_a / d theta_j d theta_k
 
 
-def _forward_singularity(p: Parameters, alpha: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _forward_singularity(alpha: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return the two dimensionless measures whose zeros make Phi_q singular, each (N,).
 
-    With theta locked, Phi_q is block triangular (Eq. 10 involves alpha_1 and
-    x_p only beyond z_p):
+    With theta locked, Phi_q is block triangular: Eq. 11-12 alone fix
+    alpha_2, alpha_3, z_p and gamma, and only Eq. 10 involves alpha_1 and x_p.
+    Eliminating gives, up to sign,
 
         det Phi_q = l12 cos(alpha_1) * l22 l32 b4 *
-                    [sin(gamma - alpha_2) sin(alpha_3) + sin(gamma - alpha_3) sin(alpha_2)]
+                    [sin(gamma - alpha_2) sin(alpha_3) + sin(gamma - alpha_3) sin(alpha_2)].
 
-    up to sign. The first factor vanishes when link C1P1 is vertical, so leg
-    1 cannot fix z_p; the second when links C2P2 and C3P3 let the platform
-    heave and roll with theta_2 and theta_3 locked.
+    The first factor vanishes when link C1P1 is vertical: x_p can then slide
+    with theta locked. The second vanishes when links C2P2 and C3P3 let the
+    platform heave and roll with theta_2 and theta_3 locked. Both measures
+    are dimensionless and at most 1 and 2.
     """
     leg1 = np.abs(np.cos(alpha[:, 0]))
     legs23 = np.abs(
@@ -332,7 +342,7 @@ def _kinematics(p: Parameters, poses: np.ndarray, mode: WorkingMode, order: int)
     gamma = poses[:, 2]
     count = poses.shape[0]
     for measure, what in zip(
-        _forward_singularity(p, alpha, gamma),
+        _forward_singularity(alpha, gamma),
         (
             "link C1P1 is vertical, |cos(alpha_1)|",
             "links C2P2 and C3P3 let the platform heave and roll with theta_2, theta_3 locked, "
@@ -525,7 +535,10 @@ def _eq25(p: Parameters, a: _Factors, b: _Factors) -> np.ndarray:
 
 
 def _inertia(p: Parameters, kin: _Kinematics) -> tuple[np.ndarray, np.ndarray | None]:
-    """Return J-hat (N, 3, 3) and, with second derivatives, dJ (N, 3, 3, 3), dJ[n, i, j, k] = dJ-hat_ij/d theta_k."""
+    """Return J-hat (N, 3, 3) and, with second derivatives, dJ (N, 3, 3, 3).
+
+    dJ[n, i, j, k] = d J-hat_ij / d theta_k.
+    """
     value, derivative = _eq25_factors(kin)
     inertia = _eq25(p, value, value)[..., 0]
     if derivative is None:
@@ -678,7 +691,11 @@ def driving_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: Worki
     accelerations, _ = _as_samples(theta_ddot, "theta_ddot", poses.shape[0])
     kin = _kinematics(params, poses, _as_mode(mode), order=2)
     inertia, d_inertia = _inertia(params, kin)
-    tau = np.einsum("nij,nj->ni", inertia, accelerations) + _christoffel_terms(d_inertia, rates) + _gravity(params, kin)
+    tau = (
+        np.einsum("nij,nj->ni", inertia, accelerations)
+        + _christoffel_terms(d_inertia, rates)
+        + _gravity(params, kin)
+    )
     return _out(tau, single)
 
 

@@ -101,8 +101,12 @@ DEFAULT_PATH_COLOR = (1.0, 0.55, 0.0)
 _DEFAULT_VIEW_DIRECTION = np.array([0.55, -1.0, 0.45])
 # Vertical field of view of meshcat 0.3.2's default perspective camera [deg].
 _CAMERA_FOV_DEG = 75.0
-# Distance margin so that the bounding sphere does not touch the frame edges.
-_CAMERA_MARGIN = 1.15
+# Page width/height assumed by the lens shift and the default fit (a
+# landscape browser window); other aspects shift the target sideways a bit.
+_DESIGN_ASPECT = 16.0 / 10.0
+# The default view fits the visuals in the page ...
+# ... filling at most this fraction of the half-width and half-height.
+_CAMERA_FILL = 0.8
 # Floor on the fitted bounding-sphere radius, for a model with tiny visuals [m].
 _MIN_VIEW_RADIUS = 0.05
 
@@ -231,7 +235,6 @@ class MechanismViewer:
         self.visual_model = visual_model
         self.root_node_name = root_node_name
         self._closed = False
-        self._camera_set = False
         self._proc, self._server_log, self._zmq_url, self._url = _start_server(port, zmq_url)
         self._finalizer = weakref.finalize(self, _stop_server, self._proc, self._server_log)
         try:
@@ -349,47 +352,77 @@ class MechanismViewer:
         target: Sequence[float] | None = None,
         position: Sequence[float] | None = None,
     ) -> None:
-        """Point the default camera at ``target`` from ``position`` (world, Z-up).
+        """Place the default camera at ``position`` with ``target`` in the image centre.
 
-        With no arguments, the view fits the bounding box of the visual
-        geometries at the displayed configuration, seen from the front (-y),
-        a little to the right and above: for a ~0.5 m mechanism the camera
-        stands about 1 m away. The orbit controls then turn about ``target``.
+        With no arguments the view fits the bounding box of the visual
+        geometries at the displayed configuration, seen from the front (-y), a
+        little to the right and above; a ~0.5 m mechanism is seen from about
+        1 m.
 
-        Works around pin 4.1's broken ``setCameraTarget``/``setCameraPosition``
-        by setting the ``/Cameras/default`` transform (a translation to the
-        target) and the position of ``/Cameras/default/rotated/<object>``,
-        whose frame is Y-up: offset (x, y, z)_world is (x, z, -y) there.
+        How (meshcat 0.3.2 quirk): pin 4.1's ``setCameraTarget`` and
+        ``setCameraPosition`` raise, so this writes the ``/Cameras/default``
+        transform and the position of ``/Cameras/default/rotated/<object>``
+        (a Y-up frame: world offset (x, y, z) is (x, z, -y) there). But the
+        page's orbit controls always aim the camera at the world origin,
+        wherever ``/Cameras/default`` is moved (three.js r132 ``lookAt`` works
+        in world space and the controls' target stays at (0, 0, 0)). So the
+        camera rig stays at the origin, which keeps mouse orbiting consistent,
+        and a lens shift (the camera's ``view.offsetY`` and ``filmOffset``)
+        moves ``target`` to the image centre. The horizontal shift is exact
+        for landscape pages (width >= height).
 
         Args:
-            target: point looked at [m]; default, the centre of the visuals.
+            target: point shown in the image centre [m]; default, the centre
+                of the visuals' bounding box.
             position: camera position [m]; default, along the default view
-                direction at a distance that fits the visuals.
+                direction at the distance that fits the visuals in a 16:10 page.
 
         Raises:
-            ParameterError: target and position are not finite 3-vectors or
-                coincide.
+            ParameterError: target or position is not a finite 3-vector, the
+                position is at the world origin or on the target, or the
+                target is behind the camera.
         """
-        center, radius = self._visual_bounds()
+        center, radius, corners = self._visual_bounds()
         tgt = center if target is None else _checked_vector3(target, "camera target")
         if position is None:
-            direction = _DEFAULT_VIEW_DIRECTION / np.linalg.norm(_DEFAULT_VIEW_DIRECTION)
-            distance = _CAMERA_MARGIN * radius / np.sin(np.radians(_CAMERA_FOV_DEG) / 2.0)
-            eye = tgt + distance * direction
+            eye = _fitted_eye(tgt, corners, radius)
         else:
             eye = _checked_vector3(position, "camera position")
-        offset = eye - tgt
-        if np.linalg.norm(offset) < 1e-6:
-            raise ParameterError(f"camera position {eye.tolist()} coincides with its target {tgt.tolist()}")
-        rig = np.eye(4)
-        rig[:3, 3] = tgt
-        with self._talking():
-            self._viewer["/Cameras/default"].set_transform(rig)
-            self._viewer["/Cameras/default/rotated/<object>"].set_property(
-                "position", (_WORLD_TO_THREE @ offset).tolist()
+        if np.linalg.norm(eye) < 1e-6:
+            raise ParameterError(
+                f"camera position {eye.tolist()} is at the world origin, where the page's camera always aims"
             )
+        if np.linalg.norm(eye - tgt) < 1e-6:
+            raise ParameterError(f"camera position {eye.tolist()} coincides with its target {tgt.tolist()}")
+        (tx, ty), depth = _tangent_coords(tgt[None, :], eye)
+        if depth[0] <= 0.0:
+            raise ParameterError(
+                f"camera target {tgt.tolist()} is behind a camera at {eye.tolist()} aiming at the world origin"
+            )
+        tan_half = np.tan(np.radians(_CAMERA_FOV_DEG) / 2.0)
+        view = {
+            "enabled": True,
+            "fullWidth": 1.0,
+            "fullHeight": 1.0,
+            "offsetX": float(tx[0] / (2.0 * tan_half * _DESIGN_ASPECT)),
+            "offsetY": float(-ty[0] / (2.0 * tan_half)),
+            "width": 1.0,
+            "height": 1.0,
+        }
+        camera = "/Cameras/default/rotated/<object>"
+        with self._talking():
+            self._viewer["/Cameras/default"].set_transform(np.eye(4))
+            self._viewer[camera].set_property("position", (_WORLD_TO_THREE @ eye).tolist())
+            self._viewer[camera].set_property("view", view)
             self._mark_ready()
-        self._camera_set = True
+        self._camera_target = tgt
+        self._camera_position = eye
+        logger.debug("camera at %s looking at %s", eye.round(3).tolist(), tgt.round(3).tolist())
+
+    @property
+    def camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last (target, position) set by :meth:`set_camera`, world frame [m]."""
+        return self._camera_target.copy(), self._camera_position.copy()
 
     # -------------------------------------------------------------- animation
 
@@ -613,8 +646,8 @@ class MechanismViewer:
                 None if np.allclose(scale, 1.0) else scale.tolist(),
             )
 
-    def _visual_bounds(self) -> tuple[np.ndarray, float]:
-        """Centre [m] and radius [m] of the sphere around the visuals' world bounding box."""
+    def _visual_bounds(self) -> tuple[np.ndarray, float, np.ndarray]:
+        """Centre [m] and radius [m] of the visuals' world bounding box, and its (8 G, 3) corners [m]."""
         data, vdata = self._viz.data, self._viz.visual_data
         pin.forwardKinematics(self.model, data, self._q)
         pin.updateGeometryPlacements(self.model, data, self.visual_model, vdata)
@@ -634,12 +667,12 @@ class MechanismViewer:
                 local = np.where([k & 1, k & 2, k & 4], hi, lo)
                 corners.append(M.act(local))
         if not corners:
-            return np.zeros(3), 0.5
+            corners = [np.zeros(3)]
         corners = np.array(corners)
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         center = 0.5 * (lo + hi)
         radius = max(0.5 * float(np.linalg.norm(hi - lo)), _MIN_VIEW_RADIUS)
-        return center, radius
+        return center, radius, corners
 
     def _mark_ready(self) -> None:
         """Move the readiness marker to the end of the scene (see module docstring)."""
@@ -677,6 +710,46 @@ class MechanismViewer:
 
 
 # ------------------------------------------------------------------ helpers
+
+
+def _tangent_coords(points: np.ndarray, eye: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """Image-plane tangent coordinates of world points for a camera at ``eye`` aiming at the origin.
+
+    Uses three.js's look-at basis with world +z up: z_c = eye/|eye|,
+    x_c = z x z_c normalised, y_c = z_c x x_c; the camera looks along -z_c.
+
+    Returns:
+        ((x_c . v / depth, y_c . v / depth), depth) for v = p - eye, with depth = -z_c . v [m].
+    """
+    z_c = eye / np.linalg.norm(eye)
+    x_c = np.cross([0.0, 0.0, 1.0], z_c)
+    if np.linalg.norm(x_c) < 1e-9:  # looking straight down or up
+        x_c = np.array([1.0, 0.0, 0.0])
+    x_c /= np.linalg.norm(x_c)
+    y_c = np.cross(z_c, x_c)
+    v = points - eye
+    depth = -(v @ z_c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return ((v @ x_c) / depth, (v @ y_c) / depth), depth
+
+
+def _fitted_eye(target: np.ndarray, corners: np.ndarray, radius: float) -> np.ndarray:
+    """Nearest camera position along the default view direction that frames every corner."""
+    direction = _DEFAULT_VIEW_DIRECTION / np.linalg.norm(_DEFAULT_VIEW_DIRECTION)
+    tan_v = np.tan(np.radians(_CAMERA_FOV_DEG) / 2.0)
+    tan_h = tan_v * _DESIGN_ASPECT
+    distance = 0.5 * radius
+    for _ in range(200):
+        eye = target + distance * direction
+        (x, y), depth = _tangent_coords(np.vstack([target, corners]), eye)
+        if np.linalg.norm(eye) > 1e-3 and np.all(depth > 0.02):
+            # The lens shift moves the target to the centre: measure from it.
+            if np.all(np.abs(x[1:] - x[0]) <= _CAMERA_FILL * tan_h) and np.all(
+                np.abs(y[1:] - y[0]) <= _CAMERA_FILL * tan_v
+            ):
+                return eye
+        distance *= 1.05
+    return eye
 
 
 def _checked_dt(dt) -> float:

@@ -31,17 +31,21 @@ FD2_STEP = 1e-5
 """[rad] Step for differencing analytic first derivatives: their own round-off is ~1e-15."""
 FD2_TOL = 1e-6
 """Tolerance on second derivatives, relative to max(1, |value|): FD2_STEP truncation ~1e-10 * q''''."""
-BODY_SUM_STEP = 1e-6
+BODY_SUM_STEP = 1e-5
 """Step along a pose direction for the body-velocity finite differences of Eq. 23."""
 BODY_SUM_RTOL = 1e-8
-"""Relative tolerance of 2T (Eq. 23, FD velocities) against theta_dot^T J-hat theta_dot: O(step^2)."""
+"""Relative tolerance of 2T (Eq. 23, FD velocities) against theta_dot^T J-hat theta_dot.
+
+Both sides use the same FD theta_dot, so only the body velocities' error counts:
+truncation ~ step^2 ~ 1e-10, round-off ~ eps * 0.2 m / step ~ 1e-11 relative."""
 TIME_STEP = 1e-4
 """[s] Step of the 4th-order time differences along the fast motion (3 Hz): error ~ (w h)^4 / 30 ~ 1e-11."""
-ENERGY_RTOL = 1e-7
-"""Power balance tolerance, relative to the largest |tau . theta_dot|: round-off ~ eps * 30 J / 1e-4 s."""
-RATE_RTOL = 1e-7
+ENERGY_RTOL = 1e-10
+"""Power balance tolerance, relative to the largest |tau . theta_dot| (~100 W): round-off
+~ eps * 30 J / 1e-4 s ~ 1e-10 W, truncation ~ (w h)^4 / 30 ~ 1e-12 relative."""
+RATE_RTOL = 1e-9
 """Tolerance of analytic theta rates and accelerations against 4th-order time differences of the IK."""
-GRAD_TOL = 1e-6
+GRAD_TOL = 1e-7
 """[N m] Gradient of V by central differences: round-off ~ eps * 25 J / 1e-6 rad ~ 5e-9."""
 LINEAR_TOL = 1e-12
 """Relative tolerance of identities that are exact in exact arithmetic (no differencing involved)."""
@@ -151,15 +155,20 @@ def test_ik_satisfies_closure_and_alpha_range_along_paper_trajectory():
 
 
 def test_ik_every_working_mode_closes_and_picks_its_knee():
-    """In all 8 modes Eq. 10-12 hold, RIGHT knees have sin(alpha - theta) > 0, LEFT < 0, and with l_i1 = l_i2 LEFT swaps theta and alpha."""
+    """In all 8 modes Eq. 10-12 hold, each knee is on its mode's side, and LEFT swaps theta and alpha."""
     poses = random_poses(np.random.default_rng(1), 50)
     theta_r, alpha_r = lagrange.leg_angles(PAPER, poses, PAPER_MODE)
+    # Leg-plane targets (u, w) of Eq. 10-12, relative to B_i.
+    x, z, gamma = poses.T
+    u = np.column_stack([x + B3 - B1, B4 * np.cos(gamma) - B2, B2 - B4 * np.cos(gamma)])
+    w = np.column_stack([z, z + B4 * np.sin(gamma), z - B4 * np.sin(gamma)])
     for mode in WorkingMode.all():
         theta, alpha = lagrange.leg_angles(PAPER, poses, mode)
         assert np.max(np.abs(closure_residual(theta, np.column_stack([alpha, poses])))) < IK_TOL
         for i, knee in enumerate(mode):
-            side = np.sin(alpha[:, i] - theta[:, i])
-            assert np.all(-knee.kappa_sign * side > 0)
+            # (B_iP_i) x (B_iC_i) < 0: the knee C_i is clockwise of the reach line, on its +u side (RIGHT).
+            cross = u[:, i] * np.sin(theta[:, i]) - w[:, i] * np.cos(theta[:, i])
+            assert np.all(knee.kappa_sign * cross > 0)
             if knee.kappa_sign > 0:  # LEFT
                 np.testing.assert_allclose(theta[:, i], alpha_r[:, i], atol=IK_TOL)
                 np.testing.assert_allclose(alpha[:, i], theta_r[:, i], atol=IK_TOL)
@@ -227,7 +236,7 @@ def test_theta_rates_invert_the_D_E_F_jacobian():
     jac = np.stack([derivs["D"], derivs["E"], derivs["F"]], axis=1)  # (N, 3 pose, 3 theta)
     theta_dot = lagrange.theta_rates(PAPER, poses, pose_dot)
     back = np.einsum("nij,nj->ni", jac, theta_dot)
-    np.testing.assert_allclose(back, pose_dot, atol=LINEAR_TOL * np.abs(theta_dot).max() * 10)
+    np.testing.assert_allclose(back, pose_dot, atol=LINEAR_TOL)
 
 
 def test_theta_rates_and_accelerations_match_time_differences_of_ik():
@@ -343,7 +352,7 @@ def test_single_pose_outputs_have_single_shapes():
 
 # --- velocity terms and energy ---------------------------------------------
 def test_inertia_derivatives_and_christoffel_terms_match_finite_differences():
-    """Analytic dJ-hat/d theta and the Christoffel velocity terms equal those built from central differences of J-hat."""
+    """Analytic dJ-hat/d theta, and the Christoffel velocity terms, equal those from differences of J-hat."""
     rng = np.random.default_rng(10)
     poses = random_poses(rng, 8)
     theta, q = state(poses)
@@ -357,12 +366,11 @@ def test_inertia_derivatives_and_christoffel_terms_match_finite_differences():
     assert np.max(np.abs(analytic - numeric)) < FD_TOL
 
     theta_dot = rng.normal(size=(8, 3))
-    christoffel = 0.5 * (
-        np.einsum("nijk->nijk", numeric) + np.einsum("nikj->nijk", numeric) - np.einsum("njki->nijk", numeric)
-    )
+    christoffel = 0.5 * (numeric + np.einsum("nikj->nijk", numeric) - np.einsum("njki->nijk", numeric))
     expected = np.einsum("nijk,nj,nk->ni", christoffel, theta_dot, theta_dot)
     got = lagrange.velocity_torques(PAPER, poses, theta_dot)
-    assert np.max(np.abs(got - expected)) < FD_TOL * np.abs(theta_dot).max() ** 2 * 10
+    # Each Gamma_ijk carries at most 1.5 FD_TOL of error, and nine of them enter each c_i.
+    assert np.max(np.abs(got - expected)) < 1.5 * 9 * FD_TOL * np.abs(theta_dot).max() ** 2
     # Spot check against one printed coefficient: tau_1's theta_dot_2^2 term of Eq. 26
     # is dJ12/d theta_2 - 1/2 dJ22/d theta_1.
     e2 = np.zeros((8, 3))
@@ -412,12 +420,12 @@ def test_gravity_with_light_links_is_platform_weight_by_virtual_work():
     params = PAPER.replace(**{f"m{i}{j}": light for i in (1, 2, 3) for j in (1, 2)})
     poses = random_poses(np.random.default_rng(13), 20)
     expected = params.m0 * params.g * lagrange.partial_derivatives(params, poses)["E"]
-    links_bound = 6 * light * params.g * 0.4 * 10  # six light links, |dz/d theta| < 10 * reach
+    links_bound = 6 * light * params.g * 0.4 * 10  # six light links, each |dz/d theta| < 10 * 0.4 m
     np.testing.assert_allclose(lagrange.gravity_torques(params, poses), expected, atol=links_bound)
 
 
 def test_potential_energy_hand_value_at_symmetric_pose():
-    """At x_p = b1 - b3, z_p = 0.2 m, gamma = 0 each leg is an equilateral triangle, and V is m g z summed by hand."""
+    """At x_p = b1 - b3, z_p = 0.2 m, gamma = 0 every leg is equilateral, and V equals m g z summed by hand."""
     pose = np.array([B1 - B3, 0.2, 0.0])  # every target at distance 0.2 m straight above B_i
     # theta_i = 90 deg - 60 deg = 30 deg, alpha_i = 150 deg (equilateral B_i C_i P_i, knee on +u side).
     theta, alpha = lagrange.leg_angles(PAPER, pose)

@@ -81,6 +81,16 @@ def test_atomic_write_replaces_an_existing_file(tmp_path):
     assert path.read_text() == "new\n"
 
 
+def test_replacement_is_a_new_file_not_an_overwrite(tmp_path):
+    """A reader that opened the old file keeps reading the old content: the file is swapped, not rewritten."""
+    path = tmp_path / "summary.json"
+    path.write_text("old content\n")
+    with open(path) as reader:
+        atomic_write(path, lambda f: f.write("new content\n"))
+        assert reader.read() == "old content\n"
+    assert path.read_text() == "new content\n"
+
+
 def test_new_file_gets_the_umask_permissions_not_0600(tmp_path):
     """The final file has the mode a plain open() would give (0666 & ~umask), unlike a tempfile's 0600."""
     umask = os.umask(0)

@@ -74,7 +74,8 @@ def test_pngs_decode_and_are_not_blank(tmp_path):
     for path in plots.write_all_figures(tmp_path, *cycloid_motion()):
         image = imread(path)
         assert image.shape[:2] == EXPECTED_PIXELS[::-1]
-        colours = np.unique(image.reshape(-1, image.shape[-1]), axis=0)
+        rgba = np.ascontiguousarray(np.round(image * 255.0).astype(np.uint8))
+        colours = np.unique(rgba.view(np.uint32))  # one 32-bit value per RGBA pixel
         assert len(colours) > 20, f"{path.name} looks blank"
 
 
@@ -180,14 +181,22 @@ def test_failed_render_keeps_the_old_png(tmp_path):
 
 def test_plotting_leaves_matplotlib_global_state_alone(tmp_path):
     """Writing figures neither imports pyplot nor changes any rcParams, backend included."""
+    # Reading rcParams["backend"] through the mapping would itself resolve the
+    # backend and import pyplot, so the raw entry is read with dict.__getitem__.
     script = (
         "import sys, matplotlib, numpy as np\n"
-        "before = dict(matplotlib.rcParams)\n"
+        "def snapshot():\n"
+        "    rc = matplotlib.rcParams\n"
+        "    values = {k: rc[k] for k in rc if k != 'backend'}\n"
+        "    values['backend'] = dict.__getitem__(rc, 'backend')\n"
+        "    return values\n"
+        "before = snapshot()\n"
         "from rrc_rrs_pin import plots\n"
         "t = np.linspace(0.0, 1.0, 5)\n"
         f"plots.plot_theta({str(tmp_path / 'x.png')!r}, t, np.ones((5, 3)))\n"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot was imported'\n"
-        "changed = [k for k, v in dict(matplotlib.rcParams).items() if before.get(k) != v]\n"
+        "after = snapshot()\n"
+        "changed = [k for k in set(before) | set(after) if before.get(k) != after.get(k)]\n"
         "assert not changed, changed\n"
     )
     root = Path(__file__).resolve().parents[1]
