@@ -1,0 +1,79 @@
+"""Benchmark: per-sample inverse dynamics and per-step simulation, as ratios to bare Pinocchio calls.
+
+Every figure is measured in this one run, so the ratios hold on a noisy,
+shared machine even when the absolute times do not. Each timing is the best
+of several repeats.
+"""
+
+import argparse
+import logging
+import timeit
+
+import numpy as np
+import pinocchio as pin
+
+from rrc_rrs_pin import dynamics, kinematics, lagrange
+from rrc_rrs_pin.model import load_mechanism
+from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+
+
+def best_of(function, repeats: int, number: int = 1) -> float:
+    """Best time of one call of ``function`` [s] over ``repeats`` rounds of ``number`` calls."""
+    return min(timeit.repeat(function, repeat=repeats, number=number)) / number
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=5, help="rounds per timing (default 5)")
+    parser.add_argument("--sim-steps", type=int, default=500, help="simulation steps to time (default 500)")
+    args = parser.parse_args()
+    logging.getLogger("rrc_rrs_pin").setLevel(logging.ERROR)
+
+    mech = load_mechanism()
+    trajectory = CycloidTrajectory()
+    samples = trajectory.sample(sample_times(trajectory.duration, 20001))  # 20 s at 1 kHz
+    n = len(samples)
+
+    model, data = mech.model, mech.create_data()
+    motion = kinematics.tree_motion(mech, samples.pose[:1], samples.pose_dot[:1], samples.pose_ddot[:1])
+    q, v, a = motion.q[0], motion.v[0], motion.a[0]
+    rnea = best_of(lambda: pin.rnea(model, data, q, v, a), args.repeats, 2000)
+    solver = dynamics.DynamicsSolver(mech)
+    tau0 = dynamics.driving_torques(mech, trajectory.sample([0.0])).tau[0]
+    lcaba = best_of(lambda: solver.lcaba(q, v, tau0), args.repeats, 2000)
+    crba = best_of(lambda: pin.crba(model, data, q), args.repeats, 2000)
+
+    inverse = best_of(lambda: dynamics.driving_torques(mech, samples), args.repeats) / n
+    inverse_reactions = best_of(lambda: dynamics.driving_torques(mech, trajectory.sample(samples.t[:2000]), reactions=True), 1) / 2000
+    inertia = best_of(lambda: dynamics.generalized_inertia(mech, samples.pose), args.repeats) / n
+    legs = kinematics.leg_motion(mech.params, samples.pose, samples.pose_dot, samples.pose_ddot)
+    paper = best_of(lambda: lagrange.driving_torques(mech.params, samples.pose, legs.theta_dot, legs.theta_ddot), args.repeats) / n
+    paper_inertia = best_of(lambda: lagrange.generalized_inertia(mech.params, samples.pose), args.repeats) / n
+
+    dt = 1e-3
+    duration = args.sim_steps * dt
+    law = dynamics.computed_torque(mech, trajectory, dt, duration=duration)
+    start = kinematics.tree_motion(mech, samples.pose[:1], samples.pose_dot[:1], samples.pose_ddot[:1])
+    step = best_of(
+        lambda: dynamics.simulate(mech, start.q[0], start.v[0], law, dt=dt, duration=duration), max(1, args.repeats // 2)
+    ) / args.sim_steps
+
+    us = 1e6
+    print(f"2-RRC/1-RRS, nv = {model.nv}, {mech.constraint_rows} closure rows; best of {args.repeats} rounds")
+    print(f"reference calls: rnea {rnea * us:.2f} us, crba {crba * us:.2f} us, lcaba {lcaba * us:.2f} us")
+    print()
+    rows = [
+        ("inverse dynamics, per sample (20 s at 1 kHz)", inverse, rnea, "rnea"),
+        ("  ... with min-norm reactions, per sample", inverse_reactions, rnea, "rnea"),
+        ("generalized inertia G^T M G, per sample", inertia, crba, "crba"),
+        ("paper's Lagrangian torques, per sample", paper, rnea, "rnea"),
+        ("paper's Lagrangian J-hat, per sample", paper_inertia, crba, "crba"),
+        ("simulation, RK4 + projection, per 1 ms step", step, lcaba, "lcaba"),
+    ]
+    width = max(len(r[0]) for r in rows)
+    for label, seconds, reference, name in rows:
+        print(f"{label:<{width}}  {seconds * us:9.2f} us  = {seconds / reference:6.2f} x one bare {name}")
+
+
+if __name__ == "__main__":
+    main()
