@@ -26,6 +26,7 @@ small proximal damping mu because the rows are redundant (mu = 0 gives NaN).
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 
 import numpy as np
@@ -53,11 +54,6 @@ PROXIMAL_ACCURACY = 1e-13
 PROXIMAL_MAX_ITER = 100
 
 
-def _symmetric(M: np.ndarray) -> np.ndarray:
-    """crba fills only the upper triangle."""
-    return np.triu(M) + np.triu(M, 1).T
-
-
 @dataclasses.dataclass(frozen=True)
 class InverseDynamics:
     """Driving torques along N samples.
@@ -74,14 +70,21 @@ class InverseDynamics:
     motion: kinematics.TreeMotion
 
 
-def _rnea_samples(model: pin.Model, data: pin.Data, q, v, a) -> np.ndarray:
-    # The one per-sample Pinocchio call of the inverse dynamics; everything
-    # else is vectorised over samples.
-    out = np.empty_like(q)
-    rnea = pin.rnea
-    for k in range(len(q)):
-        out[k] = rnea(model, data, q[k], v[k], a[k])
-    return out
+def _rnea_samples(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray, threads: int) -> np.ndarray:
+    """rnea at N samples, shape (N, nv), by Pinocchio's batched ``rneaInParallel``.
+
+    The batch runs in C++ (over ``threads`` threads), so no Python loop sets
+    the per-sample cost of the inverse dynamics.
+    """
+    pool = pin.ModelPool(model, threads)
+    out = np.zeros((model.nv, len(q)), order="F")
+    pin.rneaInParallel(threads, pool, np.asfortranarray(q.T), np.asfortranarray(v.T), np.asfortranarray(a.T), out)
+    return out.T
+
+
+def default_threads() -> int:
+    """The cores this process may use: the default thread count of batched calls."""
+    return max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else max(1, os.cpu_count() or 1)
 
 
 def reactions_from_generalized(mech: Mechanism, data: pin.Data, q: np.ndarray, residual_force: np.ndarray) -> np.ndarray:
@@ -96,6 +99,7 @@ def driving_torques(
     mode: WorkingMode = PAPER_MODE,
     *,
     reactions: bool = False,
+    threads: int | None = None,
 ) -> InverseDynamics:
     """Constrained inverse dynamics along a platform trajectory.
 
@@ -105,6 +109,7 @@ def driving_torques(
         mode: the working mode.
         reactions: also compute the minimum-norm closure reactions (costs a
             closure Jacobian per sample).
+        threads: threads of the batched rnea; default: every core available.
 
     Returns:
         tau (N, 3) [N m], and lam (N, 9) if asked.
@@ -113,11 +118,11 @@ def driving_torques(
         UnreachablePoseError, SingularConfigurationError: from the kinematics.
     """
     motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode)
-    data = mech.create_data()
-    generalized = _rnea_samples(mech.model, data, motion.q, motion.v, motion.a)
+    generalized = _rnea_samples(mech.model, motion.q, motion.v, motion.a, threads or default_threads())
     tau = np.einsum("nvj,nv->nj", motion.G, generalized)
     lam = None
     if reactions:
+        data = mech.create_data()
         residual = generalized.copy()
         residual[:, mech.actuated_v] -= tau
         lam = np.array([reactions_from_generalized(mech, data, q, r) for q, r in zip(motion.q, residual)])
@@ -174,17 +179,22 @@ def inverse_dynamics(mech: Mechanism, q: np.ndarray, v: np.ndarray, a: np.ndarra
     return StateInverseDynamics(tau, lam, G, float(np.linalg.norm(J.T @ lam - residual)))
 
 
-def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
-    """J-hat = G^T M G, the inertia in theta coordinates (Eq. 25), shape (3, 3) or (N, 3, 3) [kg m^2]."""
+def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE, threads: int | None = None) -> np.ndarray:
+    """J-hat = G^T M G, the inertia in theta coordinates (Eq. 25), shape (3, 3) or (N, 3, 3) [kg m^2].
+
+    M G is formed column by column as rnea(q, 0, G e_j) on a gravity-free
+    copy of the model, which equals M(q) G e_j exactly and runs batched in C++.
+    """
     single = np.asarray(pose).ndim == 1
     pose = np.atleast_2d(np.asarray(pose, dtype=float))
     ik = kinematics.inverse_kinematics(mech, pose, mode)
     G = kinematics.velocity_basis(mech, pose, mode)
-    data = mech.create_data()
-    J_hat = np.empty((len(pose), 3, 3))
-    for k in range(len(pose)):
-        M = _symmetric(pin.crba(mech.model, data, ik.q[k]))
-        J_hat[k] = G[k].T @ M @ G[k]
+    weightless = pin.Model(mech.model)
+    weightless.gravity = pin.Motion.Zero()
+    zero = np.zeros_like(ik.q)
+    MG = np.stack([_rnea_samples(weightless, ik.q, zero, G[:, :, j], threads or default_threads()) for j in range(3)], axis=-1)
+    J_hat = np.einsum("nvi,nvj->nij", G, MG)
+    J_hat = 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # exact in theory; remove rounding asymmetry
     return J_hat[0] if single else J_hat
 
 

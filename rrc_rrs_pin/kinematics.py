@@ -74,20 +74,25 @@ def leg_targets(params: Parameters, pose: np.ndarray) -> tuple[np.ndarray, np.nd
     return u, w
 
 
-def _target_jacobian(params: Parameters, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """E = d(u, w)/dx, shape (N, 3 legs, 2, 3), and the shape (N, 3, 2, 3) tensor dE/dgamma."""
+def _target_rates(params: Parameters, pose: np.ndarray, xd: np.ndarray, xdd: np.ndarray | None = None):
+    """Rates (u_dot, w_dot) of the legs' targets, and their accelerations if ``xdd`` is given, each (N, 3).
+
+    Written out from Eq. 10-12 rather than as a product with the sparse
+    Jacobian dP/dx: only gamma enters non-linearly.
+    """
     g = pose[:, 2]
-    c, s, b4 = np.cos(g), np.sin(g), params.b4
-    n = len(pose)
-    E = np.zeros((n, 3, 2, 3))
-    E[:, 0, 0, 0] = 1.0
-    E[:, 0, 1, 1] = 1.0
-    E[:, 1, 0, 2], E[:, 1, 1, 1], E[:, 1, 1, 2] = -b4 * s, 1.0, b4 * c
-    E[:, 2, 0, 2], E[:, 2, 1, 1], E[:, 2, 1, 2] = b4 * s, 1.0, -b4 * c
-    dE = np.zeros((n, 3, 2, 3))
-    dE[:, 1, 0, 2], dE[:, 1, 1, 2] = -b4 * c, -b4 * s
-    dE[:, 2, 0, 2], dE[:, 2, 1, 2] = b4 * c, b4 * s
-    return E, dE
+    b4c, b4s = params.b4 * np.cos(g), params.b4 * np.sin(g)
+    x_dot, z_dot, g_dot = xd[:, 0], xd[:, 1], xd[:, 2]
+    u_dot = np.stack([x_dot, -b4s * g_dot, b4s * g_dot], axis=1)
+    w_dot = np.stack([z_dot, z_dot + b4c * g_dot, z_dot - b4c * g_dot], axis=1)
+    if xdd is None:
+        return u_dot, w_dot
+    x_ddot, z_ddot, g_ddot = xdd[:, 0], xdd[:, 1], xdd[:, 2]
+    du = b4c * g_dot**2 + b4s * g_ddot
+    dw = b4c * g_ddot - b4s * g_dot**2
+    u_ddot = np.stack([x_ddot, -du, du], axis=1)
+    w_ddot = np.stack([z_ddot, z_ddot + dw, z_ddot - dw], axis=1)
+    return u_dot, w_dot, u_ddot, w_ddot
 
 
 def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tuple[np.ndarray, np.ndarray]:
@@ -161,11 +166,40 @@ class LegMotion:
     alpha_ddot: np.ndarray
 
 
-def _leg_frames(theta, alpha):
-    """n_theta, n_alpha (N, 3, 2) and sin, cos of alpha - theta (N, 3)."""
-    n_theta = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-    n_alpha = np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
-    return n_theta, n_alpha, np.sin(alpha - theta), np.cos(alpha - theta)
+@dataclasses.dataclass(frozen=True)
+class _Legs:
+    """One solve of the legs, and what every rate map needs from it, each (N, 3)."""
+
+    theta: np.ndarray
+    alpha: np.ndarray
+    cos_theta: np.ndarray
+    sin_theta: np.ndarray
+    cos_alpha: np.ndarray
+    sin_alpha: np.ndarray
+    s: np.ndarray  # sin(alpha - theta)
+    c: np.ndarray  # cos(alpha - theta)
+    l1: np.ndarray
+    l2: np.ndarray
+
+    @classmethod
+    def solve(cls, params: Parameters, pose: np.ndarray, mode: WorkingMode) -> _Legs:
+        theta, alpha = solve_legs(params, pose, mode)
+        l1, l2 = _leg_lengths(params)
+        return cls(theta, alpha, np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha),
+                   np.sin(alpha - theta), np.cos(alpha - theta), l1, l2)
+
+    def rates(self, u_dot, w_dot):
+        """(theta_dot, alpha_dot) from the targets' rates: projections on n_alpha and n_theta."""
+        theta_dot = (self.cos_alpha * u_dot + self.sin_alpha * w_dot) / (self.l1 * self.s)
+        alpha_dot = -(self.cos_theta * u_dot + self.sin_theta * w_dot) / (self.l2 * self.s)
+        return theta_dot, alpha_dot
+
+    def accelerations(self, u_ddot, w_ddot, theta_dot, alpha_dot):
+        """(theta_ddot, alpha_ddot) from the targets' accelerations and the links' rates."""
+        l1, l2, s, c = self.l1, self.l2, self.s, self.c
+        theta_ddot = (self.cos_alpha * u_ddot + self.sin_alpha * w_ddot + l1 * c * theta_dot**2 + l2 * alpha_dot**2) / (l1 * s)
+        alpha_ddot = -(self.cos_theta * u_ddot + self.sin_theta * w_ddot + l1 * theta_dot**2 + l2 * c * alpha_dot**2) / (l2 * s)
+        return theta_ddot, alpha_ddot
 
 
 def leg_motion(
@@ -173,53 +207,63 @@ def leg_motion(
 ) -> LegMotion:
     """Inverse velocity and acceleration maps: the platform's motion -> the links' motion.
 
-    With e_i the leg's target (u, w), e_dot = E x_dot and
-    e_ddot = E x_ddot + (dE/dgamma) gamma_dot x_dot. Projecting the leg's
-    kinematics on n_alpha and n_theta:
+    With e_i = (u_i, w_i) the leg's target, e_dot and e_ddot follow from
+    x_dot and x_ddot (Eq. 10-12 differentiated). Projecting the leg's
+    kinematics on n_alpha = (cos alpha, sin alpha) and n_theta:
 
-        l1 s theta_ddot = n_alpha . e_ddot + l1 c theta_dot^2 + l2 alpha_dot^2
-        l2 s alpha_ddot = -(n_theta . e_ddot + l1 theta_dot^2 + l2 c alpha_dot^2)
+        l1 s theta_dot = n_alpha . e_dot,   l2 s alpha_dot = -n_theta . e_dot,
+        l1 s theta_ddot = n_alpha . e_ddot + l1 c theta_dot^2 + l2 alpha_dot^2,
+        l2 s alpha_ddot = -(n_theta . e_ddot + l1 theta_dot^2 + l2 c alpha_dot^2),
 
-    with s, c = sin, cos(alpha - theta); the rates follow the same pattern.
+    with s, c = sin, cos(alpha - theta).
 
     Args:
         params: the parameters.
         pose, pose_dot, pose_ddot: x, x_dot, x_ddot, shape (3,) or (N, 3).
         mode: the working mode.
     """
-    single = np.asarray(pose).ndim == 1
-    theta, alpha = solve_legs(params, np.atleast_2d(pose), mode)
+    x, single = _as_samples(pose)
     xd, _ = _as_samples(pose_dot)
     xdd, _ = _as_samples(pose_ddot)
-    pose2 = np.atleast_2d(np.asarray(pose, dtype=float))
-    l1, l2 = _leg_lengths(params)
-    E, dE = _target_jacobian(params, pose2)
-    e_dot = np.einsum("nlij,nj->nli", E, xd)
-    e_ddot = np.einsum("nlij,nj->nli", E, xdd) + np.einsum("nlij,nj->nli", dE, xd) * xd[:, 2, None, None]
-    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
-    theta_dot = np.einsum("nli,nli->nl", n_alpha, e_dot) / (l1 * s)
-    alpha_dot = -np.einsum("nli,nli->nl", n_theta, e_dot) / (l2 * s)
-    theta_ddot = (np.einsum("nli,nli->nl", n_alpha, e_ddot) + l1 * c * theta_dot**2 + l2 * alpha_dot**2) / (l1 * s)
-    alpha_ddot = -(np.einsum("nli,nli->nl", n_theta, e_ddot) + l1 * theta_dot**2 + l2 * c * alpha_dot**2) / (l2 * s)
-    fields = (theta, alpha, theta_dot, alpha_dot, theta_ddot, alpha_ddot)
+    legs = _Legs.solve(params, x, mode)
+    return _leg_motion(params, legs, x, xd, xdd, single)
+
+
+def _leg_motion(params, legs: _Legs, x, xd, xdd, single=False) -> LegMotion:
+    u_dot, w_dot, u_ddot, w_ddot = _target_rates(params, x, xd, xdd)
+    theta_dot, alpha_dot = legs.rates(u_dot, w_dot)
+    theta_ddot, alpha_ddot = legs.accelerations(u_ddot, w_ddot, theta_dot, alpha_dot)
+    fields = (legs.theta, legs.alpha, theta_dot, alpha_dot, theta_ddot, alpha_ddot)
     return LegMotion(*(f[0] for f in fields)) if single else LegMotion(*fields)
 
 
-def _direct_jacobians(params: Parameters, pose: np.ndarray, mode: WorkingMode):
-    """theta, alpha and the velocity-map factors Jx (N,3,3), Jq diag (N,3), plus E, dE."""
-    theta, alpha = solve_legs(params, pose, mode)
-    l1, l2 = _leg_lengths(params)
-    E, dE = _target_jacobian(params, pose)
-    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
-    Jx = np.einsum("nli,nlij->nlj", n_alpha, E)
-    det = np.linalg.det(Jx)
-    if np.any(np.abs(det) / params.b4 < DIRECT_SINGULARITY_TOLERANCE):
-        k = int(np.argmax(np.abs(det) / params.b4 < DIRECT_SINGULARITY_TOLERANCE))
+def _direct_jacobian(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.ndarray:
+    """Jx, shape (N, 3, 3): rows n_alpha^T dP_i/dx, so that Jx x_dot = diag(l1 s) theta_dot.
+
+    Raises:
+        SingularConfigurationError: where det Jx vanishes (a direct-kinematics singularity).
+    """
+    g = pose[:, 2]
+    b4 = params.b4
+    Jx = np.zeros((len(pose), 3, 3))
+    Jx[:, 0, 0], Jx[:, 0, 1] = legs.cos_alpha[:, 0], legs.sin_alpha[:, 0]
+    Jx[:, 1, 1], Jx[:, 1, 2] = legs.sin_alpha[:, 1], b4 * np.sin(legs.alpha[:, 1] - g)
+    Jx[:, 2, 1], Jx[:, 2, 2] = legs.sin_alpha[:, 2], -b4 * np.sin(legs.alpha[:, 2] - g)
+    # det Jx = -b4 cos(alpha1) [sin(alpha2) sin(alpha3 - gamma) + sin(alpha3) sin(alpha2 - gamma)]
+    det = Jx[:, 0, 0] * (Jx[:, 1, 1] * Jx[:, 2, 2] - Jx[:, 1, 2] * Jx[:, 2, 1])
+    bad = np.abs(det) / b4 < DIRECT_SINGULARITY_TOLERANCE
+    if np.any(bad):
+        k = int(np.argmax(bad))
         raise SingularConfigurationError(
-            f"direct-kinematics singularity at {_pose_text(pose[k])}: |det Jx| / b4 = {abs(det[k]) / params.b4:.3g} "
+            f"direct-kinematics singularity at {_pose_text(pose[k])}: |det Jx| / b4 = {abs(det[k]) / b4:.3g} "
             f"< {DIRECT_SINGULARITY_TOLERANCE:g}; the actuators do not hold the platform there"
         )
-    return theta, alpha, Jx, l1 * s, E, dE
+    return Jx
+
+
+def _pose_jacobian(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.ndarray:
+    Jx = _direct_jacobian(params, legs, pose)
+    return np.linalg.solve(Jx, (legs.l1 * legs.s)[:, :, None] * np.eye(3))
 
 
 def pose_jacobian(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
@@ -228,35 +272,33 @@ def pose_jacobian(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> n
     Raises:
         SingularConfigurationError: at a leg or direct-kinematics singularity.
     """
-    pose2, single = _as_samples(pose)
-    _, _, Jx, jq, _, _ = _direct_jacobians(params, pose2, mode)
-    K = np.linalg.solve(Jx, jq[:, :, None] * np.eye(3))
+    x, single = _as_samples(pose)
+    K = _pose_jacobian(params, _Legs.solve(params, x, mode), x)
     return K[0] if single else K
 
 
 def platform_rates(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """Forward velocity map: theta_dot -> x_dot = (x_p_dot, z_p_dot, gamma_dot)."""
-    pose2, single = _as_samples(pose)
+    x, single = _as_samples(pose)
     td, _ = _as_samples(theta_dot)
-    xd = np.einsum("nij,nj->ni", pose_jacobian(params, pose2, mode), td)
+    xd = np.einsum("nij,nj->ni", pose_jacobian(params, x, mode), td)
     return xd[0] if single else xd
 
 
 def platform_accelerations(params: Parameters, pose, pose_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """Forward acceleration map: (x, x_dot, theta_ddot) -> x_ddot.
 
-    Solves Jx x_ddot = l1 s theta_ddot - l1 c theta_dot^2 - l2 alpha_dot^2
-    - n_alpha . (dE/dgamma) gamma_dot x_dot, the projected leg kinematics.
+    The acceleration equations above are linear in x_ddot. Taking them at
+    x_ddot = 0 gives the quadratic part theta_ddot_0, and then
+    Jx x_ddot = diag(l1 s) (theta_ddot - theta_ddot_0).
     """
-    pose2, single = _as_samples(pose)
+    x, single = _as_samples(pose)
     xd, _ = _as_samples(pose_dot)
     tdd, _ = _as_samples(theta_ddot)
-    theta, alpha, Jx, jq, E, dE = _direct_jacobians(params, pose2, mode)
-    l1, l2 = _leg_lengths(params)
-    motion = leg_motion(params, pose2, xd, np.zeros_like(xd), mode)
-    n_theta, n_alpha, s, c = _leg_frames(theta, alpha)
-    quad = np.einsum("nli,nlij,nj->nl", n_alpha, dE, xd) * xd[:, 2, None]
-    rhs = jq * tdd - l1 * c * motion.theta_dot**2 - l2 * motion.alpha_dot**2 - quad
+    legs = _Legs.solve(params, x, mode)
+    Jx = _direct_jacobian(params, legs, x)
+    quadratic = _leg_motion(params, legs, x, xd, np.zeros_like(xd)).theta_ddot
+    rhs = legs.l1 * legs.s * (tdd - quadratic)
     xdd = np.linalg.solve(Jx, rhs[..., None])[..., 0]
     return xdd[0] if single else xdd
 
@@ -343,31 +385,39 @@ class TreeMotion:
     legs: LegMotion
 
 
+def _velocity_basis(mech: Mechanism, legs: _Legs, pose: np.ndarray) -> np.ndarray:
+    K = _pose_jacobian(mech.params, legs, pose)
+    n = len(pose)
+    G = np.empty((n, mech.model.nv, 3))
+    for j in range(3):
+        xd = K[:, :, j]
+        theta_dot = np.zeros((n, 3))
+        theta_dot[:, j] = 1.0
+        _, alpha_dot = legs.rates(*_target_rates(mech.params, pose, xd))
+        G[:, :, j] = tree_vector(mech, theta_dot, alpha_dot, xd)
+    return G
+
+
 def velocity_basis(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """Analytic G = dv/dtheta_dot, shape (nv, 3) or (N, nv, 3).
 
     Column j is the tree velocity when theta_dot = e_j: x_dot = K e_j, the
     legs' rates follow from x_dot, and the tree map assembles v.
     """
-    pose2, single = _as_samples(pose)
-    K = pose_jacobian(mech.params, pose2, mode)
-    n = len(pose2)
-    G = np.zeros((n, mech.model.nv, 3))
-    for j in range(3):
-        xd = K[:, :, j]
-        m = leg_motion(mech.params, pose2, xd, np.zeros_like(xd), mode)
-        G[:, :, j] = tree_vector(mech, m.theta_dot, m.alpha_dot, xd)
+    x, single = _as_samples(pose)
+    G = _velocity_basis(mech, _Legs.solve(mech.params, x, mode), x)
     return G[0] if single else G
 
 
 def tree_motion(mech: Mechanism, pose, pose_dot, pose_ddot, mode: WorkingMode = PAPER_MODE) -> TreeMotion:
     """q, v, a and G of the tree along N platform samples, all analytic and vectorised."""
-    pose, pose_dot, pose_ddot = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (pose, pose_dot, pose_ddot))
-    legs = leg_motion(mech.params, pose, pose_dot, pose_ddot, mode)
-    q = tree_vector(mech, legs.theta, legs.alpha, pose)
-    v = tree_vector(mech, legs.theta_dot, legs.alpha_dot, pose_dot)
-    a = tree_vector(mech, legs.theta_ddot, legs.alpha_ddot, pose_ddot)
-    return TreeMotion(q, v, a, velocity_basis(mech, pose, mode), legs)
+    x, xd, xdd = (_as_samples(a)[0] for a in (pose, pose_dot, pose_ddot))
+    legs = _Legs.solve(mech.params, x, mode)
+    motion = _leg_motion(mech.params, legs, x, xd, xdd)
+    q = tree_vector(mech, motion.theta, motion.alpha, x)
+    v = tree_vector(mech, motion.theta_dot, motion.alpha_dot, xd)
+    a = tree_vector(mech, motion.theta_ddot, motion.alpha_ddot, xdd)
+    return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -34,16 +34,18 @@ Quirks of pin 4.1 with meshcat 0.3.2 that this module works around:
   the ``/Cameras/default`` transform and the camera's position directly.
 * ``meshcat.Visualizer.close()`` raises: :meth:`MechanismViewer.close` kills
   the server process.
-* meshcat's own server launcher cannot take an HTTP port and prints to
-  stdout: the viewer launches ``meshcat.servers.zmqserver.ZMQWebSocketBridge``
-  itself and routes meshcat's chatter to :mod:`logging`.
+* meshcat's own server launcher cannot take an HTTP port, and its client
+  prints to stdout and leaks a zmq socket: the viewer launches
+  ``meshcat.servers.zmqserver.ZMQWebSocketBridge`` itself and sets the client
+  window up directly.
+* ``SetProperty`` lowercases property names, so camelCase three.js fields
+  (``filmOffset``) cannot be set from Python.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
-import io
 import logging
 import os
 import select
@@ -53,19 +55,26 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
-import meshcat
-import meshcat.animation
-import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 import zmq
-from pinocchio.visualize import MeshcatVisualizer
+
+with warnings.catch_warnings():
+    # meshcat 0.3.2 imports zmq.eventloop.ioloop, deprecated since pyzmq 17;
+    # harmless here, and it would break `filterwarnings = error` runs.
+    warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning)
+    import meshcat
+    import meshcat.animation
+    import meshcat.geometry as mg
+    import meshcat.visualizer
+    from pinocchio.visualize import MeshcatVisualizer
 
 from rrc_rrs_pin.errors import ParameterError, RrcRrsError
 
@@ -238,9 +247,7 @@ class MechanismViewer:
         self._proc, self._server_log, self._zmq_url, self._url = _start_server(port, zmq_url)
         self._finalizer = weakref.finalize(self, _stop_server, self._proc, self._server_log)
         try:
-            with _meshcat_chatter_to_log():
-                window_viewer = meshcat.Visualizer(zmq_url=self._zmq_url)
-            self._viewer = window_viewer
+            self._viewer = meshcat.Visualizer(window=_connect_window(self._proc, self._zmq_url, self._url))
             self._set_reply_timeout()
             self._viz = MeshcatVisualizer(model, collision_model, visual_model)
             with self._talking():
@@ -778,15 +785,19 @@ def _color_to_int(color) -> int:
     return (r << 16) | (g << 8) | b
 
 
-@contextlib.contextmanager
-def _meshcat_chatter_to_log():
-    """Capture meshcat's prints (the library never prints) and log them at debug level."""
-    buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer):
-        yield
-    for line in buffer.getvalue().splitlines():
-        if line.strip():
-            logger.debug("meshcat: %s", line.strip())
+def _connect_window(proc: subprocess.Popen, zmq_url: str, web_url: str) -> meshcat.visualizer.ViewerWindow:
+    """A meshcat ViewerWindow on our own server.
+
+    ``ViewerWindow(zmq_url, start_server=False)`` would print the URL, ask
+    the server for it again and leak its first zmq socket; the URLs are
+    already known, so set the window up directly.
+    """
+    window = meshcat.visualizer.ViewerWindow.__new__(meshcat.visualizer.ViewerWindow)
+    window.server_proc = proc
+    window.zmq_url = zmq_url
+    window.web_url = web_url
+    window.connect_zmq()
+    return window
 
 
 def _port_in_use(host: str, port: int) -> bool:

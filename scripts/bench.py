@@ -44,6 +44,7 @@ def main() -> None:
     crba = best_of(lambda: pin.crba(model, data, q), args.repeats, 2000)
 
     inverse = best_of(lambda: dynamics.driving_torques(mech, samples), args.repeats) / n
+    inverse_1 = best_of(lambda: dynamics.driving_torques(mech, samples, threads=1), args.repeats) / n
     inverse_reactions = best_of(lambda: dynamics.driving_torques(mech, trajectory.sample(samples.t[:2000]), reactions=True), 1) / 2000
     inertia = best_of(lambda: dynamics.generalized_inertia(mech, samples.pose), args.repeats) / n
     legs = kinematics.leg_motion(mech.params, samples.pose, samples.pose_dot, samples.pose_ddot)
@@ -63,7 +64,8 @@ def main() -> None:
     print(f"reference calls: rnea {rnea * us:.2f} us, crba {crba * us:.2f} us, lcaba {lcaba * us:.2f} us")
     print()
     rows = [
-        ("inverse dynamics, per sample (20 s at 1 kHz)", inverse, rnea, "rnea"),
+        (f"inverse dynamics, per sample (20 s at 1 kHz, {dynamics.default_threads()} threads)", inverse, rnea, "rnea"),
+        ("inverse dynamics, per sample (1 thread)", inverse_1, rnea, "rnea"),
         ("  ... with min-norm reactions, per sample", inverse_reactions, rnea, "rnea"),
         ("generalized inertia G^T M G, per sample", inertia, crba, "crba"),
         ("paper's Lagrangian torques, per sample", paper, rnea, "rnea"),
