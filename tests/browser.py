@@ -57,8 +57,6 @@ CHROMIUM_FLAGS = (
     "--disable-sync",
     # No network here: resolve nothing but the local server, quietly.
     "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
-    # file:// pages are opened by the static-HTML tests.
-    "--allow-file-access-from-files",
 )
 
 DEFAULT_TIMEOUT = 30.0

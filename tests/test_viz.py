@@ -371,6 +371,7 @@ def test_live_page_screenshot_shows_the_model(live_page, viewer, tmp_path):
     finally:
         browser.set_node_visible(live_page, root, True)
     assert browser.screenshot_is_not_blank(shot)
+    assert not browser.screenshot_is_not_blank(hidden), "a model-less page must not count as a rendered scene"
     assert browser.changed_fraction(shot, hidden) > MIN_MODEL_COVERAGE
     if os.environ.get("RRC_RRS_VIZ_SCREENSHOT"):
         shutil.copyfile(shot, os.environ["RRC_RRS_VIZ_SCREENSHOT"])

@@ -1,0 +1,186 @@
+"""The command line, run as a subprocess: exit codes, stderr, and the files it writes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rrc_rrs_pin import analysis, dynamics, kinematics
+from rrc_rrs_pin.config import load_config
+from rrc_rrs_pin.example import CSV_COLUMNS, run_example
+from rrc_rrs_pin.outputs import read_csv
+from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+
+REPO = Path(__file__).resolve().parents[1]
+EXPECTED_FILES = {
+    "trajectory.csv", "summary.json", "fig2_platform_pose.png", "fig3_theta.png",
+    "fig4_omega.png", "fig5_torque.png", "fig6_inertia.png",
+}  # fmt: skip
+
+
+def run_cli(*args, timeout=300, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run(
+        [sys.executable, "-m", "rrc_rrs_pin.run", *map(str, args)],
+        capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd or REPO,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    result = run_cli("--no-viz", "--out", out)
+    return result, out
+
+
+def test_no_viz_run_writes_all_outputs(paper_run):
+    """--no-viz --out DIR exits 0 and writes the CSV, the JSON and one PNG per paper figure."""
+    result, out = paper_run
+    assert result.returncode == 0, result.stderr
+    assert {p.name for p in out.iterdir()} == EXPECTED_FILES
+    for name in EXPECTED_FILES - {"trajectory.csv", "summary.json"}:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Table 1" in result.stdout and "Table 2" in result.stdout and "mobility 3" in result.stdout
+
+
+def test_csv_has_the_columns_and_the_librarys_values(paper_run, mech):
+    """trajectory.csv has the stated columns, 2001 rows, and values equal to an independent library call."""
+    _, out = paper_run
+    table = read_csv(out / "trajectory.csv")
+    assert tuple(table) == CSV_COLUMNS
+    assert len(table["t"]) == 2001 and table["t"][1] == pytest.approx(0.01)
+    trajectory = CycloidTrajectory()
+    samples = trajectory.sample(sample_times(20.0, 2001))
+    inverse = dynamics.driving_torques(mech, samples)
+    tau = np.column_stack([table[f"tau{i}"] for i in (1, 2, 3)])
+    assert np.abs(tau - inverse.tau).max() < 1e-12
+    omega = np.column_stack([table[f"omega{i}"] for i in (1, 2, 3)])
+    assert np.abs(omega - inverse.motion.legs.theta_dot).max() < 1e-15
+    J = dynamics.inertia_entries(dynamics.generalized_inertia(mech, samples.pose))
+    assert np.abs(np.column_stack([table[k] for k in ("J11", "J22", "J33", "J12", "J13", "J23")]) - J).max() < 1e-12
+    assert np.all(table["J12"] < 0) and np.all(table["J13"] < 0)  # signs kept
+
+
+def test_summary_json_has_the_documented_shape(paper_run):
+    """summary.json has the documented keys, and its statistics follow from the CSV."""
+    _, out = paper_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary) == ["parameters", "working_mode", "samples", "torque", "energy", "inertia",
+                             "theta_range", "omega_max", "peak_power", "rms_torque"]  # fmt: skip
+    assert summary["working_mode"] == "RRR" and summary["samples"] == 2001
+    assert summary["parameters"]["m0"] == 8.5 and summary["parameters"]["g"] == 9.8
+    assert set(summary["torque"]) == {"tau1", "tau2", "tau3"} and set(summary["energy"]) == {"E1", "E2", "E3", "total"}
+    table = read_csv(out / "trajectory.csv")
+    for i in (1, 2, 3):
+        tau = table[f"tau{i}"]
+        assert summary["torque"][f"tau{i}"]["max"] == pytest.approx(np.abs(tau).max(), rel=1e-15)
+        assert summary["torque"][f"tau{i}"]["mean"] == pytest.approx(np.abs(tau).mean(), rel=1e-12)
+        # Eq. 29 by an independent quadrature of the CSV's columns.
+        power = np.abs(tau * table[f"omega{i}"])
+        energy = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(table["t"])))
+        assert summary["energy"][f"E{i}"] == pytest.approx(energy, rel=1e-12)
+        assert summary["theta_range"][f"theta{i}"] == pytest.approx([table[f"theta{i}"].min(), table[f"theta{i}"].max()])
+    assert summary["energy"]["total"] == pytest.approx(sum(summary["energy"][f"E{i}"] for i in (1, 2, 3)))
+    assert summary["inertia"]["J12"]["max"] == pytest.approx(np.abs(table["J12"]).max())
+
+
+def test_periodic_config_runs(tmp_path):
+    """The periodic screening workload from a config file runs and its torques are inertia-dominated."""
+    config = REPO / "rrc_rrs_pin/configs/periodic.toml"
+    result = run_cli("--no-viz", "--quiet", "--config", config, "--out", tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["samples"] == 1001
+    static = run_example_static(config)
+    # The vibration's torques swing far beyond the static (gravity) torques at its centre.
+    assert summary["torque"]["tau1"]["max"] > 3 * abs(static[0])
+
+
+def run_example_static(config_path):
+    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.trajectory import PoseSamples
+
+    config = load_config(config_path)
+    mech = load_mechanism(config.params)
+    centre = np.array([config.trajectory.centre])
+    return dynamics.driving_torques(mech, PoseSamples(np.zeros(1), centre, 0 * centre, 0 * centre)).tau[0]
+
+
+def test_help_is_helpful():
+    """--help exits 0 and names every option."""
+    result = run_cli("--help")
+    assert result.returncode == 0
+    for option in ("--config", "--out", "--no-viz", "--html", "--speed", "--quiet", "--port"):
+        assert option in result.stdout
+
+
+@pytest.mark.parametrize(
+    "config_text, words",
+    [
+        ("[parameters]\nl11 = -1\n", ["'l11'", "> 0"]),
+        ("[parameters]\nm1 = 1\n", ["unknown parameter 'm1'"]),
+        ("[trajectori]\n", ["unknown table 'trajectori'", "trajectory"]),
+        ("[run]\nworking_mode = 'RRQ'\n", ["working mode", "three letters"]),
+        ("[run]\nsamples = 1\n", ["'samples'", ">= 2"]),
+        ("[trajectory]\nkind = 'square'\n", ["unknown trajectory kind 'square'"]),
+        ("not toml at all =", ["not valid TOML"]),
+        ("[trajectory]\nz_start = 0.45\n", ["leaves the workspace at t = 0 s", "leg"]),
+        ("[trajectory]\nz_travel = 0.3\n", ["leaves the workspace at t = ", "cannot reach"]),
+    ],
+)
+def test_bad_input_gives_one_line_exit_2_and_no_files(tmp_path, config_text, words):
+    """A bad config or an unreachable trajectory: exit 2, one line on stderr, no traceback, no files."""
+    config = tmp_path / "bad.toml"
+    config.write_text(config_text)
+    out = tmp_path / "out"
+    result = run_cli("--no-viz", "--config", config, "--out", out)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in lines[0]
+    assert not out.exists()
+
+
+def test_unreachable_time_is_the_first_one(tmp_path):
+    """The unreachable-pose message gives the first unreachable sample's time."""
+    config = tmp_path / "far.toml"
+    config.write_text("[trajectory]\nz_travel = 0.3\n")
+    result = run_cli("--no-viz", "--config", config, "--out", tmp_path / "out")
+    message = result.stderr.strip()
+    t_reported = float(message.split("at t = ")[1].split(" s")[0])
+    cfg = load_config(config)
+    t = sample_times(cfg.trajectory.duration, cfg.samples)
+    reach = np.hypot(*kinematics.leg_targets(cfg.params, cfg.trajectory.sample(t).pose)).max(axis=1)
+    first = t[np.argmax(reach > 0.4)]
+    assert t_reported == pytest.approx(first, abs=1e-3)
+
+
+def test_unwritable_output_folder_is_one_line(tmp_path):
+    """An output folder that cannot be written (a path under a file) gives exit 2 and one line."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = run_cli("--no-viz", "--out", blocker / "out")
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+    assert str(blocker) in result.stderr
+
+
+def test_missing_config_file_is_one_line(tmp_path):
+    """A config path that does not exist gives exit 2 and names the path."""
+    result = run_cli("--no-viz", "--config", tmp_path / "nope.toml", "--out", tmp_path / "out")
+    assert result.returncode == 2 and "nope.toml" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_library_summary_equals_analysis_of_its_arrays(mech):
+    """run_example's summary is analysis.summarize of its own arrays (no hidden post-processing)."""
+    config = load_config(None)
+    result = run_example(mech, config)
+    again = analysis.summarize(result.samples.t, result.samples.pose, result.theta, result.omega, result.tau,
+                               result.inertia, parameters=config.params, working_mode="RRR")  # fmt: skip
+    assert again == result.summary
