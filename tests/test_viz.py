@@ -299,6 +299,17 @@ def test_static_html_is_written_atomically(viewer, tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.html"]
 
 
+def test_missing_chromium_fails_under_ci_and_skips_otherwise(monkeypatch, tmp_path):
+    """Without Chromium the browser tests fail under CI=true (naming the install script) and skip otherwise."""
+    monkeypatch.setattr(browser, "CHROMIUM", tmp_path / "no-chromium")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="install_chromium.sh"):
+        browser.require_chromium()
+    monkeypatch.delenv("CI")
+    with pytest.raises(pytest.skip.Exception, match="no-chromium"):
+        browser.require_chromium()
+
+
 # -------------------------------------------------------------- live browser
 
 
@@ -310,6 +321,23 @@ def test_live_page_shows_every_visual_node_and_the_ready_marker(live_page, viewe
     assert browser.missing_geometry(live_page, [f"/meshcat/{viewer.root_node_name}/paths/platform_path"]) == []
     browser.wait_for_node(live_page, READY_NODE, timeout=1.0)
     assert browser.missing_geometry(live_page, [names[0] + "_no_such_node"]) == [names[0] + "_no_such_node"]
+
+
+def test_live_page_path_line_runs_through_the_platform_path(live_page, viewer, models, qs):
+    """The drawn path's vertices in the page are the platform geometry's FK positions along the trajectory."""
+    model, visual_model, body = models
+    first = body_geometries(model, visual_model, body)[0]
+    expected = np.array([fk_geometry_poses(model, visual_model, q)[first].translation for q in qs])
+    vertices = np.array(
+        live_page.execute_script(
+            "const n = viewer.scene_tree.children['meshcat'].children[arguments[0]].children['paths']"
+            ".children['platform_path'].children['<object>'].object;"
+            "return Array.from(n.geometry.attributes.position.array);",
+            viewer.root_node_name,
+        )
+    ).reshape(-1, 3)
+    assert vertices.shape == expected.shape
+    assert np.max(np.abs(vertices - expected)) < POSITION_TOL  # float32 vertices
 
 
 @pytest.mark.parametrize("k", SCRUB_FRAMES)
