@@ -96,6 +96,39 @@ def velocity_basis(mech: Mechanism, J_c: np.ndarray) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
+class MobilityReport:
+    """What the builder reports about a closed mechanism at one assembled configuration.
+
+    Attributes:
+        nq, nv: the tree's configuration and velocity sizes.
+        rows: closure rows m.
+        rank: rank of the closure Jacobian.
+        mobility: nv - rank, the mechanism's degrees of freedom.
+    """
+
+    nq: int
+    nv: int
+    rows: int
+    rank: int
+
+    @property
+    def mobility(self) -> int:
+        return self.nv - self.rank
+
+    def __str__(self) -> str:
+        return (
+            f"nq = {self.nq}, nv = {self.nv}; {self.rows} closure rows of rank {self.rank} "
+            f"({self.rows - self.rank} redundant), so mobility {self.mobility}"
+        )
+
+
+def mobility_report(mech: Mechanism, q: np.ndarray) -> MobilityReport:
+    """nq, nv, closure rows, their rank and the mobility at an assembled configuration q."""
+    J = closure_jacobian(mech, mech.create_data(), q)
+    return MobilityReport(mech.model.nq, mech.model.nv, J.shape[0], numerical_rank(J))
+
+
+@dataclasses.dataclass(frozen=True)
 class Projection:
     """Result of a Newton projection onto the closures.
 

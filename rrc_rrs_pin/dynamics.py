@@ -217,11 +217,30 @@ class DynamicsSolver:
     simulation loop allocates nothing per call.
     """
 
-    def __init__(self, mech: Mechanism, mu: float = PROXIMAL_MU):
+    def __init__(self, mech: Mechanism, mu: float = PROXIMAL_MU, baumgarte: tuple[float, float] | None = None):
+        """Args:
+            mech: the mechanism.
+            mu: proximal damping, > 0.
+            baumgarte: (Kp [1/s^2], Kd [1/s]) closure-error feedback for
+                :meth:`constraint_dynamics`; lcaba in pin 4.1 ignores these gains.
+        """
         if not mu > 0:
             raise ParameterError(f"proximal mu must be > 0 (the closure rows are redundant), got {mu!r}")
         self.mech = mech
         self.mu = mu
+        self.cmodels = mech.constraint_models
+        if baumgarte is not None:
+            kp, kd = baumgarte
+            if not (kp >= 0 and kd >= 0):
+                raise ParameterError(f"Baumgarte gains must be >= 0, got Kp={kp!r}, Kd={kd!r}")
+            copies = []
+            for cm in mech.constraint_models:
+                copy = pin.RigidConstraintModel(
+                    cm.type, mech.model, cm.joint1_id, cm.joint1_placement, cm.joint2_id, cm.joint2_placement, cm.reference_frame
+                )
+                copy.m_baumgarte_parameters.Kp, copy.m_baumgarte_parameters.Kd = float(kp), float(kd)
+                copies.append(copy)
+            self.cmodels = pin.StdVec_RigidConstraintModel(copies)
         self.data = mech.create_data()
         self.cdatas = mech.create_constraint_datas()
         pin.computeJointMinimalOrdering(mech.model, self.data, mech.constraint_models)
@@ -259,10 +278,10 @@ class DynamicsSolver:
         """
         if self._cd_data is None:
             self._cd_data = self.mech.create_data()
-            self._cd_cdatas = self.mech.create_constraint_datas()
-            pin.initConstraintDynamics(self.mech.model, self._cd_data, self.mech.constraint_models, self._cd_cdatas)
+            self._cd_cdatas = pin.StdVec_RigidConstraintData([cm.createData() for cm in self.cmodels])
+            pin.initConstraintDynamics(self.mech.model, self._cd_data, self.cmodels, self._cd_cdatas)
         a = pin.constraintDynamics(
-            self.mech.model, self._cd_data, q, v, self._S_T @ tau, self.mech.constraint_models, self._cd_cdatas, self.settings
+            self.mech.model, self._cd_data, q, v, self._S_T @ tau, self.cmodels, self._cd_cdatas, self.settings
         )
         if not np.all(np.isfinite(a)):
             raise RrcRrsError("constraintDynamics returned a non-finite acceleration (singular mass matrix?)")
@@ -387,7 +406,10 @@ def actuator_angles(mech: Mechanism, q: np.ndarray) -> np.ndarray:
     return np.asarray(q)[..., [mech.joint_index_q(name) for name in mech.actuated]]
 
 
-STABILISATIONS = ("projection", "none")
+STABILISATIONS = ("projection", "baumgarte", "both", "none")
+
+BAUMGARTE_GAINS = (400.0, 40.0)
+"""(Kp [1/s^2], Kd [1/s]) of the closure-error feedback: critically damped at 20 rad/s."""
 
 
 def simulate(
@@ -400,6 +422,7 @@ def simulate(
     duration: float,
     stabilisation: str = "projection",
     projection_tolerance: float = 1e-12,
+    baumgarte: tuple[float, float] = BAUMGARTE_GAINS,
     mu: float = PROXIMAL_MU,
 ) -> Simulation:
     """Integrate the constrained dynamics from (q0, v0) under ``torque_law``.
@@ -411,7 +434,10 @@ def simulate(
     by its truncation error; with ``stabilisation="projection"`` each step
     ends with a Newton projection of q onto the closures (to
     ``projection_tolerance``) and a least-squares projection of v onto
-    J_c v = 0. ``"none"`` leaves the drift in, to measure it.
+    J_c v = 0. ``"baumgarte"`` instead feeds the closure error back into the
+    constraint acceleration (Kp e + Kd e_dot, gains ``baumgarte``) through
+    Pinocchio's constraintDynamics, since lcaba ignores those gains; ``"both"``
+    does both, and ``"none"`` leaves the drift in, to measure it.
 
     Raises:
         ParameterError: on a bad step, duration or stabilisation name.
@@ -422,7 +448,10 @@ def simulate(
     if not (dt > 0 and duration > 0):
         raise ParameterError(f"dt and duration must be > 0, got dt={dt!r}, duration={duration!r}")
     model = mech.model
-    solver = DynamicsSolver(mech, mu)
+    use_baumgarte = stabilisation in ("baumgarte", "both")
+    project = stabilisation in ("projection", "both")
+    solver = DynamicsSolver(mech, mu, baumgarte if use_baumgarte else None)
+    forward = solver.constraint_dynamics if use_baumgarte else solver.lcaba
     kdata = mech.create_data()
     steps = int(round(duration / dt))
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
@@ -431,7 +460,7 @@ def simulate(
     integrate = pin.integrate
 
     def accel(t, q, v):
-        return solver.lcaba(q, v, torque_law(t, q, v))
+        return forward(q, v, torque_law(t, q, v))
 
     for k in range(steps + 1):
         t = k * dt
@@ -450,7 +479,7 @@ def simulate(
         v = v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         r = closures.closure_residual(mech, kdata, q)
         step_drift = max(step_drift, float(np.max(np.abs(r))))
-        if stabilisation == "projection":
+        if project:
             if np.max(np.abs(r)) > projection_tolerance:
                 q = closures.project_configuration(mech, q, tol=projection_tolerance).q
             J = closures.closure_jacobian(mech, kdata, q)

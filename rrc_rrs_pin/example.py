@@ -91,7 +91,7 @@ def run_example(mech: Mechanism, config: RunConfig, progress: Callable[[int], No
     omega = np.concatenate([m.legs.theta_dot for m in motions])
     q = np.concatenate([m.q for m in motions])
     inertia = dynamics.inertia_entries(dynamics.generalized_inertia(mech, samples.pose, config.mode))
-    rank = closures.numerical_rank(closures.closure_jacobian(mech, mech.create_data(), q[0]))
+    rank = closures.mobility_report(mech, q[0]).rank
     summary = analysis.summarize(
         t, samples.pose, theta, omega, tau, inertia, parameters=config.params, working_mode=config.mode.name
     )

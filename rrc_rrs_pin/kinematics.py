@@ -32,7 +32,7 @@ import dataclasses
 import numpy as np
 
 from .closures import project_configuration
-from .errors import SingularConfigurationError, UnreachablePoseError
+from .errors import ParameterError, SingularConfigurationError, UnreachablePoseError
 from .model import Mechanism
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, WorkingMode
@@ -56,7 +56,9 @@ def _leg_lengths(params: Parameters) -> tuple[np.ndarray, np.ndarray]:
 def _as_samples(x) -> tuple[np.ndarray, bool]:
     x = np.asarray(x, dtype=float)
     if x.shape[-1:] != (3,) or x.ndim > 2:
-        raise ValueError(f"expected shape (3,) or (N, 3), got {x.shape}")
+        raise ParameterError(f"expected a pose-like array of shape (3,) or (N, 3), got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ParameterError("pose-like input contains NaN or infinity")
     return np.atleast_2d(x), x.ndim == 1
 
 
@@ -117,8 +119,6 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
         SingularConfigurationError: a leg is stretched or folded.
     """
     pose, single = _as_samples(pose)
-    if not np.all(np.isfinite(pose)):
-        raise ValueError("pose contains NaN or infinity")
     l1, l2 = _leg_lengths(params)
     u, w = leg_targets(params, pose)
     r = np.hypot(u, w)
@@ -469,7 +469,7 @@ def forward_kinematics(
     """
     theta = np.asarray(theta, dtype=float)
     if theta.shape != (3,) or not np.all(np.isfinite(theta)):
-        raise ValueError(f"theta must be 3 finite angles, got {theta!r}")
+        raise ParameterError(f"theta must be 3 finite angles [rad], got {theta!r}")
     start = inverse_kinematics(mech, CENTRE_POSE if guess is None else guess, mode)
     q0 = start.q.copy()
     q0[[mech.joint_index_q(name) for name in mech.actuated]] = theta

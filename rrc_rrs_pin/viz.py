@@ -32,6 +32,8 @@ Quirks of pin 4.1 with meshcat 0.3.2 that this module works around:
 * ``setCameraTarget``/``setCameraPosition``/``setCameraPreset`` raise and
   ``setCameraZoom`` does nothing: :meth:`MechanismViewer.set_camera` writes
   the ``/Cameras/default`` transform and the camera's position directly.
+  The page's orbit controls always aim at the world origin, however
+  ``/Cameras/default`` is moved, so the target is centred by a lens shift.
 * ``meshcat.Visualizer.close()`` raises: :meth:`MechanismViewer.close` kills
   the server process.
 * meshcat's own server launcher cannot take an HTTP port, and its client
@@ -76,7 +78,7 @@ with warnings.catch_warnings():
     import meshcat.visualizer
     from pinocchio.visualize import MeshcatVisualizer
 
-from rrc_rrs_pin.errors import ParameterError, RrcRrsError
+from rrc_rrs_pin.errors import ParameterError, RrcRrsError, unknown_name_message
 
 __all__ = [
     "DEFAULT_ROOT_NODE",
@@ -113,8 +115,8 @@ _CAMERA_FOV_DEG = 75.0
 # Page width/height assumed by the lens shift and the default fit (a
 # landscape browser window); other aspects shift the target sideways a bit.
 _DESIGN_ASPECT = 16.0 / 10.0
-# The default view fits the visuals in the page ...
-# ... filling at most this fraction of the half-width and half-height.
+# The default view fills at most this fraction of the page's half-width and
+# half-height with the visuals' bounding box.
 _CAMERA_FILL = 0.8
 # Floor on the fitted bounding-sphere radius, for a model with tiny visuals [m].
 _MIN_VIEW_RADIUS = 0.05
@@ -201,7 +203,9 @@ class MechanismViewer:
 
     The server runs in a subprocess until :meth:`close` (or the end of a
     ``with`` block, or interpreter exit). See the module docstring for the
-    node names and the readiness marker.
+    node names and the readiness marker. One zmq request socket carries every
+    command, so use a viewer from one thread at a time (e.g. :meth:`play` in a
+    worker thread, stopped through its ``stop_event``).
 
     Attributes:
         model: the kinematic model.
@@ -296,8 +300,6 @@ class MechanismViewer:
         """
         names = [g.name for g in self.visual_model.geometryObjects]
         if geometry_name not in names:
-            from rrc_rrs_pin.errors import unknown_name_message
-
             raise ParameterError(unknown_name_message("visual geometry", geometry_name, names))
         return f"/meshcat/{self.root_node_name}/visuals/{geometry_name}"
 
@@ -362,9 +364,8 @@ class MechanismViewer:
         """Place the default camera at ``position`` with ``target`` in the image centre.
 
         With no arguments the view fits the bounding box of the visual
-        geometries at the displayed configuration, seen from the front (-y), a
-        little to the right and above; a ~0.5 m mechanism is seen from about
-        1 m.
+        geometries at the displayed configuration into most of a 16:10 page,
+        seen from the front (-y), a little to the right and above.
 
         How (meshcat 0.3.2 quirk): pin 4.1's ``setCameraTarget`` and
         ``setCameraPosition`` raise, so this writes the ``/Cameras/default``
@@ -374,9 +375,12 @@ class MechanismViewer:
         wherever ``/Cameras/default`` is moved (three.js r132 ``lookAt`` works
         in world space and the controls' target stays at (0, 0, 0)). So the
         camera rig stays at the origin, which keeps mouse orbiting consistent,
-        and a lens shift (the camera's ``view.offsetY`` and ``filmOffset``)
-        moves ``target`` to the image centre. The horizontal shift is exact
-        for landscape pages (width >= height).
+        and a lens shift (the camera's ``view`` offsets) moves ``target`` to
+        the image centre. The vertical shift is exact; the horizontal one is
+        exact for a 16:10 page or a target in the vertical plane through the
+        camera and the z axis, and scales with page aspect / 1.6 otherwise.
+        (meshcat lowercases property names, so camelCase camera fields such
+        as ``filmOffset`` cannot be set.)
 
         Args:
             target: point shown in the image centre [m]; default, the centre

@@ -290,3 +290,19 @@ def test_pinocchio_energy_equals_the_papers_t_plus_v(mech, rng):
     energy_pin = dynamics.mechanical_energy(mech, q, np.einsum("nvj,nj->nv", G, theta_dot))
     energy_paper = lagrange.kinetic_energy(mech.params, poses, theta_dot) + lagrange.potential_energy(mech.params, poses)
     assert np.abs(energy_pin - energy_paper).max() < 1e-12 * np.abs(energy_paper).max()
+
+
+def test_baumgarte_stabilisation_bounds_the_drift(mech):
+    """Baumgarte feedback (through constraintDynamics) keeps the drift far below the unstabilised one."""
+    trajectory = PeriodicScreening()
+    dt = 4e-3
+    law = dynamics.computed_torque(mech, trajectory, dt, duration=1.0)
+    s = trajectory.sample([0.0])
+    motion = kinematics.tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot)
+    runs = {
+        name: dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=1.0, stabilisation=name)
+        for name in ("none", "baumgarte", "both")
+    }
+    print({name: f"{run.closure_drift:.3g}" for name, run in runs.items()})
+    assert runs["baumgarte"].closure_drift < 0.1 * runs["none"].closure_drift
+    assert runs["both"].closure_drift < 1e-12

@@ -105,3 +105,15 @@ def test_rank_and_mobility_reported(mech, paper_samples):
     J = closures.closure_jacobian(mech, mech.create_data(), q)
     assert closures.numerical_rank(J) == 7
     assert mech.model.nv - closures.numerical_rank(J) == 3
+
+
+def test_mobility_report_of_both_mechanisms(mech):
+    """The report gives 10/10, 9 rows of rank 7, mobility 3; the welded xArm7 has mobility 1."""
+    from rrc_rrs_pin.kinematics import CENTRE_POSE, inverse_kinematics
+    from rrc_rrs_pin.welded_arm import welded_arm
+
+    report = closures.mobility_report(mech, inverse_kinematics(mech, CENTRE_POSE).q)
+    assert (report.nq, report.nv, report.rows, report.rank, report.mobility) == (10, 10, 9, 7, 3)
+    assert "mobility 3" in str(report)
+    arm, q0 = welded_arm()
+    assert closures.mobility_report(arm, q0).mobility == 1

@@ -5,9 +5,11 @@ poses, screenshots), so they fail when the page does not show the model where
 Pinocchio puts it. Without Chromium they skip, except under CI=true, where
 they fail (see tests/browser.py and scripts/install_chromium.sh).
 
-Model: urdf/rrc_rrs.urdf when it exists (its platform link is ``platform``);
-until then example-robot-data's primitive-only double pendulum, whose last
-link stands in for the platform.
+Model: urdf/rrc_rrs.urdf loaded with ``pin.buildModelsFromUrdf`` alone (the
+viewer is generic; the closures play no part), moved along an arbitrary smooth
+tree motion. Its platform link is ``platform``.
+
+Set RRC_RRS_VIZ_SCREENSHOT=/some/file.png to keep the live page's screenshot.
 """
 
 from __future__ import annotations
@@ -53,20 +55,10 @@ DT = 0.05  # [s]
 SCRUB_FRAMES = (10, 30)  # keyframe indices checked after scrubbing
 
 
-def _example_robot_data_share() -> Path:
-    return Path(pin.__file__).resolve().parents[4] / "share"
-
-
 def load_models():
-    """Return (model, visual_model, name of the body checked) for the test model."""
-    if MECHANISM_URDF.exists():
-        model, _, visual_model = pin.buildModelsFromUrdf(str(MECHANISM_URDF))
-        return model, visual_model, PLATFORM_BODY
-    share = _example_robot_data_share()
-    urdf = share / "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum_simple.urdf"
-    model, _, visual_model = pin.buildModelsFromUrdf(str(urdf), package_dirs=[str(share)])
-    last = visual_model.geometryObjects[len(visual_model.geometryObjects) - 1]
-    return model, visual_model, model.frames[last.parentFrame].name
+    """Return (model, visual_model, name of the body checked) for the mechanism's URDF."""
+    model, _, visual_model = pin.buildModelsFromUrdf(str(MECHANISM_URDF))
+    return model, visual_model, PLATFORM_BODY
 
 
 def trajectory(model: pin.Model, n: int = N_FRAMES) -> np.ndarray:
