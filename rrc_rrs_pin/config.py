@@ -15,9 +15,9 @@ The file has up to three tables, each optional:
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
+from .tomlfile import read_toml
 from .errors import ParameterError, unknown_name_message
 from .parameters import Parameters
 from .trajectory import CycloidTrajectory, PeriodicScreening, trajectory_from_mapping
@@ -62,14 +62,7 @@ def load_config(path: str | Path | None) -> RunConfig:
     if path is None:
         return RunConfig()
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as error:
-        raise ParameterError(f"cannot read config {path}: {error.strerror or error}") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"config {path} is not a text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ParameterError(f"config {path} is not valid TOML: {error}") from None
+    data = read_toml(path, "config")
     for table in data:
         if table not in _TABLES:
             raise ParameterError(f"{path}: " + unknown_name_message("table", table, _TABLES))

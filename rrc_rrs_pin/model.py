@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from .tomlfile import read_toml
 from .errors import ParameterError, unknown_name_message
 from .parameters import Parameters
 from .resources import CLOSURES_PATH, URDF_PATH
@@ -62,12 +62,7 @@ class ClosureSpec:
             ParameterError: when the file is unreadable or malformed.
         """
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as error:
-            raise ParameterError(f"cannot read closures file {path}: {error.strerror}") from None
-        except tomllib.TOMLDecodeError as error:
-            raise ParameterError(f"{path} is not valid TOML: {error}") from None
+        data = read_toml(path, "closures file")
         return cls.from_mapping(data, source=str(path))
 
     @classmethod

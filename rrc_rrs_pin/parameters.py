@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from .tomlfile import read_toml
 from .errors import ParameterError, unknown_name_message
 
 LENGTHS = ("b1", "b2", "b3", "b4", "l11", "l12", "l21", "l22", "l31", "l32")
@@ -154,12 +154,7 @@ class Parameters:
             ParameterError: when the file is missing or malformed, or a value is bad.
         """
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as error:
-            raise ParameterError(f"cannot read parameter file {path}: {error.strerror}") from None
-        except tomllib.TOMLDecodeError as error:
-            raise ParameterError(f"{path} is not valid TOML: {error}") from None
+        data = read_toml(path, "parameter file")
         if "parameters" in data:
             data = data["parameters"]
         if not isinstance(data, dict):

@@ -192,7 +192,8 @@ def missing_geometry(driver, names: Sequence[str]) -> list[str]:
     """Return the names among ``names`` that the page lacks or shows without geometry."""
     return _run(
         driver,
-        "return arguments[0].filter(n => { const node = rrcFindNode(n); return node === null || !rrcHasGeometry(node); });",
+        "return arguments[0].filter(n => {"
+        " const node = rrcFindNode(n); return node === null || !rrcHasGeometry(node); });",
         list(names),
     )
 
