@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import closures, kinematics
-from .errors import ClosureError, ParameterError, RrcRrsError
+from .errors import ParameterError, RrcRrsError
 from .model import Mechanism
 from .trajectory import PoseSamples
 from .working_modes import PAPER_MODE, WorkingMode
@@ -395,11 +395,6 @@ class Simulation:
     closure_drift: float
     step_drift: float
 
-    @property
-    def theta(self) -> np.ndarray:
-        """Not available without the mechanism; use ``q[:, mech.actuated q indices]``."""
-        raise AttributeError("use actuator_angles(mech, simulation)")
-
 
 def actuator_angles(mech: Mechanism, q: np.ndarray) -> np.ndarray:
     """theta from tree configurations q, shape (..., nq) -> (..., na)."""
@@ -499,7 +494,6 @@ def mechanical_energy(mech: Mechanism, q: np.ndarray, v: np.ndarray) -> np.ndarr
 
 
 __all__ = [
-    "ClosureError",
     "DynamicsSolver",
     "ForwardDynamics",
     "INERTIA_ENTRIES",

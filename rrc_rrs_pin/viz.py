@@ -79,6 +79,7 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 from rrc_rrs_pin.errors import ParameterError, RrcRrsError, unknown_name_message
+from rrc_rrs_pin.outputs import atomic_write, ensure_directory
 
 __all__ = [
     "DEFAULT_ROOT_NODE",
@@ -574,19 +575,8 @@ class MechanismViewer:
         path = Path(path)
         with self._talking():
             html = self._viewer.static_html()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(html)
-                f.flush()
-                os.fsync(f.fileno())
-            os.chmod(tmp_name, 0o644)
-            os.replace(tmp_name, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp_name)
-            raise
+        ensure_directory(path.parent)
+        atomic_write(path, lambda handle: handle.write(html))
         logger.info("wrote static HTML %s (%d bytes)", path, len(html))
         return path
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from rrc_rrs_pin.parameters import Parameters
 from rrc_rrs_pin.resources import URDF_PATH
 from rrc_rrs_pin.urdf import generate_urdf
-from rrc_rrs_pin.outputs import write_text
+from rrc_rrs_pin.outputs import atomic_write
 
 
 def main() -> None:
@@ -15,7 +15,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=URDF_PATH, help=f"URDF to write (default: {URDF_PATH})")
     args = parser.parse_args()
     params = Parameters.from_toml(args.parameters) if args.parameters else Parameters()
-    write_text(args.out, generate_urdf(params))
+    text = generate_urdf(params)
+    atomic_write(args.out, lambda handle: handle.write(text))
     print(f"wrote {args.out}")
 
 

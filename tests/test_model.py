@@ -117,3 +117,19 @@ def test_mobility_report_of_both_mechanisms(mech):
     assert "mobility 3" in str(report)
     arm, q0 = welded_arm()
     assert closures.mobility_report(arm, q0).mobility == 1
+
+
+def test_generator_script_writes_the_committed_file(tmp_path):
+    """scripts/generate_urdf.py writes a file identical to the committed urdf/rrc_rrs.urdf."""
+    import os
+    import subprocess
+    import sys
+
+    repo = URDF_PATH.parents[1]
+    out = tmp_path / "rrc_rrs.urdf"
+    result = subprocess.run(
+        [sys.executable, str(repo / "scripts/generate_urdf.py"), "--out", str(out)],
+        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(repo)), timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert out.read_text() == URDF_PATH.read_text()
