@@ -150,6 +150,7 @@ def project_configuration(
     fixed_v: np.ndarray | None = None,
     tol: float = 1e-13,
     max_iter: int = 50,
+    data: pin.Data | None = None,
 ) -> Projection:
     """Newton on the closure residual: the nearest-in-steps q with r(q) = 0.
 
@@ -160,11 +161,12 @@ def project_configuration(
             forward kinematics; None moves every joint.
         tol: residual norm to reach [m, rad].
         max_iter: Newton iteration cap.
+        data: a Pinocchio Data to work in (default: a fresh one).
 
     Raises:
         ClosureError: when the residual stays above ``tol``.
     """
-    data = mech.create_data()
+    data = mech.create_data() if data is None else data
     free = np.setdiff1d(np.arange(mech.model.nv), [] if fixed_v is None else fixed_v)
     q = np.array(q, dtype=float)
     for iteration in range(max_iter + 1):

@@ -331,26 +331,34 @@ class TabulatedTorqueLaw:
     def __init__(self, mech: Mechanism, t, tau_ff, theta_d=None, theta_dot_d=None, kp: float = 0.0, kd: float = 0.0):
         self.t = np.asarray(t, dtype=float)
         self.tau_ff = np.asarray(tau_ff, dtype=float)
-        self.theta_d = None if theta_d is None else np.asarray(theta_d, dtype=float)
-        self.theta_dot_d = None if theta_dot_d is None else np.asarray(theta_dot_d, dtype=float)
-        if (kp or kd) and (self.theta_d is None or self.theta_dot_d is None):
-            raise ParameterError("PD feedback needs the desired theta and theta_dot")
         self.kp, self.kd = float(kp), float(kd)
+        feedback = bool(self.kp or self.kd)
+        if feedback and (theta_d is None or theta_dot_d is None):
+            raise ParameterError("PD feedback needs the desired theta and theta_dot")
+        na = self.tau_ff.shape[1]
+        # One table, so that one lookup per call serves all three signals.
+        columns = [self.tau_ff] + ([np.asarray(theta_d, float), np.asarray(theta_dot_d, float)] if feedback else [])
+        self._table = np.hstack(columns)
+        self._na = na
+        self._feedback = feedback
+        steps = np.diff(self.t)
+        self._step = float(steps[0]) if len(steps) and np.allclose(steps, steps[0], rtol=1e-9, atol=0) else None
         self._q_act = np.array([mech.joint_index_q(name) for name in mech.actuated])
         self._v_act = mech.actuated_v
 
-    def _at(self, table: np.ndarray, t: float) -> np.ndarray:
-        k = np.searchsorted(self.t, t)
-        if k < len(self.t) and abs(self.t[k] - t) < 1e-12:
-            return table[k]
-        return np.array([np.interp(t, self.t, column) for column in table.T])
+    def _row(self, t: float) -> np.ndarray:
+        if self._step is not None:
+            k = int(round((t - self.t[0]) / self._step))
+            if 0 <= k < len(self.t) and abs(self.t[k] - t) < 1e-9 * max(1.0, abs(t)):
+                return self._table[k]
+        return np.array([np.interp(t, self.t, column) for column in self._table.T])
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        tau = self._at(self.tau_ff, t).copy()
-        if self.kp or self.kd:
-            tau += self.kp * (self._at(self.theta_d, t) - q[self._q_act])
-            tau += self.kd * (self._at(self.theta_dot_d, t) - v[self._v_act])
-        return tau
+        row = self._row(t)
+        na = self._na
+        if not self._feedback:
+            return row[:na].copy()
+        return row[:na] + self.kp * (row[na : 2 * na] - q[self._q_act]) + self.kd * (row[2 * na :] - v[self._v_act])
 
 
 def computed_torque(
@@ -452,6 +460,7 @@ def simulate(
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     Q, V, TAU = np.empty((steps + 1, model.nq)), np.empty((steps + 1, model.nv)), np.empty((steps + 1, len(mech.actuated)))
     step_drift = 0.0
+    drift = float(np.max(np.abs(closures.closure_residual(mech, kdata, q))))
     integrate = pin.integrate
 
     def accel(t, q, v):
@@ -472,15 +481,16 @@ def simulate(
         a4 = accel(t + dt, q4, v4)
         q = integrate(model, q, dt / 6 * (v + 2 * v2 + 2 * v3 + v4))
         v = v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        r = closures.closure_residual(mech, kdata, q)
-        step_drift = max(step_drift, float(np.max(np.abs(r))))
+        residual = float(np.max(np.abs(closures.closure_residual(mech, kdata, q))))
+        step_drift = max(step_drift, residual)
         if project:
-            if np.max(np.abs(r)) > projection_tolerance:
-                q = closures.project_configuration(mech, q, tol=projection_tolerance).q
+            if residual > projection_tolerance:
+                q = closures.project_configuration(mech, q, tol=projection_tolerance, data=kdata).q
+                residual = float(np.max(np.abs(closures.closure_residual(mech, kdata, q))))
             J = closures.closure_jacobian(mech, kdata, q)
             v = v - np.linalg.lstsq(J, J @ v, rcond=None)[0]
+        drift = max(drift, residual)
     t = dt * np.arange(steps + 1)
-    drift = max(float(np.max(np.abs(closures.closure_residual(mech, kdata, qk)))) for qk in Q)
     return Simulation(t, Q, V, TAU, drift, step_drift)
 
 

@@ -306,3 +306,18 @@ def test_baumgarte_stabilisation_bounds_the_drift(mech):
     print({name: f"{run.closure_drift:.3g}" for name, run in runs.items()})
     assert runs["baumgarte"].closure_drift < 0.1 * runs["none"].closure_drift
     assert runs["both"].closure_drift < 1e-12
+
+
+def test_tabulated_torque_law_is_exact_on_its_grid_and_linear_between(mech):
+    """The torque table returns its rows at grid times and interpolates linearly between them."""
+    t = np.linspace(0.0, 1.0, 2001)
+    tau = np.column_stack([np.sin(t), np.cos(t), t**2])
+    law = dynamics.TabulatedTorqueLaw(mech, t, tau)
+    q, v = np.zeros(mech.model.nq), np.zeros(mech.model.nv)
+    assert np.array_equal(law(t[777], q, v), tau[777])
+    mid = 0.5 * (t[10] + t[11])
+    assert np.allclose(law(mid, q, v), 0.5 * (tau[10] + tau[11]), rtol=0, atol=1e-15)
+    pd = dynamics.TabulatedTorqueLaw(mech, t, tau, tau, 0 * tau, kp=2.0, kd=3.0)
+    q_act = [mech.joint_index_q(n) for n in mech.actuated]
+    q[q_act], v[mech.actuated_v] = 0.1, 0.2
+    assert np.allclose(pd(t[5], q, v), tau[5] + 2.0 * (tau[5] - 0.1) + 3.0 * (0 - 0.2), rtol=0, atol=1e-15)
