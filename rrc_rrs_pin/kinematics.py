@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 
 from .closures import project_configuration
 from .errors import ParameterError, SingularConfigurationError, UnreachablePoseError
@@ -439,8 +440,6 @@ class ForwardKinematics:
 
 def platform_pose(mech: Mechanism, q: np.ndarray) -> np.ndarray:
     """Read (x_p, z_p, gamma) off the platform frame of a tree configuration."""
-    import pinocchio as pin
-
     data = mech.create_data()
     pin.framesForwardKinematics(mech.model, data, q)
     oMp = data.oMf[mech.frame_id("platform")]
