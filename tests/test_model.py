@@ -133,3 +133,18 @@ def test_generator_script_writes_the_committed_file(tmp_path):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert out.read_text() == URDF_PATH.read_text()
+
+
+def test_model_warns_about_the_papers_unrealisable_platform_inertia(caplog):
+    """Building the paper's model logs a warning (not an error) about Jx + Jy < Jz; a realisable inertia does not."""
+    import logging
+
+    from rrc_rrs_pin.model import load_mechanism
+
+    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.model"):
+        load_mechanism()
+    assert any("triangle inequality" in r.message and r.levelno == logging.WARNING for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.model"):
+        load_mechanism(Parameters(Jz=0.16))
+    assert not caplog.records
