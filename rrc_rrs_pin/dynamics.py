@@ -20,7 +20,8 @@ tree turns about those axes, so those two moment components are statically
 indeterminate. The library reports the minimum-norm lam, in which they are 0.
 
 Forward dynamics uses Pinocchio's loop-constrained ABA (``lcaba``), with a
-small proximal damping mu because the rows are redundant (mu = 0 gives NaN).
+proximal damping mu > 0 because the rows are redundant (mu = 0 gives NaN);
+``constraintDynamics`` serves as its cross-check and for Baumgarte feedback.
 """
 
 from __future__ import annotations
@@ -135,7 +136,8 @@ def driving_torques_from_actuators(
     """Inverse dynamics of one actuator state (theta, theta_dot, theta_ddot) [rad, rad/s, rad/s^2].
 
     Forward kinematics gives the pose, the forward velocity and acceleration
-    maps its derivatives, and :func:`driving_torques` does the rest.
+    maps its derivatives, and :func:`driving_torques` does the rest, with the
+    minimum-norm reactions.
     """
     fk = kinematics.forward_kinematics(mech, theta, mode)
     pose_dot = kinematics.platform_rates(mech.params, fk.pose, theta_dot, mode)
