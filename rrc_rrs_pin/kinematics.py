@@ -421,6 +421,13 @@ def tree_motion(mech: Mechanism, pose, pose_dot, pose_ddot, mode: WorkingMode = 
     return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion)
 
 
+def trajectory_state(mech: Mechanism, trajectory, t: float, mode: WorkingMode = PAPER_MODE) -> tuple[np.ndarray, np.ndarray]:
+    """The tree state (q, v) on ``trajectory`` at time ``t`` [s]: a simulation's consistent start."""
+    s = trajectory.sample([t])
+    motion = tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot, mode)
+    return motion.q[0], motion.v[0]
+
+
 @dataclasses.dataclass(frozen=True)
 class ForwardKinematics:
     """Forward kinematics of one actuator configuration.

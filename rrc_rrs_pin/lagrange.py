@@ -478,7 +478,7 @@ def _eq25(p: Parameters, a: _Factors, b: _Factors) -> np.ndarray:
     ``b`` gives J-hat for a = b = values, and d J-hat/d theta_k by the product
     rule as _eq25(d, v) + _eq25(v, d), from the same printed formulas.
     """
-    A, B, C, F, c, one = a.A, a.B, a.C, a.F, a.c, a.one
+    A, B, C, F, one = a.A, a.B, a.C, a.F, a.one
     A_, B_, C_, F_, c_, one_ = b.A, b.B, b.C, b.F, b.c, b.one
     J11, J12, J21, J22, J31, J32, Jx = p.J11, p.J12, p.J21, p.J22, p.J31, p.J32, p.Jx
     m0, m11, m12, m21, m22, m31, m32 = p.m0, p.m11, p.m12, p.m21, p.m22, p.m31, p.m32

@@ -9,7 +9,6 @@ import argparse
 import logging
 import timeit
 
-import numpy as np
 import pinocchio as pin
 
 from rrc_rrs_pin import dynamics, kinematics, lagrange
@@ -54,10 +53,8 @@ def main() -> None:
     dt = 1e-3
     duration = args.sim_steps * dt
     law = dynamics.computed_torque(mech, trajectory, dt, duration=duration)
-    start = kinematics.tree_motion(mech, samples.pose[:1], samples.pose_dot[:1], samples.pose_ddot[:1])
-    step = best_of(
-        lambda: dynamics.simulate(mech, start.q[0], start.v[0], law, dt=dt, duration=duration), max(1, args.repeats // 2)
-    ) / args.sim_steps
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
+    step = best_of(lambda: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=duration), max(1, args.repeats // 2)) / args.sim_steps
 
     us = 1e6
     print(f"2-RRC/1-RRS, nv = {model.nv}, {mech.constraint_rows} closure rows; best of {args.repeats} rounds")

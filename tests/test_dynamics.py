@@ -155,9 +155,8 @@ def tracking_run(mech):
     trajectory = CycloidTrajectory()
     dt = 1e-3
     law = dynamics.computed_torque(mech, trajectory, dt)
-    start = trajectory.sample([0.0])
-    motion = kinematics.tree_motion(mech, start.pose, start.pose_dot, start.pose_ddot)
-    sim = dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=trajectory.duration)
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
+    sim = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=trajectory.duration)
     return trajectory, sim
 
 
@@ -177,9 +176,8 @@ def test_open_loop_replay_tracks_for_half_a_second(mech):
     trajectory = CycloidTrajectory()
     dt = 1e-3
     law = dynamics.computed_torque(mech, trajectory, dt, kp=0.0, kd=0.0, duration=1.0)
-    start = trajectory.sample([0.0])
-    motion = kinematics.tree_motion(mech, start.pose, start.pose_dot, start.pose_ddot)
-    sim = dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=1.0)
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
+    sim = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0)
     theta_ref = kinematics.solve_legs(mech.params, trajectory.sample(sim.t).pose)[0]
     error = np.abs(dynamics.actuator_angles(mech, sim.q) - theta_ref).max(axis=1)
     print(f"open-loop theta error: {error[500]:.3g} rad at 0.5 s, {error[-1]:.3g} rad at 1 s")
@@ -188,9 +186,8 @@ def test_open_loop_replay_tracks_for_half_a_second(mech):
 
 def test_passive_motion_conserves_energy(mech):
     """With tau = 0, T + V is conserved along a 0.1 s fall from a moving start (drift reported)."""
-    s = PeriodicScreening().sample([0.8])
-    motion = kinematics.tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot)
-    sim = dynamics.simulate(mech, motion.q[0], motion.v[0], lambda t, q, v: np.zeros(3), dt=5e-4, duration=0.1)
+    q0, v0 = kinematics.trajectory_state(mech, PeriodicScreening(), 0.8)
+    sim = dynamics.simulate(mech, q0, v0, lambda t, q, v: np.zeros(3), dt=5e-4, duration=0.1)
     energy = dynamics.mechanical_energy(mech, sim.q, sim.v)
     kinetic_swing = np.ptp(energy - dynamics.mechanical_energy(mech, sim.q, 0 * sim.v))
     drift = np.abs(energy - energy[0]).max()
@@ -204,10 +201,9 @@ def test_unstabilised_rk4_drifts_and_projection_removes_it(mech):
     trajectory = PeriodicScreening()
     dt = 2e-3
     law = dynamics.computed_torque(mech, trajectory, dt, duration=0.4)
-    s = trajectory.sample([0.0])
-    motion = kinematics.tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot)
-    free = dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=0.4, stabilisation="none")
-    held = dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=0.4)
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
+    free = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, stabilisation="none")
+    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4)
     assert free.closure_drift > 1e-13 and held.closure_drift < 1e-12
 
 
@@ -297,10 +293,9 @@ def test_baumgarte_stabilisation_bounds_the_drift(mech):
     trajectory = PeriodicScreening()
     dt = 4e-3
     law = dynamics.computed_torque(mech, trajectory, dt, duration=1.0)
-    s = trajectory.sample([0.0])
-    motion = kinematics.tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot)
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
     runs = {
-        name: dynamics.simulate(mech, motion.q[0], motion.v[0], law, dt=dt, duration=1.0, stabilisation=name)
+        name: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0, stabilisation=name)
         for name in ("none", "baumgarte", "both")
     }
     print({name: f"{run.closure_drift:.3g}" for name, run in runs.items()})
