@@ -220,7 +220,7 @@ def build_mechanism(
     )
 
 
-def load_mechanism(params: Parameters | None = None) -> Mechanism:
+def rrc_rrs_mechanism(params: Parameters | None = None) -> Mechanism:
     """The 2-RRC/1-RRS mechanism: the shipped URDF, or one generated for ``params``.
 
     Args:
@@ -239,3 +239,8 @@ def load_mechanism(params: Parameters | None = None) -> Mechanism:
             params.Jx, params.Jy, params.Jz,
         )
     return build_mechanism(urdf, ClosureSpec.from_toml(CLOSURES_PATH), params=params)
+
+
+def load_mechanism(params: Parameters | None = None) -> Mechanism:
+    """The 2-RRC/1-RRS mechanism (kept for existing callers; see :func:`rrc_rrs_mechanism`)."""
+    return rrc_rrs_mechanism(params)
