@@ -190,7 +190,7 @@ def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE, t
     single = np.asarray(pose).ndim == 1
     pose = np.atleast_2d(np.asarray(pose, dtype=float))
     ik = kinematics.inverse_kinematics(mech, pose, mode)
-    G = kinematics.velocity_basis(mech, pose, mode)
+    G = kinematics.closed_form_velocity_basis(mech, pose, mode)
     weightless = pin.Model(mech.model)
     weightless.gravity = pin.Motion.Zero()
     zero = np.zeros_like(ik.q)

@@ -5,7 +5,7 @@ import pytest
 
 from rrc_rrs_pin import closures, dynamics, kinematics
 from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, PoseSamples
-from rrc_rrs_pin.welded_arm import welded_arm
+from .models.welded_arm import welded_arm
 from rrc_rrs_pin.working_modes import WorkingMode
 
 from .conftest import random_poses
@@ -142,7 +142,7 @@ def test_kinetic_energy_of_the_tree_equals_theta_form(mech, rng):
     data = mech.create_data()
     for pose in random_poses(rng, 5):
         theta_dot = rng.normal(size=3)
-        G = kinematics.velocity_basis(mech, pose)
+        G = kinematics.closed_form_velocity_basis(mech, pose)
         q = kinematics.inverse_kinematics(mech, pose).q
         T_tree = pin.computeKineticEnergy(mech.model, data, q, G @ theta_dot)
         T_theta = 0.5 * theta_dot @ dynamics.generalized_inertia(mech, pose) @ theta_dot
@@ -243,7 +243,7 @@ def test_generalized_inertia_equals_the_papers_eq25(mech, paper_samples, mode):
     from rrc_rrs_pin import lagrange
 
     J_pin = dynamics.generalized_inertia(mech, paper_samples.pose, mode)
-    J_paper = lagrange.generalized_inertia(mech.params, paper_samples.pose, mode)
+    J_paper = lagrange.lagrangian_inertia(mech.params, paper_samples.pose, mode)
     assert np.abs(J_pin - J_paper).max() < LAGRANGE_INERTIA_TOLERANCE
 
 
@@ -253,7 +253,7 @@ def test_torques_equal_the_papers_lagrangian_on_the_example(mech, paper_samples)
 
     inverse = dynamics.driving_torques(mech, paper_samples)
     legs = inverse.motion.legs
-    tau_paper = lagrange.driving_torques(mech.params, paper_samples.pose, legs.theta_dot, legs.theta_ddot)
+    tau_paper = lagrange.lagrangian_torques(mech.params, paper_samples.pose, legs.theta_dot, legs.theta_ddot)
     assert np.abs(inverse.tau - tau_paper).max() < LAGRANGE_TORQUE_TOLERANCE * np.abs(tau_paper).max()
 
 
@@ -269,7 +269,7 @@ def test_torques_equal_the_papers_lagrangian_at_fast_random_states(mech, rng, mo
     pose_dot = kinematics.platform_rates(mech.params, poses, theta_dot, mode)
     pose_ddot = kinematics.platform_accelerations(mech.params, poses, pose_dot, theta_ddot, mode)
     inverse = dynamics.driving_torques(mech, PoseSamples(np.zeros(n), poses, pose_dot, pose_ddot), mode)
-    tau_paper = lagrange.driving_torques(mech.params, poses, theta_dot, theta_ddot, mode)
+    tau_paper = lagrange.lagrangian_torques(mech.params, poses, theta_dot, theta_ddot, mode)
     velocity_part = lagrange.velocity_torques(mech.params, poses, theta_dot, mode)
     assert np.abs(velocity_part).max() > 0.1 * np.abs(tau_paper).max()  # the Coriolis terms matter here
     assert np.abs(inverse.tau - tau_paper).max() < LAGRANGE_TORQUE_TOLERANCE * np.abs(tau_paper).max()
@@ -281,7 +281,7 @@ def test_pinocchio_energy_equals_the_papers_t_plus_v(mech, rng):
 
     poses = random_poses(rng, 5)
     theta_dot = rng.normal(0, 2.0, (5, 3))
-    G = kinematics.velocity_basis(mech, poses)
+    G = kinematics.closed_form_velocity_basis(mech, poses)
     q = kinematics.inverse_kinematics(mech, poses).q
     energy_pin = dynamics.mechanical_energy(mech, q, np.einsum("nvj,nj->nv", G, theta_dot))
     energy_paper = lagrange.kinetic_energy(mech.params, poses, theta_dot) + lagrange.potential_energy(mech.params, poses)
