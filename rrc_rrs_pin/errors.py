@@ -1,21 +1,23 @@
 """The one exception family of rrc_rrs_pin.
 
 Every error the library raises on bad input derives from :class:`RrcRrsError`,
-so a front-end can turn any of them into a single line for the user.
+so a front-end can turn any of them into a single line for the user. The
+generic members live with the closed-loop layer (``rrc_rrs_pin.closedloop``)
+and are re-exported here; the 2-RRC/1-RRS's own errors are defined here.
+Attributes are declared on each class and set by its constructor.
 """
 
 from __future__ import annotations
 
-import difflib
-from collections.abc import Iterable
-
-
-class RrcRrsError(Exception):
-    """Base class of every error raised by rrc_rrs_pin on bad input or state."""
-
-
-class ParameterError(RrcRrsError, ValueError):
-    """A parameter or configuration value breaks one of its rules."""
+from .closedloop._errors import (
+    ClosureError,
+    ForwardDynamicsError,
+    ParameterError,
+    RrcRrsError,
+    SimulationError,
+    SingularConfigurationError,
+    unknown_name_message,
+)
 
 
 class UnreachablePoseError(RrcRrsError, ValueError):
@@ -26,37 +28,52 @@ class UnreachablePoseError(RrcRrsError, ValueError):
         pose: the platform pose (x_p, z_p, gamma) [m, m, rad].
         excess: how far the leg's target lies outside its reach [m].
         time: the trajectory time of the pose [s], when known.
+        index: the failing sample's index among the poses given, when known.
     """
 
-    def __init__(self, message: str, *, leg: int, pose, excess: float, time: float | None = None):
+    leg: int
+    pose: tuple[float, float, float]
+    excess: float
+    time: float | None
+    index: int | None
+
+    def __init__(self, message: str, *, leg: int, pose, excess: float, time: float | None = None, index: int | None = None):
         super().__init__(message)
-        self.leg = leg
+        self.leg = int(leg)
         self.pose = tuple(float(v) for v in pose)
         self.excess = float(excess)
-        self.time = time
+        self.time = None if time is None else float(time)
+        self.index = None if index is None else int(index)
 
 
-class SingularConfigurationError(RrcRrsError, ValueError):
-    """The configuration is singular: a leg is stretched or folded, or a Jacobian drops rank."""
-
-
-class ClosureError(RrcRrsError, RuntimeError):
-    """A loop-closure residual stayed above its tolerance.
+class WorkingModeError(RrcRrsError, ValueError):
+    """Actuator angles that assemble, but not in the requested working mode.
 
     Attributes:
-        residual: the residual norm reached [m or rad].
-        tolerance: the tolerance that was asked for.
+        theta: the actuator angles [rad].
+        mode: the requested working mode's name.
+        reached: the names of the modes these angles do assemble in (may be empty).
     """
 
-    def __init__(self, message: str, *, residual: float, tolerance: float):
+    theta: tuple[float, ...]
+    mode: str
+    reached: tuple[str, ...]
+
+    def __init__(self, message: str, *, theta, mode: str, reached=()):
         super().__init__(message)
-        self.residual = float(residual)
-        self.tolerance = float(tolerance)
+        self.theta = tuple(float(v) for v in theta)
+        self.mode = str(mode)
+        self.reached = tuple(str(r) for r in reached)
 
 
-def unknown_name_message(kind: str, name: str, valid: Iterable[str]) -> str:
-    """Return "unknown <kind> 'name'; did you mean 'x'? valid: ..." for a missing name."""
-    valid = sorted(valid)
-    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
-    hint = f"; did you mean '{close[0]}'?" if close else ""
-    return f"unknown {kind} '{name}'{hint} (valid: {', '.join(valid)})"
+__all__ = [
+    "ClosureError",
+    "ForwardDynamicsError",
+    "ParameterError",
+    "RrcRrsError",
+    "SimulationError",
+    "SingularConfigurationError",
+    "UnreachablePoseError",
+    "WorkingModeError",
+    "unknown_name_message",
+]

@@ -30,10 +30,10 @@ def test_tree_shape_and_closures(mech):
 
 def test_inertials_come_from_parameters():
     """Masses in the tree sum to the paper's total, and gravity is the paper's 9.8."""
-    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.model import rrc_rrs_mechanism
 
     p = Parameters(m0=7.0, m11=0.5, g=9.5)
-    mech = load_mechanism(p)
+    mech = rrc_rrs_mechanism(p)
     total = sum(inertia.mass for inertia in mech.model.inertias)
     assert total == pytest.approx(7.0 + 0.5 + 0.34 + 0.35 + 0.38 + 0.35 + 0.38, rel=1e-14)
     assert mech.model.gravity.linear == pytest.approx([0.0, 0.0, -9.5])
@@ -84,12 +84,13 @@ def test_mass_split_over_the_weld_does_not_change_dynamics(mech, paper_samples):
     """Moving the platform's inertia share between the welded bodies leaves the torques unchanged."""
     import rrc_rrs_pin.urdf as urdf_module
     from rrc_rrs_pin import dynamics
+    from rrc_rrs_pin.model import rrc_rrs_mechanism
 
     reference = dynamics.driving_torques(mech, paper_samples).tau
     share = urdf_module.PLATFORM_MASS_SHARE_ON_LEG3
     try:
         urdf_module.PLATFORM_MASS_SHARE_ON_LEG3 = 0.2
-        other = build_mechanism(generate_urdf(mech.params), ClosureSpec.from_toml(CLOSURES_PATH), params=mech.params)
+        other = rrc_rrs_mechanism(mech.params)
     finally:
         urdf_module.PLATFORM_MASS_SHARE_ON_LEG3 = share
     assert other.model.inertias[other.model.getJointId("leg3_roll")].mass == pytest.approx(0.2 * 8.5)
@@ -110,7 +111,7 @@ def test_rank_and_mobility_reported(mech, paper_samples):
 def test_mobility_report_of_both_mechanisms(mech):
     """The report gives 10/10, 9 rows of rank 7, mobility 3; the welded xArm7 has mobility 1."""
     from rrc_rrs_pin.kinematics import CENTRE_POSE, inverse_kinematics
-    from rrc_rrs_pin.welded_arm import welded_arm
+    from .models.welded_arm import welded_arm
 
     report = closures.mobility_report(mech, inverse_kinematics(mech, CENTRE_POSE).q)
     assert (report.nq, report.nv, report.rows, report.rank, report.mobility) == (10, 10, 9, 7, 3)

@@ -2,8 +2,8 @@
 
 Welding a 7-joint arm's hand leaves a 1-DOF self-motion. Actuating the first
 joint makes it a closed-loop mechanism of the same kind as the 2-RRC/1-RRS,
-built by the same generic builder from a URDF and a closure spec, which shows
-that the closure layer holds nothing specific to this toolkit's mechanism.
+built by the same generic builder from a URDF and a closure spec. It is a
+test fixture: example-robot-data is a test dependency only.
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import RrcRrsError
-from .model import Closure, ClosureSpec, Mechanism, build_mechanism
+from rrc_rrs_pin.closedloop import Closure, ClosureSpec, Mechanism, RrcRrsError, build_mechanism
 
 HAND_LINK = "link7"
 ACTUATED_JOINT = "joint1"
@@ -55,4 +54,4 @@ def welded_arm(q0: np.ndarray | None = None) -> tuple[Mechanism, np.ndarray]:
     )
     urdf = urdf.replace("</robot>", anchor + "</robot>")
     spec = ClosureSpec((Closure("hand_weld", "6d", HAND_LINK, "hand_anchor"),), (ACTUATED_JOINT,))
-    return build_mechanism(urdf, spec, package_dirs=[str(share)]), q0
+    return build_mechanism(urdf, spec, visuals=False), q0

@@ -1,0 +1,238 @@
+"""Closure kinematics from Pinocchio's own constraint models: residual, Jacobian, drift, mobility.
+
+Each closure is a ``pin.RigidConstraintModel`` (LOCAL axes of its first
+frame c1) built once at load. ``cm.calc`` gives the placements oMc1, oMc2 and
+``pin.getConstraintsJacobian`` the stacked Jacobian J_local. Here they are
+rotated to world axes, block by block with R1 = oMc1.rotation:
+
+    r = p1 - p2                              (3d: a ball joint)          [m]
+    r = [p1 - p2 ; log3(R1 R2^T)]            (6d: a weld)                [m, rad]
+    J = diag(R1, ...) J_local,   J v = 0,    J a + Jdot v = 0
+
+and Jdot v is the difference of the two frames' classical accelerations
+at a = 0. The reaction lam conjugate to these rows is the force (3d) or
+wrench (6d, force then moment) that c2's body exerts on c1's body, in world
+axes at the closure point [N, N m].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from ._errors import SingularConfigurationError
+from ._mechanism import Mechanism
+
+RANK_TOLERANCE = 1e-9
+"""Relative singular-value threshold for the rank of a closure Jacobian [-]."""
+
+MODE_COMPONENT_TOLERANCE = 1e-6
+"""A joint takes part in an internal mode when its share of the mode exceeds this [-]."""
+
+
+def _update(mech: Mechanism, data: pin.Data) -> None:
+    """Closure placements oMc1, oMc2 into the scratch datas (data.oMi must be current)."""
+    model = mech.model
+    for cm, cd in zip(mech.constraint_models, mech._scratch):
+        cm.calc(model, data, cd)
+
+
+def _residual_of_placements(mech: Mechanism) -> np.ndarray:
+    parts = []
+    for closure, cd in zip(mech.closures, mech._scratch):
+        oMc1, oMc2 = cd.oMc1, cd.oMc2
+        parts.append(oMc1.translation - oMc2.translation)
+        if closure.rows == 6:
+            parts.append(pin.log3(oMc1.rotation @ oMc2.rotation.T))
+    return np.concatenate(parts)
+
+
+def closure_residual(mech: Mechanism, data: pin.Data, q: np.ndarray) -> np.ndarray:
+    """Stacked closure residual r(q) in world axes, shape (m,) [m, rad]."""
+    pin.forwardKinematics(mech.model, data, q)
+    _update(mech, data)
+    return _residual_of_placements(mech)
+
+
+def _to_world(mech: Mechanism, J: np.ndarray) -> np.ndarray:
+    row = 0
+    for closure, cd in zip(mech.closures, mech._scratch):
+        R1 = cd.oMc1.rotation
+        for _ in range(closure.rows // 3):
+            J[row : row + 3] = R1 @ J[row : row + 3]
+            row += 3
+    return J
+
+
+def closure_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray, *, world: bool = True) -> np.ndarray:
+    """Closure Jacobian J(q), shape (m, nv): in world axes, or in Pinocchio's LOCAL ones."""
+    model = mech.model
+    pin.computeJointJacobians(model, data, q)
+    _update(mech, data)
+    J = pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
+    return _to_world(mech, J) if world else J
+
+
+def residual_and_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(r(q), J(q)) in world axes from one kinematics pass: what a Newton step needs."""
+    model = mech.model
+    pin.computeJointJacobians(model, data, q)
+    _update(mech, data)
+    J = pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
+    return _residual_of_placements(mech), _to_world(mech, J)
+
+
+def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-axes classical linear and angular acceleration of a point fixed on ``joint``."""
+    if joint == 0:
+        return np.zeros(3), np.zeros(3)
+    v = placement.actInv(data.v[joint])
+    a = placement.actInv(data.a[joint])
+    linear = a.linear + np.cross(v.angular, v.linear)
+    return rotation @ linear, rotation @ a.angular
+
+
+def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Jdot v in world axes, shape (m,): the closure acceleration that a = 0 leaves [m/s^2, rad/s^2]."""
+    model = mech.model
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+    _update(mech, data)
+    parts = []
+    for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
+        lin1, ang1 = _classical(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation)
+        lin2, ang2 = _classical(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation)
+        parts.append(lin1 - lin2)
+        if closure.rows == 6:
+            parts.append(ang1 - ang2)
+    return np.concatenate(parts)
+
+
+def numerical_rank(J: np.ndarray, tol: float = RANK_TOLERANCE) -> int:
+    """Rank of J from its singular values, relative to the largest (at least 1)."""
+    s = np.linalg.svd(J, compute_uv=False)
+    return int(np.sum(s > tol * max(s[0], 1.0))) if s.size else 0
+
+
+def _passive_svd(mech: Mechanism, J: np.ndarray):
+    J_p = J[:, mech.passive_v]
+    U, s, Vt = np.linalg.svd(J_p, full_matrices=True)
+    rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+    return U, s, Vt, rank
+
+
+def internal_modes(mech: Mechanism, J: np.ndarray) -> np.ndarray:
+    """Basis N, shape (nv, k), of the passive motions that keep every closure: J N = 0, S N = 0.
+
+    A rod with ball joints at both ends spins freely about its axis; two
+    coaxial revolutes at a cut turn the body between them. These modes are
+    no singularity: the actuators simply do not move them. The basis is in
+    reduced row-echelon form, so that decoupled modes come out separately.
+    """
+    _, _, Vt, rank = _passive_svd(mech, J)
+    null = Vt[rank:]  # (k, n_passive), orthonormal rows
+    N = np.zeros((mech.model.nv, len(null)))
+    if len(null):
+        N[mech.passive_v] = _row_echelon(null).T
+    return N
+
+
+def _row_echelon(A: np.ndarray) -> np.ndarray:
+    """Reduced row-echelon form of a full-row-rank A (k, n), by Gauss-Jordan with partial pivoting."""
+    A = A.copy()
+    row = 0
+    for col in range(A.shape[1]):
+        if row == len(A):
+            break
+        pivot = row + int(np.argmax(np.abs(A[row:, col])))
+        if abs(A[pivot, col]) < MODE_COMPONENT_TOLERANCE:
+            continue
+        A[[row, pivot]] = A[[pivot, row]]
+        A[row] /= A[row, col]
+        for other in range(len(A)):
+            if other != row:
+                A[other] -= A[other, col] * A[row]
+        row += 1
+    A[np.abs(A) < 1e-12] = 0.0
+    return A / np.linalg.norm(A, axis=1, keepdims=True)
+
+
+def velocity_basis(mech: Mechanism, J: np.ndarray) -> np.ndarray:
+    """G, shape (nv, na), with J G = 0 and S G = I, so that v = G theta_dot.
+
+    Splitting v into actuated and passive parts, J_a theta_dot + J_p v_p = 0,
+    so v_p = -J_p^+ J_a theta_dot: the minimum-norm choice, which leaves the
+    internal modes (the null space of J_p, see :func:`internal_modes`) at rest.
+
+    Raises:
+        SingularConfigurationError: when J_a theta_dot is not in the range of
+            J_p for some theta_dot: the closures lock the actuators here (the
+            actuators are not independent, e.g. a four-bar driven at a dead point).
+    """
+    J_a = J[:, mech.actuated_v]
+    U, s, Vt, rank = _passive_svd(mech, J)
+    U_r = U[:, :rank]
+    locked = J_a - U_r @ (U_r.T @ J_a)
+    scale = max(float(np.abs(J).max()), 1.0)
+    if np.abs(locked).max(initial=0.0) > 1e-8 * scale:
+        raise SingularConfigurationError(
+            f"the closures lock the actuators here: the actuated columns leave a residual of "
+            f"{np.abs(locked).max():.3g} outside the passive joints' reach (the actuators are not independent)"
+        )
+    G = np.zeros((mech.model.nv, len(mech.actuated_v)))
+    G[mech.actuated_v] = np.eye(len(mech.actuated_v))
+    G[mech.passive_v] = -Vt[:rank].T @ ((U_r.T @ J_a) / s[:rank, None])
+    return G
+
+
+@dataclasses.dataclass(frozen=True)
+class MobilityReport:
+    """What a closed mechanism is at one assembled configuration.
+
+    Attributes:
+        nq, nv: the tree's configuration and velocity sizes.
+        rows: closure rows m.
+        rank: rank of the closure Jacobian.
+        actuated: the actuated joints.
+        internal: for each internal mode, the joints it moves (see
+            :func:`internal_modes`).
+    """
+
+    nq: int
+    nv: int
+    rows: int
+    rank: int
+    actuated: tuple[str, ...] = ()
+    internal: tuple[tuple[str, ...], ...] = ()
+
+    @property
+    def mobility(self) -> int:
+        """nv - rank: the mechanism's degrees of freedom, internal modes included."""
+        return self.nv - self.rank
+
+    def __str__(self) -> str:
+        text = (
+            f"nq = {self.nq}, nv = {self.nv}; {self.rows} closure rows of rank {self.rank} "
+            f"({self.rows - self.rank} redundant), so mobility {self.mobility}"
+        )
+        if self.internal:
+            modes = "; ".join(", ".join(joints) for joints in self.internal)
+            text += f" = {len(self.actuated)} actuated + {len(self.internal)} internal mode(s) ({modes})"
+        return text
+
+
+def mobility_report(mech: Mechanism, q: np.ndarray) -> MobilityReport:
+    """nq, nv, closure rows, their rank, the mobility and the internal modes at an assembled q."""
+    J = closure_jacobian(mech, mech.create_data(), q)
+    N = internal_modes(mech, J)
+    owners = []  # the joint name of each velocity index
+    for jid in range(1, mech.model.njoints):
+        joint = mech.model.joints[jid]
+        owners += [mech.model.names[jid]] * joint.nv
+    internal = []
+    for mode in N.T:
+        share = np.abs(mode) / np.abs(mode).max()
+        joints = tuple(dict.fromkeys(owners[i] for i in np.flatnonzero(share > MODE_COMPONENT_TOLERANCE)))
+        internal.append(joints)
+    return MobilityReport(mech.model.nq, mech.model.nv, J.shape[0], numerical_rank(J), mech.actuated, tuple(internal))
