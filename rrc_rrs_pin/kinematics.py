@@ -23,6 +23,15 @@ Jx rows n_alpha^T E_i. Jq singular: a leg stretched or folded; Jx singular:
 the platform is not held by the actuators (a direct-kinematics singularity).
 Every map here is analytic and vectorised over samples: arrays of shape (3,)
 or (N, 3) in, the same leading shape out.
+
+Forward kinematics is closed form too: :func:`assembly_modes` finds every
+platform pose that a theta assembles into, with the working mode of each, and
+:func:`forward_kinematics` returns the one in the requested mode or raises.
+
+The motion of a trajectory is solved once, by :func:`motion` (or
+:func:`tree_motion`), into a :class:`TreeMotion`: q, v, a and the velocity
+basis G of the Pinocchio tree, with the legs' angles, the poses and the mode.
+That object is what the dynamics and the analysis take.
 """
 
 from __future__ import annotations
@@ -32,11 +41,11 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from .closures import project_configuration
-from .errors import ParameterError, SingularConfigurationError, UnreachablePoseError
-from .model import Mechanism
+from .closedloop import closure_residual
+from .errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
+from .model import RrcRrsMechanism
 from .parameters import Parameters
-from .working_modes import PAPER_MODE, WorkingMode
+from .working_modes import PAPER_MODE, Knee, WorkingMode
 
 LEG_SINGULARITY_TOLERANCE = 1e-6
 """|sin(alpha_i - theta_i)| below this is a stretched or folded leg [-]."""
@@ -129,12 +138,10 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
         k, leg = np.argwhere(excess > 0)[0]
         far = r[k, leg] > outer[leg]
         limit = f"the leg reaches at most {outer[leg]:.6g} m" if far else f"the leg reaches no closer than {inner[leg]:.6g} m"
-        error = UnreachablePoseError(
+        raise UnreachablePoseError(
             f"leg {leg + 1} cannot reach {_pose_text(pose[k])}: needs {r[k, leg]:.6g} m, {limit}",
-            leg=leg + 1, pose=pose[k], excess=excess[k, leg],
+            leg=leg + 1, pose=pose[k], excess=excess[k, leg], index=int(k),
         )
-        error.index = int(k)
-        raise error
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_kappa = np.clip((l1**2 + r**2 - l2**2) / (2 * l1 * r), -1.0, 1.0)
     kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
@@ -322,7 +329,7 @@ TREE_COORDINATES = {
 }
 
 
-def tree_vector(mech: Mechanism, theta, alpha, pose) -> np.ndarray:
+def tree_vector(mech: RrcRrsMechanism, theta, alpha, pose) -> np.ndarray:
     """Assemble q (or v, or a) of the tree from theta, alpha and the pose (or their derivatives).
 
     Args:
@@ -358,7 +365,7 @@ class InverseKinematics:
     mode: WorkingMode
 
 
-def inverse_kinematics(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> InverseKinematics:
+def inverse_kinematics(mech: RrcRrsMechanism, pose, mode: WorkingMode = PAPER_MODE) -> InverseKinematics:
     """Platform pose(s) -> theta, alpha and the full tree configuration q (Eq. 13-15).
 
     Raises:
@@ -371,12 +378,15 @@ def inverse_kinematics(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) ->
 
 @dataclasses.dataclass(frozen=True)
 class TreeMotion:
-    """The tree's q, v, a and the velocity basis G along N samples.
+    """The mechanism's motion along N samples, solved once: what the dynamics and analysis take.
 
     Attributes:
-        q, v, a: shape (N, nv) each.
-        G: shape (N, nv, 3), v = G theta_dot, with J_c G = 0 and S G = I.
-        legs: the links' angles, rates and accelerations.
+        q, v, a: the tree's configuration, velocity and acceleration, shape (N, nv) each.
+        G: the velocity basis, shape (N, nv, 3): v = G theta_dot, J_c G = 0, S G = I.
+        legs: the links' angles, rates and accelerations (theta, alpha, ...), (N, 3) each.
+        pose: the platform pose (x_p, z_p, gamma) at each sample, shape (N, 3) [m, m, rad].
+        mode: the working mode the motion was solved in.
+        t: the samples' times, shape (N,) [s], when known.
     """
 
     q: np.ndarray
@@ -384,9 +394,30 @@ class TreeMotion:
     a: np.ndarray
     G: np.ndarray
     legs: LegMotion
+    pose: np.ndarray
+    mode: WorkingMode
+    t: np.ndarray | None = None
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Actuator angles, shape (N, 3) [rad]."""
+        return self.legs.theta
+
+    @property
+    def theta_dot(self) -> np.ndarray:
+        """Actuator rates, shape (N, 3) [rad/s]."""
+        return self.legs.theta_dot
+
+    @property
+    def theta_ddot(self) -> np.ndarray:
+        """Actuator accelerations, shape (N, 3) [rad/s^2]."""
+        return self.legs.theta_ddot
+
+    def __len__(self) -> int:
+        return len(self.q)
 
 
-def _velocity_basis(mech: Mechanism, legs: _Legs, pose: np.ndarray) -> np.ndarray:
+def _velocity_basis(mech: RrcRrsMechanism, legs: _Legs, pose: np.ndarray) -> np.ndarray:
     K = _pose_jacobian(mech.params, legs, pose)
     n = len(pose)
     G = np.empty((n, mech.model.nv, 3))
@@ -399,33 +430,233 @@ def _velocity_basis(mech: Mechanism, legs: _Legs, pose: np.ndarray) -> np.ndarra
     return G
 
 
-def velocity_basis(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
-    """Analytic G = dv/dtheta_dot, shape (nv, 3) or (N, nv, 3).
+def closed_form_velocity_basis(mech: RrcRrsMechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+    """Analytic G = dv/dtheta_dot at platform poses, shape (nv, 3) or (N, nv, 3).
 
     Column j is the tree velocity when theta_dot = e_j: x_dot = K e_j, the
-    legs' rates follow from x_dot, and the tree map assembles v.
+    legs' rates follow from x_dot, and the tree map assembles v. It equals the
+    generic, numerical basis that the closed-loop layer builds from J_c.
+
+    Raises:
+        UnreachablePoseError, SingularConfigurationError: as :func:`pose_jacobian`.
     """
     x, single = _as_samples(pose)
     G = _velocity_basis(mech, _Legs.solve(mech.params, x, mode), x)
     return G[0] if single else G
 
 
-def tree_motion(mech: Mechanism, pose, pose_dot, pose_ddot, mode: WorkingMode = PAPER_MODE) -> TreeMotion:
-    """q, v, a and G of the tree along N platform samples, all analytic and vectorised."""
+def tree_motion(mech: RrcRrsMechanism, pose, pose_dot, pose_ddot, mode: WorkingMode = PAPER_MODE, t=None) -> TreeMotion:
+    """q, v, a and G of the tree along N platform samples, all analytic and vectorised.
+
+    Args:
+        mech: the 2-RRC/1-RRS mechanism.
+        pose, pose_dot, pose_ddot: x, x_dot, x_ddot, shape (3,) or (N, 3) each.
+        mode: the working mode.
+        t: the samples' times, shape (N,) [s], kept in the result.
+
+    Raises:
+        UnreachablePoseError: a sample is out of reach (its ``index`` says which).
+        SingularConfigurationError: a leg or direct-kinematics singularity.
+    """
     x, xd, xdd = (_as_samples(a)[0] for a in (pose, pose_dot, pose_ddot))
     legs = _Legs.solve(mech.params, x, mode)
     motion = _leg_motion(mech.params, legs, x, xd, xdd)
     q = tree_vector(mech, motion.theta, motion.alpha, x)
     v = tree_vector(mech, motion.theta_dot, motion.alpha_dot, xd)
     a = tree_vector(mech, motion.theta_ddot, motion.alpha_ddot, xdd)
-    return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion)
+    times = None if t is None else np.atleast_1d(np.asarray(t, dtype=float))
+    return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion, x, mode, times)
 
 
-def trajectory_state(mech: Mechanism, trajectory, t: float, mode: WorkingMode = PAPER_MODE) -> tuple[np.ndarray, np.ndarray]:
+def motion(mech: RrcRrsMechanism, samples, mode: WorkingMode = PAPER_MODE) -> TreeMotion:
+    """The tree's motion along sampled platform motion (a ``trajectory.PoseSamples``).
+
+    The one place the closed-form kinematics of a trajectory is solved: pass
+    the result to the dynamics and the analysis rather than solving again.
+    """
+    return tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode, t=samples.t)
+
+
+def trajectory_state(mech: RrcRrsMechanism, trajectory, t: float, mode: WorkingMode = PAPER_MODE) -> tuple[np.ndarray, np.ndarray]:
     """The tree state (q, v) on ``trajectory`` at time ``t`` [s]: a simulation's consistent start."""
-    s = trajectory.sample([t])
-    motion = tree_motion(mech, s.pose, s.pose_dot, s.pose_ddot, mode)
-    return motion.q[0], motion.v[0]
+    state = motion(mech, trajectory.sample([t]), mode)
+    return state.q[0], state.v[0]
+
+
+# --- Forward kinematics -----------------------------------------------------
+# With the hip angles fixed, each knee C_i is fixed, and each leg says that its
+# target P_i lies on a circle of radius l_i2 about C_i. Legs 2 and 3 involve
+# (z_p, gamma) only: for each gamma, each gives z_p by one square root (two
+# branches), so their common solutions are the roots of a function of gamma
+# alone, bracketed on a grid. Leg 1 then gives x_p by one more square root.
+# Newton on the three circle equations polishes every bracket, so every
+# assembly of the platform is found, each with the working mode its knees take.
+
+FK_SCAN_POINTS = 2048
+"""Grid points in gamma over one turn used to bracket the assemblies (a step of 0.18 deg)."""
+
+FK_TOLERANCE = 1e-12
+"""Largest residual of the circle equations of an accepted assembly [m]."""
+
+FK_ROUNDING = 1e-16
+"""Circle residual at which Newton stops: rounding of lengths near 0.2 m [m]."""
+
+FK_BRANCH_TOLERANCE = 1e-9
+"""Largest |IK(pose, mode).theta - theta| (wrapped) of an assembly in ``mode`` [rad]."""
+
+FK_DUPLICATE_TOLERANCE = 1e-8
+"""Assemblies closer than this (in x_p, z_p [m] and b4 gamma [m]) are one [m]."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AssemblyModes:
+    """Every platform pose that a set of actuator angles assembles into.
+
+    Attributes:
+        theta: the actuator angles, shape (3,) [rad].
+        poses: the assemblies (x_p, z_p, gamma), shape (K, 3) [m, m, rad],
+            gamma in (-pi, pi].
+        modes: the working mode of each assembly, length K.
+        singular: where a leg is stretched or folded, shape (K,) bool; such
+            an assembly lies between two modes, so its mode means little.
+        iterations: Newton iterations that polished each one, shape (K,).
+    """
+
+    theta: np.ndarray
+    poses: np.ndarray
+    modes: tuple[WorkingMode, ...]
+    singular: np.ndarray
+    iterations: np.ndarray
+
+    def in_mode(self, mode: WorkingMode) -> np.ndarray:
+        """Indices of the regular (not singular) assemblies in ``mode``, shape (k,)."""
+        return np.array([k for k, m in enumerate(self.modes) if m == mode and not self.singular[k]], dtype=int)
+
+    @property
+    def regular_modes(self) -> tuple[str, ...]:
+        """Names of the modes of the regular assemblies, sorted, each once."""
+        return tuple(sorted({m.name for m, bad in zip(self.modes, self.singular) if not bad}))
+
+
+def _knees(params: Parameters, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leg-plane coordinates (u, w) of the knees C_i for hip angles theta, each (3,) [m]."""
+    l1, _ = _leg_lengths(params)
+    return l1 * np.cos(theta), l1 * np.sin(theta)
+
+
+def _circle_equations(params: Parameters, pose: np.ndarray, knee_u, knee_w) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (|P_i - C_i|^2 - l_i2^2) / (2 l_i2), shape (K, 3) [m], and their Jacobian (K, 3, 3)."""
+    _, l2 = _leg_lengths(params)
+    u, w = leg_targets(params, pose)
+    du, dw = u - knee_u, w - knee_w
+    F = (du**2 + dw**2 - l2**2) / (2 * l2)
+    g = pose[:, 2]
+    b4c, b4s = params.b4 * np.cos(g), params.b4 * np.sin(g)
+    # d(u, w)/d(x_p, z_p, gamma) of each target (Eq. 10-12 differentiated).
+    J = np.zeros((len(pose), 3, 3))
+    J[:, 0, 0], J[:, 0, 1] = du[:, 0], dw[:, 0]
+    J[:, 1, 1], J[:, 1, 2] = dw[:, 1], -du[:, 1] * b4s + dw[:, 1] * b4c
+    J[:, 2, 1], J[:, 2, 2] = dw[:, 2], du[:, 2] * b4s - dw[:, 2] * b4c
+    return F, J / l2[:, None]
+
+
+def _leg2_heights(params: Parameters, knee_u, knee_w, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """z_p that puts P_2 on leg 2's circle, for each gamma: both roots (2, n) [m], and where they are real (n,)."""
+    _, l2 = _leg_lengths(params)
+    h = l2[1] ** 2 - (params.b4 * np.cos(gamma) - params.b2 - knee_u[1]) ** 2  # (z_p + b4 s - C2w)^2 = h
+    z = knee_w[1] - params.b4 * np.sin(gamma) + np.array([[1.0], [-1.0]]) * np.sqrt(np.maximum(h, 0.0))
+    return z, h >= 0
+
+
+def _assembly_seeds(params: Parameters, knee_u: np.ndarray, knee_w: np.ndarray) -> np.ndarray:
+    """Approximate assemblies, shape (K, 3): brackets and near-roots of the gamma function."""
+    _, l2 = _leg_lengths(params)
+    b2, b4 = params.b2, params.b4
+    gamma = np.linspace(-np.pi, np.pi, FK_SCAN_POINTS, endpoint=False)
+    z2, real2 = _leg2_heights(params, knee_u, knee_w, gamma)
+    h3 = l2[2] ** 2 - (b2 - b4 * np.cos(gamma) - knee_u[2]) ** 2  # leg 3: (z_p - b4 s - C3w)^2 = h3
+    z3 = knee_w[2] + b4 * np.sin(gamma) + np.array([[1.0], [-1.0]]) * np.sqrt(np.maximum(h3, 0.0))
+    f = (z2[:, None, :] - z3[None, :, :]).reshape(4, -1)  # the four branch pairs, leg 2's first, (4, n)
+    valid = np.broadcast_to(real2 & (h3 >= 0), f.shape)
+    size = np.where(valid, np.abs(f), np.inf)
+    after = np.roll(f, -1, axis=1)  # gamma is periodic
+    crossing = valid & np.roll(valid, -1, axis=1) & (np.sign(f) != np.sign(after))
+    # A root at a tangency, or between the last valid grid point and the end of
+    # a branch, changes no sign; a local minimum of |f| still seeds it.
+    minimum = valid & (size <= np.roll(size, 1, axis=1)) & (size <= np.roll(size, -1, axis=1))
+    pair, k = np.nonzero(crossing | minimum)
+    step = 2 * np.pi / FK_SCAN_POINTS
+    g = gamma[k]
+    c = crossing[pair, k]  # a sign change: interpolate the root linearly within its step
+    g[c] -= f[pair[c], k[c]] * step / (after[pair[c], k[c]] - f[pair[c], k[c]])
+    z = _leg2_heights(params, knee_u, knee_w, g)[0][pair // 2, np.arange(len(g))]
+    # Leg 1: (x_p + b3 - b1 - C1u)^2 + (z_p - C1w)^2 = l12^2, two roots in x_p.
+    root = np.sqrt(np.maximum(l2[0] ** 2 - (z - knee_w[0]) ** 2, 0.0))
+    x = knee_u[0] - params.b3 + params.b1 + np.stack([root, -root])
+    return np.column_stack([x.ravel(), np.tile(z, 2), np.tile(g, 2)])
+
+
+def _mode_of(params: Parameters, poses: np.ndarray, theta: np.ndarray) -> tuple[tuple[WorkingMode, ...], np.ndarray]:
+    """The working mode of each assembly, and whether a leg is singular there, shape (K,).
+
+    theta_i = phi_i - kappa_i (RIGHT) puts the distal link counter-clockwise of
+    the proximal one in the leg's plane, sin(alpha_i - theta_i) > 0; the 2D
+    cross product e_theta x (P_i - C_i) = l_i2 sin(alpha_i - theta_i) reads it off.
+    """
+    knee_u, knee_w = _knees(params, theta)
+    _, l2 = _leg_lengths(params)
+    u, w = leg_targets(params, poses)
+    sin_knee = (np.cos(theta) * (w - knee_w) - np.sin(theta) * (u - knee_u)) / l2
+    modes = tuple(WorkingMode(*(Knee.RIGHT if value > 0 else Knee.LEFT for value in row)) for row in sin_knee)
+    return modes, np.any(np.abs(sin_knee) < LEG_SINGULARITY_TOLERANCE, axis=1)
+
+
+def _theta_text(theta: np.ndarray) -> str:
+    return "theta = ({:.6g}, {:.6g}, {:.6g}) rad".format(*theta)
+
+
+def assembly_modes(params: Parameters, theta, max_iter: int = 30) -> AssemblyModes:
+    """Direct kinematics in closed form: every platform pose the actuator angles ``theta`` give.
+
+    Args:
+        params: the mechanism's parameters.
+        theta: the actuator angles (theta_1, theta_2, theta_3), shape (3,) [rad].
+        max_iter: Newton iterations allowed to polish each bracket.
+
+    Returns:
+        The assemblies, each with its working mode; none when theta does not
+        assemble at all. Two assemblies closer than one grid step in gamma, as
+        at a tangency of the legs' circles, may be found as one.
+
+    Raises:
+        ParameterError: theta is not 3 finite angles.
+    """
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (3,) or not np.all(np.isfinite(theta)):
+        raise ParameterError(f"theta must be 3 finite angles [rad], got {theta!r}")
+    knee_u, knee_w = _knees(params, theta)
+    pose = _assembly_seeds(params, knee_u, knee_w)
+    iterations = np.zeros(len(pose), dtype=int)
+    _, l2 = _leg_lengths(params)
+    for _ in range(max_iter):
+        F, J = _circle_equations(params, pose, knee_u, knee_w)
+        size = np.abs(F).max(axis=1)
+        # Polish to rounding (Newton converges quadratically), and drop a seed
+        # that diverges: its circle residual exceeds the legs' reach.
+        active = (size > FK_ROUNDING) & (size < l2.max())
+        if not np.any(active):
+            break
+        pose[active] -= np.einsum("kij,kj->ki", np.linalg.pinv(J[active]), F[active])
+        iterations[active] += 1
+    F, _ = _circle_equations(params, pose, knee_u, knee_w)
+    pose[:, 2] = np.angle(np.exp(1j * pose[:, 2]))  # gamma in (-pi, pi]
+    kept: list[int] = []
+    metric = np.array([1.0, 1.0, params.b4])
+    for k in np.nonzero(np.all(np.isfinite(F), axis=1) & (np.abs(F).max(axis=1) < FK_TOLERANCE))[0]:
+        if all(np.abs((pose[k] - pose[j]) * metric).max() > FK_DUPLICATE_TOLERANCE for j in kept):
+            kept.append(int(k))
+    poses = pose[kept]
+    return AssemblyModes(theta, poses, *_mode_of(params, poses, theta), iterations[kept])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -433,19 +664,21 @@ class ForwardKinematics:
     """Forward kinematics of one actuator configuration.
 
     Attributes:
-        pose: (x_p, z_p, gamma) [m, m, rad].
-        q: the tree configuration on the closures.
-        residual: the closure residual norm reached [m, rad].
-        iterations: Newton iterations used.
+        pose: (x_p, z_p, gamma) [m, m, rad], gamma in (-pi, pi].
+        q: the tree configuration on the closures, its hips exactly at theta.
+        residual: the closure residual norm of q, from Pinocchio [m, rad].
+        iterations: Newton iterations that polished the pose.
+        mode: the working mode of the assembly, the one asked for.
     """
 
     pose: np.ndarray
     q: np.ndarray
     residual: float
     iterations: int
+    mode: WorkingMode
 
 
-def platform_pose(mech: Mechanism, q: np.ndarray) -> np.ndarray:
+def platform_pose(mech: RrcRrsMechanism, q: np.ndarray) -> np.ndarray:
     """Read (x_p, z_p, gamma) off the platform frame of a tree configuration."""
     data = mech.create_data()
     pin.framesForwardKinematics(mech.model, data, q)
@@ -454,30 +687,82 @@ def platform_pose(mech: Mechanism, q: np.ndarray) -> np.ndarray:
     return np.array([oMp.translation[0], oMp.translation[2], np.arctan2(R[2, 1], R[1, 1])])
 
 
+def _wrapped(angle: np.ndarray) -> np.ndarray:
+    """Angles in (-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(angle)))
+
+
 def forward_kinematics(
-    mech: Mechanism,
+    mech: RrcRrsMechanism,
     theta,
     mode: WorkingMode = PAPER_MODE,
     guess=None,
     tol: float = 1e-13,
     max_iter: int = 50,
 ) -> ForwardKinematics:
-    """Actuator angles theta -> platform pose and q, by Newton on the closure residual.
+    """Actuator angles theta -> the platform pose and q in working mode ``mode``.
 
-    The start is the closed-form IK of ``guess`` (default: the trajectory's
-    centre pose) in ``mode``, with its hip angles replaced by ``theta``; Newton
-    then moves the passive joints only, with Pinocchio's closure residual and
-    Jacobian.
+    All the assemblies come from :func:`assembly_modes`; of those in ``mode``
+    the one nearest ``guess`` (default: the trajectory's centre pose) is
+    returned, distance measured in x_p, z_p and b4 gamma. Its q is the
+    closed-form IK of the pose in ``mode`` with the hips set to ``theta``
+    itself, checked against Pinocchio's closure residual.
+
+    Args:
+        mech: the 2-RRC/1-RRS mechanism (it needs ``mech.params``).
+        theta: actuator angles, shape (3,) [rad], any winding.
+        mode: the working mode the result must be in.
+        guess: a pose (x_p, z_p, gamma) near the wanted assembly.
+        tol: largest closure residual accepted [m, rad].
+        max_iter: Newton iterations allowed per assembly.
 
     Raises:
-        ClosureError: when Newton does not reach ``tol`` (theta outside the
-            workspace of this assembly branch).
+        ParameterError: theta is not 3 finite angles, or ``mech`` has no
+            2-RRC/1-RRS parameters.
+        ClosureError: theta assembles in no mode at all (out of the workspace).
+        WorkingModeError: theta assembles, but not in ``mode``; the message
+            names the modes it does assemble in.
+        SingularConfigurationError: the assembly puts a leg at a singularity.
     """
-    theta = np.asarray(theta, dtype=float)
-    if theta.shape != (3,) or not np.all(np.isfinite(theta)):
-        raise ParameterError(f"theta must be 3 finite angles [rad], got {theta!r}")
-    start = inverse_kinematics(mech, CENTRE_POSE if guess is None else guess, mode)
-    q0 = start.q.copy()
-    q0[[mech.joint_index_q(name) for name in mech.actuated]] = theta
-    result = project_configuration(mech, q0, fixed_v=mech.actuated_v, tol=tol, max_iter=max_iter)
-    return ForwardKinematics(platform_pose(mech, result.q), result.q, result.residual, result.iterations)
+    if getattr(mech, "params", None) is None:
+        raise ParameterError(
+            "forward_kinematics needs a 2-RRC/1-RRS mechanism with parameters; "
+            "assemble another mechanism with rrc_rrs_pin.closedloop.assemble"
+        )
+    found = assembly_modes(mech.params, theta, max_iter)
+    theta = found.theta
+    if len(found.poses) == 0:
+        raise ClosureError(
+            f"{_theta_text(theta)} assembles in no working mode: no platform pose closes the three legs",
+            residual=float("inf"), tolerance=tol,
+        )
+    candidates = found.in_mode(mode)
+    if len(candidates) == 0:
+        reached = ", ".join(found.regular_modes) or "no mode"
+        count = int(found.singular.sum())
+        singular = f"; {count} more put a leg at a singularity" if count else ""
+        raise WorkingModeError(
+            f"{_theta_text(theta)} has no assembly in working mode {mode.name}; it assembles in {reached}{singular}",
+            theta=theta, mode=mode.name, reached=found.regular_modes,
+        )
+    target = CENTRE_POSE if guess is None else np.asarray(guess, dtype=float)
+    offset = found.poses[candidates] - target
+    offset[:, 2] = mech.params.b4 * _wrapped(offset[:, 2])
+    best = candidates[int(np.argmin(np.linalg.norm(offset, axis=1)))]
+    pose = found.poses[best]
+    ik = inverse_kinematics(mech, pose, mode)
+    # The closed form's branch check: IK of the found pose in ``mode`` gives theta back.
+    if np.abs(_wrapped(ik.theta - theta)).max() > FK_BRANCH_TOLERANCE:
+        raise SingularConfigurationError(
+            f"{_theta_text(theta)}: the assembly {_pose_text(pose)} is on a leg singularity, between working modes"
+        )
+    q = ik.q.copy()
+    q[[mech.joint_index_q(name) for name in mech.actuated]] = theta
+    residual = float(np.linalg.norm(closure_residual(mech, mech.create_data(), q)))
+    if residual > tol:
+        raise ClosureError(
+            f"{_theta_text(theta)}: closure residual {residual:.3g} > {tol:.3g} at {_pose_text(pose)}; "
+            "the mechanism's URDF does not match its parameters",
+            residual=residual, tolerance=tol,
+        )
+    return ForwardKinematics(pose, q, residual, int(found.iterations[best]), mode)

@@ -64,11 +64,11 @@ __all__ = [
     "leg_angles",
     "partial_derivatives",
     "second_partial_derivatives",
-    "generalized_inertia",
-    "generalized_inertia_derivatives",
+    "lagrangian_inertia",
+    "lagrangian_inertia_derivatives",
     "gravity_torques",
     "velocity_torques",
-    "driving_torques",
+    "lagrangian_torques",
     "kinetic_energy",
     "potential_energy",
     "theta_rates",
@@ -546,7 +546,7 @@ def _inertia(p: Parameters, kin: _Kinematics) -> tuple[np.ndarray, np.ndarray | 
     return inertia, _eq25(p, derivative, value) + _eq25(p, value, derivative)
 
 
-def generalized_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The generalized inertia J-hat of Eq. 25 in theta coordinates [kg m^2].
 
     T = 1/2 theta_dot^T J-hat theta_dot. The entries are the printed
@@ -570,7 +570,7 @@ def generalized_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE
     return _out(inertia, single)
 
 
-def generalized_inertia_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_inertia_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The analytic derivatives of J-hat (Eq. 25) with respect to theta [kg m^2/rad].
 
     Obtained by the product rule on the printed Eq. 25, with the second
@@ -646,7 +646,7 @@ def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PA
     symbols Gamma_ijk = 1/2 (dJ_ij/d theta_k + dJ_ik/d theta_j - dJ_jk/d theta_i)
     of J-hat; every printed coefficient of Eq. 26-28 is one of these sums
     (e.g. the theta_dot_2 theta_dot_3 term of Eq. 26 is 2 Gamma_123). The
-    derivatives of J-hat are analytic (:func:`generalized_inertia_derivatives`).
+    derivatives of J-hat are analytic (:func:`lagrangian_inertia_derivatives`).
 
     Args:
         params: the mechanism.
@@ -668,7 +668,7 @@ def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PA
     return _out(_christoffel_terms(d_inertia, rates), single)
 
 
-def driving_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The actuator torques of Eq. 26-28: tau = J-hat theta_ddot + c(theta, theta_dot) + g(theta) [N m].
 
     Args:

@@ -47,8 +47,8 @@ def main() -> None:
     inverse_reactions = best_of(lambda: dynamics.driving_torques(mech, trajectory.sample(samples.t[:2000]), reactions=True), 1) / 2000
     inertia = best_of(lambda: dynamics.generalized_inertia(mech, samples.pose), args.repeats) / n
     legs = kinematics.leg_motion(mech.params, samples.pose, samples.pose_dot, samples.pose_ddot)
-    paper = best_of(lambda: lagrange.driving_torques(mech.params, samples.pose, legs.theta_dot, legs.theta_ddot), args.repeats) / n
-    paper_inertia = best_of(lambda: lagrange.generalized_inertia(mech.params, samples.pose), args.repeats) / n
+    paper = best_of(lambda: lagrange.lagrangian_torques(mech.params, samples.pose, legs.theta_dot, legs.theta_ddot), args.repeats) / n
+    paper_inertia = best_of(lambda: lagrange.lagrangian_inertia(mech.params, samples.pose), args.repeats) / n
 
     dt = 1e-3
     duration = args.sim_steps * dt

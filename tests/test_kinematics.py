@@ -4,8 +4,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin import closures, kinematics
-from rrc_rrs_pin.errors import ClosureError, SingularConfigurationError, UnreachablePoseError
+from rrc_rrs_pin import closedloop, kinematics
+from rrc_rrs_pin.errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
+from rrc_rrs_pin.model import rrc_rrs_mechanism
+from rrc_rrs_pin.parameters import Parameters
 from rrc_rrs_pin.working_modes import PAPER_MODE, Knee, WorkingMode
 
 from .conftest import random_poses
@@ -32,7 +34,7 @@ def test_ik_closes_the_loops_along_the_paper_trajectory(mech, paper_samples, mod
     ik = kinematics.inverse_kinematics(mech, paper_samples.pose, mode)
     data = mech.create_data()
     for q, pose in zip(ik.q, paper_samples.pose):
-        assert np.abs(closures.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
+        assert np.abs(closedloop.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
         assert platform_placement_error(mech, q, pose) < CLOSURE_TOLERANCE
 
 
@@ -43,7 +45,7 @@ def test_ik_closes_the_loops_at_random_poses(mech, rng, mode):
     ik = kinematics.inverse_kinematics(mech, poses, mode)
     data = mech.create_data()
     for q, pose in zip(ik.q, poses):
-        assert np.abs(closures.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
+        assert np.abs(closedloop.closure_residual(mech, data, q)).max() < CLOSURE_TOLERANCE
         assert platform_placement_error(mech, q, pose) < CLOSURE_TOLERANCE
 
 
@@ -75,23 +77,134 @@ def test_equal_links_swap_theta_and_alpha_between_roots(mech, rng):
     assert np.allclose(theta_r, alpha_l, atol=1e-12) and np.allclose(alpha_r, theta_l, atol=1e-12)
 
 
-@pytest.mark.parametrize("mode", [PAPER_MODE, WorkingMode.from_name("RLR"), WorkingMode.from_name("RRL")], ids=str)
+@pytest.mark.parametrize("mode", MODES, ids=str)
 def test_fk_of_ik_and_ik_of_fk_round_trip(mech, rng, mode):
-    """FK(IK(x)) = x and IK(FK(theta)) = theta to 1e-10."""
+    """FK(IK(x)) = x near a guess, and IK(FK(theta)) = theta in the requested mode, to 1e-10."""
     for pose in random_poses(rng, 10):
         ik = kinematics.inverse_kinematics(mech, pose, mode)
         fk = kinematics.forward_kinematics(mech, ik.theta, mode, guess=pose + [0.01, -0.01, 0.05])
         assert np.abs(fk.pose - pose).max() < ROUND_TRIP_TOLERANCE
-        assert fk.residual < 1e-12 and fk.iterations >= 1
+        assert fk.residual < 1e-12 and fk.mode == mode
+        assert np.array_equal(fk.q[ACTUATED_Q(mech)], ik.theta)
         theta_back = kinematics.solve_legs(mech.params, fk.pose, mode)[0]
         assert np.abs(theta_back - ik.theta).max() < ROUND_TRIP_TOLERANCE
 
 
-def test_fk_far_outside_the_workspace_raises_closure_error(mech):
-    """Hip angles no assembly can reach give ClosureError with the residual, not a NaN."""
-    with pytest.raises(ClosureError) as error:
-        kinematics.forward_kinematics(mech, np.array([3.0, -2.0, 0.5]), max_iter=20)
-    assert error.value.residual > error.value.tolerance
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_fk_without_guess_returns_the_trajectorys_own_pose(mech, paper_samples, mode):
+    """Along the paper's trajectory, FK from the default start returns the commanded pose in every mode."""
+    ik = kinematics.inverse_kinematics(mech, paper_samples.pose[::10], mode)
+    for theta, pose in zip(ik.theta, paper_samples.pose[::10]):
+        assert np.abs(kinematics.forward_kinematics(mech, theta, mode).pose - pose).max() < ROUND_TRIP_TOLERANCE
+
+
+def ACTUATED_Q(mech):
+    return [mech.joint_index_q(name) for name in mech.actuated]
+
+
+def knee_modes(mech, q):
+    """The working mode read off a tree configuration: the sign of sin(knee joint angle) of each leg."""
+    knees = [q[mech.joint_index_q(f"leg{i}_knee")] for i in (1, 2, 3)]
+    return "".join("R" if np.sin(k) > 0 else "L" for k in knees), min(abs(np.sin(k)) for k in knees)
+
+
+def newton_assemblies(mech, rng, theta, starts=60):
+    """Assemblies of theta found by Pinocchio's closure Newton from random tree configurations.
+
+    An independent route to the closed form's assembly_modes: nothing of the
+    leg geometry enters, only the URDF and its closures. Returns the distinct
+    (pose, mode name, min |sin knee|) found.
+    """
+    slides = [mech.joint_index_q(name) for name in ("leg2_slide", "leg3_slide")]
+    found = []
+    for _ in range(starts):
+        q = rng.uniform(-np.pi, np.pi, mech.model.nq)
+        q[slides] = rng.uniform(-0.4, 0.4)
+        q[ACTUATED_Q(mech)] = theta
+        try:
+            q = closedloop.project_configuration(mech, q, fixed_v=mech.actuated_v, tol=1e-12, max_iter=30).q
+        except ClosureError:
+            continue
+        pose = kinematics.platform_pose(mech, q)
+        if all(pose_distance(mech, pose, other) > 1e-7 for other, *_ in found):
+            found.append((pose, *knee_modes(mech, q)))
+    return found
+
+
+def pose_distance(mech, a, b):
+    d = np.asarray(a) - np.asarray(b)
+    return max(abs(d[0]), abs(d[1]), mech.params.b4 * abs(np.angle(np.exp(1j * d[2]))))
+
+
+@pytest.mark.parametrize("theta", [[10.0, 10.0, 10.0], "random", "random"], ids=["10-10-10", "random-1", "random-2"])
+def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta):
+    """Every assembly that random-start Newton on the closures reaches is in assembly_modes, in the same mode."""
+    theta = rng.uniform(-np.pi, np.pi, 3) if theta == "random" else np.array(theta)
+    found = kinematics.assembly_modes(mech.params, theta)
+    newton = newton_assemblies(mech, rng, theta)
+    assert len(newton) >= 2
+    for pose, mode_name, sin_knee in newton:
+        k = int(np.argmin([pose_distance(mech, pose, p) for p in found.poses]))
+        assert pose_distance(mech, pose, found.poses[k]) < 1e-9
+        assert found.singular[k] == (sin_knee < kinematics.LEG_SINGULARITY_TOLERANCE)
+        if not found.singular[k]:
+            assert found.modes[k].name == mode_name
+    # Nothing spurious: each closed-form assembly closes the legs' circles exactly.
+    for pose in found.poses:
+        u, w = kinematics.leg_targets(mech.params, pose[None])
+        l1 = np.array([mech.params.l11, mech.params.l21, mech.params.l31])
+        knee = np.stack([l1 * np.cos(theta), l1 * np.sin(theta)])
+        assert np.abs(np.hypot(u[0] - knee[0], w[0] - knee[1]) - 0.2).max() < 1e-12
+
+
+@pytest.mark.parametrize("mode", MODES, ids=str)
+def test_fk_of_10_10_10_returns_the_requested_mode_or_says_which_it_reaches(mech, rng, mode):
+    """theta = (10, 10, 10) rad: FK gives a pose of the asked mode when Pinocchio finds one, else WorkingModeError."""
+    theta = np.array([10.0, 10.0, 10.0])
+    newton = newton_assemblies(mech, rng, theta)
+    regular = {name for _, name, sin_knee in newton if sin_knee > kinematics.LEG_SINGULARITY_TOLERANCE}
+    if mode.name in regular:
+        fk = kinematics.forward_kinematics(mech, theta, mode)
+        assert knee_modes(mech, fk.q)[0] == mode.name and fk.mode == mode
+        assert np.array_equal(fk.q[ACTUATED_Q(mech)], theta)
+        assert np.abs(np.angle(np.exp(1j * (kinematics.solve_legs(mech.params, fk.pose, mode)[0] - theta)))).max() < 1e-10
+        assert np.abs(closedloop.closure_residual(mech, mech.create_data(), fk.q)).max() < 1e-12
+    else:
+        with pytest.raises(WorkingModeError) as error:
+            kinematics.forward_kinematics(mech, theta, mode)
+        message = str(error.value)
+        assert "theta = (10, 10, 10) rad" in message and f"working mode {mode.name}" in message
+        assert ", ".join(sorted(regular)) in message and "\n" not in message
+        assert error.value.mode == mode.name and set(error.value.reached) == regular
+
+
+def test_fk_of_10_10_10_in_the_papers_mode_is_not_on_another_branch(mech):
+    """The issue's case: in mode RRR the result's knees all lie on the RRR side (it once returned RLR)."""
+    fk = kinematics.forward_kinematics(mech, [10.0, 10.0, 10.0], PAPER_MODE)
+    assert knee_modes(mech, fk.q)[0] == "RRR"
+
+
+def test_fk_where_nothing_assembles_raises_closure_error(rng):
+    """Legs 2 and 3 pointing apart, with a narrow platform, cannot meet: ClosureError, and Newton agrees."""
+    narrow = rrc_rrs_mechanism(Parameters(b4=0.06), visuals=False)
+    theta = np.array([0.5, 0.0, np.pi])  # knees C2, C3 0.64 m apart; 0.2 + 0.12 + 0.2 m at most can close
+    assert len(kinematics.assembly_modes(narrow.params, theta).poses) == 0
+    assert newton_assemblies(narrow, rng, theta, starts=30) == []
+    with pytest.raises(ClosureError, match="assembles in no working mode"):
+        kinematics.forward_kinematics(narrow, theta)
+
+
+def test_fk_rejects_bad_theta_and_generic_mechanisms(mech):
+    """Malformed theta, and a mechanism without 2-RRC/1-RRS parameters, give one-line ParameterErrors."""
+    with pytest.raises(ParameterError, match="3 finite angles"):
+        kinematics.forward_kinematics(mech, [0.1, float("nan"), 0.2])
+    with pytest.raises(ParameterError, match="3 finite angles"):
+        kinematics.forward_kinematics(mech, [0.1, 0.2])
+    from rrc_rrs_pin.resources import CLOSURES_PATH, URDF_PATH
+
+    generic = closedloop.load_mechanism(URDF_PATH, CLOSURES_PATH, visuals=False)
+    with pytest.raises(ParameterError, match="closedloop.assemble"):
+        kinematics.forward_kinematics(generic, [0.9, 0.7, 0.6])
 
 
 def _smooth_motion(rng):
@@ -147,9 +260,9 @@ def test_tree_motion_satisfies_the_closure_rates(mech, rng, mode):
     for t in rng.uniform(0, 1, 5):
         tm = kinematics.tree_motion(mech, *motion(t), mode)
         q, v, a = tm.q[0], tm.v[0], tm.a[0]
-        J = closures.closure_jacobian(mech, data, q)
+        J = closedloop.closure_jacobian(mech, data, q)
         assert np.abs(J @ v).max() < CONSTRAINT_TOLERANCE
-        assert np.abs(J @ a + closures.closure_drift(mech, data, q, v)).max() < CONSTRAINT_TOLERANCE
+        assert np.abs(J @ a + closedloop.closure_drift(mech, data, q, v)).max() < CONSTRAINT_TOLERANCE
 
 
 def test_closure_jacobian_annihilates_finite_difference_velocities(mech, rng):
@@ -160,35 +273,35 @@ def test_closure_jacobian_annihilates_finite_difference_velocities(mech, rng):
     for t in rng.uniform(0, 1, 3):
         q = kinematics.inverse_kinematics(mech, motion(t)[0]).q
         v_fd = (kinematics.inverse_kinematics(mech, motion(t + h)[0]).q - kinematics.inverse_kinematics(mech, motion(t - h)[0]).q) / (2 * h)
-        assert np.abs(closures.closure_jacobian(mech, data, q) @ v_fd).max() < 1e-8
+        assert np.abs(closedloop.closure_jacobian(mech, data, q) @ v_fd).max() < 1e-8
         pin.computeJointJacobians(mech.model, data, q)
         for cm, cd in zip(mech.constraint_models, cdatas):
             cm.calc(mech.model, data, cd)
         J_pin = pin.getConstraintsJacobian(mech.model, data, mech.constraint_models, cdatas)
         assert np.abs(J_pin @ v_fd).max() < 1e-8
-        assert closures.numerical_rank(J_pin) == 7
+        assert closedloop.numerical_rank(J_pin) == 7
 
 
 def test_closure_rank_is_seven_along_the_trajectory(mech, paper_samples):
     """The 9 closure rows have rank 7 at every sample, so the mechanism has 10 - 7 = 3 DOF."""
     ik = kinematics.inverse_kinematics(mech, paper_samples.pose)
     data = mech.create_data()
-    ranks = {closures.numerical_rank(closures.closure_jacobian(mech, data, q)) for q in ik.q}
+    ranks = {closedloop.numerical_rank(closedloop.closure_jacobian(mech, data, q)) for q in ik.q}
     assert ranks == {7}
 
 
 @pytest.mark.parametrize("mode", MODES, ids=str)
-def test_velocity_basis_spans_the_closure_null_space(mech, rng, mode):
+def test_closed_form_velocity_basis_spans_the_closure_null_space(mech, rng, mode):
     """Analytic G has J_c G = 0, S G = I and equals the numerical basis from J_c."""
     data = mech.create_data()
     poses = random_poses(rng, 5)
-    G = kinematics.velocity_basis(mech, poses, mode)
+    G = kinematics.closed_form_velocity_basis(mech, poses, mode)
     for pose, Gk in zip(poses, G):
         q = kinematics.inverse_kinematics(mech, pose, mode).q
-        J = closures.closure_jacobian(mech, data, q)
+        J = closedloop.closure_jacobian(mech, data, q)
         assert np.abs(J @ Gk).max() < CONSTRAINT_TOLERANCE
         assert np.abs(mech.selection @ Gk - np.eye(3)).max() < 1e-14
-        assert np.abs(Gk - closures.velocity_basis(mech, J)).max() < 1e-10
+        assert np.abs(Gk - closedloop.velocity_basis(mech, J)).max() < 1e-10
 
 
 def test_forward_rate_and_acceleration_maps_invert_the_inverse_maps(mech, rng):
@@ -243,7 +356,5 @@ def test_working_mode_names_parse():
     """Mode names are three letters R/L; anything else is a ParameterError."""
     assert WorkingMode.from_name("rrl") == WorkingMode(Knee.RIGHT, Knee.RIGHT, Knee.LEFT)
     assert len(set(MODES)) == 8 and MODES[0] == PAPER_MODE
-    from rrc_rrs_pin.errors import ParameterError
-
     with pytest.raises(ParameterError, match="three letters"):
         WorkingMode.from_name("RRX")

@@ -308,12 +308,12 @@ def body_kinetic_energy(poses: np.ndarray, direction: np.ndarray, mode, h: float
 
 
 @pytest.mark.parametrize("mode_name", ["RRR", "LLR"])
-def test_generalized_inertia_equals_direct_body_sum_of_eq23(mode_name):
+def test_lagrangian_inertia_equals_direct_body_sum_of_eq23(mode_name):
     """theta_dot^T J-hat theta_dot (printed Eq. 25) equals 2T of Eq. 23 summed over all seven bodies."""
     mode = WorkingMode.from_name(mode_name)
     rng = np.random.default_rng(8)
     poses = random_poses(rng, 10)
-    inertia = lagrange.generalized_inertia(PAPER, poses, mode)
+    inertia = lagrange.lagrangian_inertia(PAPER, poses, mode)
     for _ in range(8):  # 8 random directions per pose: more than the 6 entries of a symmetric 3x3
         direction = rng.normal(size=(10, 3)) * np.array([0.1, 0.1, 0.5])
         two_t, theta_dot = body_kinetic_energy(poses, direction, mode, BODY_SUM_STEP)
@@ -323,29 +323,29 @@ def test_generalized_inertia_equals_direct_body_sum_of_eq23(mode_name):
         np.testing.assert_allclose(2 * kinetic, quadratic, rtol=LINEAR_TOL)
 
 
-def test_generalized_inertia_is_symmetric_positive_definite():
+def test_lagrangian_inertia_is_symmetric_positive_definite():
     """J-hat is symmetric and positive definite on random poses and along Eq. 30."""
     poses = np.vstack([random_poses(np.random.default_rng(9), 200), paper_trajectory(201)])
-    inertia = lagrange.generalized_inertia(PAPER, poses)
+    inertia = lagrange.lagrangian_inertia(PAPER, poses)
     np.testing.assert_array_equal(inertia, np.swapaxes(inertia, -1, -2))
     assert np.linalg.eigvalsh(inertia).min() > 0.0
 
 
 def test_inertia_12_and_13_are_negative_along_paper_trajectory():
     """J-hat_12 and J-hat_13 are negative along Eq. 30 (Table 2 lists their absolute values)."""
-    inertia = lagrange.generalized_inertia(PAPER, paper_trajectory(201))
+    inertia = lagrange.lagrangian_inertia(PAPER, paper_trajectory(201))
     assert np.all(inertia[:, 0, 1] < 0) and np.all(inertia[:, 0, 2] < 0)
 
 
 def test_single_pose_outputs_have_single_shapes():
     """A (3,) pose gives (3,3) J-hat, (3,3,3) dJ-hat, (3,) torques and scalar energies."""
     pose, rate = np.array([0.01, 0.25, 0.05]), np.array([0.1, -0.2, 0.3])
-    assert lagrange.generalized_inertia(PAPER, pose).shape == (3, 3)
-    assert lagrange.generalized_inertia_derivatives(PAPER, pose).shape == (3, 3, 3)
+    assert lagrange.lagrangian_inertia(PAPER, pose).shape == (3, 3)
+    assert lagrange.lagrangian_inertia_derivatives(PAPER, pose).shape == (3, 3, 3)
     assert lagrange.partial_derivatives(PAPER, pose)["A"].shape == (3,)
     assert lagrange.second_partial_derivatives(PAPER, pose)["A"].shape == (3, 3)
     assert lagrange.gravity_torques(PAPER, pose).shape == (3,)
-    assert lagrange.driving_torques(PAPER, pose, rate, rate).shape == (3,)
+    assert lagrange.lagrangian_torques(PAPER, pose, rate, rate).shape == (3,)
     assert lagrange.kinetic_energy(PAPER, pose, rate).shape == ()
     assert lagrange.potential_energy(PAPER, pose).shape == ()
 
@@ -358,11 +358,11 @@ def test_inertia_derivatives_and_christoffel_terms_match_finite_differences():
     theta, q = state(poses)
     plus, minus = perturbed_poses(theta, q, FD_STEP)
     numeric = np.stack(
-        [(lagrange.generalized_inertia(PAPER, plus[k]) - lagrange.generalized_inertia(PAPER, minus[k]))
+        [(lagrange.lagrangian_inertia(PAPER, plus[k]) - lagrange.lagrangian_inertia(PAPER, minus[k]))
          / (2 * FD_STEP) for k in range(3)],
         axis=-1,
     )  # fmt: skip
-    analytic = lagrange.generalized_inertia_derivatives(PAPER, poses)
+    analytic = lagrange.lagrangian_inertia_derivatives(PAPER, poses)
     assert np.max(np.abs(analytic - numeric)) < FD_TOL
 
     theta_dot = rng.normal(size=(8, 3))
@@ -391,7 +391,7 @@ def test_energy_balance_along_fast_motion():
     pose, rate, acc = fast_motion(t)
     theta_dot = lagrange.theta_rates(PAPER, pose, rate)
     theta_ddot = lagrange.theta_accelerations(PAPER, pose, rate, acc)
-    tau = lagrange.driving_torques(PAPER, pose, theta_dot, theta_ddot)
+    tau = lagrange.lagrangian_torques(PAPER, pose, theta_dot, theta_ddot)
     power = np.einsum("ni,ni->n", tau, theta_dot)
     d_energy = time_derivative(energy, t)
     assert np.max(np.abs(d_energy - power)) < ENERGY_RTOL * np.abs(power).max()
@@ -451,7 +451,7 @@ def test_unreachable_pose_names_leg_pose_and_excess():
     message = str(error)
     assert "leg 2" in message and "(0.07, 0.38, 0.3)" in message and "at most 0.4 m" in message
     with pytest.raises(UnreachablePoseError) as info:  # the mirror pose overreaches leg 3
-        lagrange.generalized_inertia(PAPER, (B1 - B3, 0.38, -0.3))
+        lagrange.lagrangian_inertia(PAPER, (B1 - B3, 0.38, -0.3))
     assert info.value.leg == 3
 
 
@@ -479,7 +479,7 @@ def test_forward_singularity_raises_where_theta_does_not_fix_the_platform():
     pose = (u + B1 - B3, w, 0.0)
     theta, alpha = lagrange.leg_angles(PAPER, pose)
     assert theta[0] == pytest.approx(theta1, abs=1e-12) and alpha[0] == pytest.approx(np.pi / 2, abs=1e-12)
-    for function in (lagrange.partial_derivatives, lagrange.generalized_inertia, lagrange.gravity_torques):
+    for function in (lagrange.partial_derivatives, lagrange.lagrangian_inertia, lagrange.gravity_torques):
         with pytest.raises(SingularConfigurationError, match=r"C1P1 is vertical"):
             function(PAPER, pose)
 
