@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import closures, dynamics, kinematics
+from rrc_rrs_pin import closedloop, closures, dynamics, kinematics
 from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, PoseSamples
 from .models.welded_arm import welded_arm
 from rrc_rrs_pin.working_modes import WorkingMode
@@ -67,9 +67,9 @@ def test_static_torque_equals_virtual_work(mech):
 
 def test_gravity_torques_scale_with_g(mech):
     """Static torques are linear in g: g = 0 gives zero torque at rest."""
-    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.model import rrc_rrs_mechanism
 
-    zero_g = load_mechanism(mech.params.replace(g=0.0))
+    zero_g = rrc_rrs_mechanism(mech.params.replace(g=0.0))
     tau = dynamics.driving_torques(zero_g, static_samples([0.0, 0.24, 0.1])).tau
     assert np.abs(tau).max() < 1e-14
 
@@ -90,14 +90,14 @@ def test_lcaba_of_the_inverse_dynamics_torques_returns_the_acceleration(mech, rn
 
 
 def test_trajectory_torques_equal_generic_numerical_route(mech, paper_samples):
-    """The analytic-G fast path equals the generic route (G from the closure Jacobian)."""
+    """The analytic-G fast path equals the generic route (G from the closure Jacobian), stacked over samples."""
     inverse = dynamics.driving_torques(mech, paper_samples, reactions=True)
-    for k in (0, 60, 130, 200):
-        m = inverse.motion
-        generic = dynamics.inverse_dynamics(mech, m.q[k], m.v[k], m.a[k])
-        assert np.abs(generic.tau - inverse.tau[k]).max() < 1e-12 * np.abs(inverse.tau[k]).max()
-        assert generic.balance_residual < 1e-10
-        assert np.allclose(generic.reactions, inverse.reactions[k], rtol=0, atol=1e-9)
+    m, k = inverse.motion, [0, 60, 130, 200]
+    generic = closedloop.inverse_dynamics(mech, m.q[k], m.v[k], m.a[k])
+    assert generic.tau.shape == (4, 3) and generic.internal_modes == 0
+    assert np.abs(generic.tau - inverse.tau[k]).max() < 1e-12 * np.abs(inverse.tau[k]).max()
+    assert np.allclose(generic.reactions, inverse.reactions[k], rtol=0, atol=1e-9)
+    assert np.array_equal(generic.a, m.a[k])  # no internal modes: the given a is used as it is
 
 
 def test_reactions_balance_and_indeterminate_moments_are_zero(mech, paper_samples):
@@ -203,7 +203,7 @@ def test_unstabilised_rk4_drifts_and_projection_removes_it(mech):
     law = dynamics.computed_torque(mech, trajectory, dt, duration=0.4)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
     free = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, stabilisation="none")
-    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4)
+    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, projection_tolerance=1e-12)
     assert free.closure_drift > 1e-13 and held.closure_drift < 1e-12
 
 
@@ -217,7 +217,7 @@ def test_welded_arm_passes_fd_of_id(rng):
         J = closures.closure_jacobian(mech, data, q0)
         v = closures.velocity_basis(mech, J) @ [theta_dot]
         a = closures.consistent_acceleration(mech, data, q0, v, [theta_ddot])
-        inverse = dynamics.inverse_dynamics(mech, q0, v, a)
+        inverse = closedloop.inverse_dynamics(mech, q0, v, a)
         a_lcaba = solver.lcaba(q0, v, inverse.tau)
         assert np.abs(a_lcaba - a).max() < FD_ID_TOLERANCE * max(1.0, np.abs(a).max())
         assert np.abs(solver.constraint_dynamics(q0, v, inverse.tau) - a_lcaba).max() < LCABA_VS_CONSTRAINT_DYNAMICS * max(1.0, np.abs(a).max())
@@ -295,7 +295,7 @@ def test_baumgarte_stabilisation_bounds_the_drift(mech):
     law = dynamics.computed_torque(mech, trajectory, dt, duration=1.0)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
     runs = {
-        name: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0, stabilisation=name)
+        name: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0, stabilisation=name, projection_tolerance=1e-12)
         for name in ("none", "baumgarte", "both")
     }
     print({name: f"{run.closure_drift:.3g}" for name, run in runs.items()})

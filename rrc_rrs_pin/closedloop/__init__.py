@@ -30,21 +30,32 @@ from ._errors import (
     SimulationError,
     SingularConfigurationError,
 )
+from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
 from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
+from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
 from ._spec import Closure, ClosureSpec
 
 __all__ = [
     "Assembly",
+    "BAUMGARTE_GAINS",
     "Closure",
     "ClosureError",
     "ClosureSpec",
+    "DynamicsSolver",
+    "ForwardDynamics",
     "ForwardDynamicsError",
+    "InverseDynamics",
     "Mechanism",
     "MobilityReport",
     "ParameterError",
     "RrcRrsError",
+    "STABILISATIONS",
+    "Simulation",
     "SimulationError",
     "SingularConfigurationError",
+    "TorqueLaw",
+    "TrajectoryInverseDynamics",
     "assemble",
     "build_mechanism",
     "closure_drift",
@@ -52,13 +63,20 @@ __all__ = [
     "closure_residual",
     "consistent_acceleration",
     "consistent_velocity",
+    "forward_dynamics",
     "frame_id",
     "internal_modes",
+    "inverse_dynamics",
     "joint_id",
+    "kkt_acceleration",
     "load_mechanism",
+    "mechanical_energy",
     "mobility_report",
     "numerical_rank",
     "project_configuration",
     "residual_and_jacobian",
+    "simulate",
+    "solver_for",
+    "trajectory_inverse_dynamics",
     "velocity_basis",
 ]
