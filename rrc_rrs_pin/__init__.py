@@ -1,0 +1,71 @@
+"""rrc_rrs_pin: closed-loop mechanisms on Pinocchio, and the 2-RRC/1-RRS parallel manipulator.
+
+The names a user needs, importable from the package itself::
+
+    from rrc_rrs_pin import load_mechanism, assemble, inverse_dynamics
+
+- any closed-loop mechanism: ``load_mechanism`` (with no arguments, the
+  paper's 2-RRC/1-RRS), and from ``rrc_rrs_pin.closedloop`` ``assemble``,
+  ``inverse_dynamics``, ``forward_dynamics``, ``simulate``;
+- the 2-RRC/1-RRS: ``rrc_rrs_mechanism``, ``Parameters``, ``WorkingMode``,
+  ``inverse_kinematics``, ``forward_kinematics``, ``CycloidTrajectory``,
+  ``PeriodicScreening``, ``sample_times``, ``driving_torques``,
+  ``generalized_inertia``;
+- ``RrcRrsError``, the base of every error the library raises.
+
+Each name is imported on first use, so ``import rrc_rrs_pin`` stays cheap
+(no Pinocchio) for a command line that only prints its ``--help``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.2.0"
+
+_EXPORTS = {
+    "load_mechanism": "model",
+    "assemble": "closedloop",
+    "inverse_dynamics": "closedloop",
+    "forward_dynamics": "closedloop",
+    "simulate": "closedloop",
+    "rrc_rrs_mechanism": "model",
+    "Parameters": "parameters",
+    "WorkingMode": "working_modes",
+    "inverse_kinematics": "kinematics",
+    "forward_kinematics": "kinematics",
+    "CycloidTrajectory": "trajectory",
+    "PeriodicScreening": "trajectory",
+    "sample_times": "trajectory",
+    "driving_torques": "dynamics",
+    "generalized_inertia": "dynamics",
+    "RrcRrsError": "errors",
+}
+"""Each public name and the submodule that defines it."""
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs; never run
+    from .closedloop import assemble, forward_dynamics, inverse_dynamics, simulate
+    from .dynamics import driving_torques, generalized_inertia
+    from .errors import RrcRrsError
+    from .kinematics import forward_kinematics, inverse_kinematics
+    from .model import load_mechanism, rrc_rrs_mechanism
+    from .parameters import Parameters
+    from .trajectory import CycloidTrajectory, PeriodicScreening, sample_times
+    from .working_modes import WorkingMode
