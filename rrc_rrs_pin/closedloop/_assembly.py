@@ -93,7 +93,8 @@ def _wrap_revolutes(mech: Mechanism, q: np.ndarray, reference: np.ndarray) -> np
     for joint in mech.model.joints[1:]:
         if joint.shortname() in _REVOLUTE:
             i = joint.idx_q
-            q[i] = reference[i] + (q[i] - reference[i] + np.pi) % (2 * np.pi) - np.pi
+            if abs(q[i] - reference[i]) > np.pi:  # leave the others (and the held actuators) bit for bit
+                q[i] = reference[i] + (q[i] - reference[i] + np.pi) % (2 * np.pi) - np.pi
     return q
 
 

@@ -9,7 +9,8 @@ need (mu = 0 gives NaN). Two things can go wrong, silently in Pinocchio:
 No single mu suits every model: here mu is chosen by measurement, once per
 solver, at the first state it sees. Each candidate mu (relative to
 sigma_max) is run there against the exact solution, and the one that meets
-``MU_SELECTION_ACCURACY`` in the fewest iterations wins. Every later call reads
+``MU_SELECTION_ACCURACY`` in the fewest iterations wins. If no candidate is accurate
+enough, every call uses the exact solve below. Every later call reads
 ``ProximalSettings.iter``; a call that hits the cap, or returns a non-finite
 a, is redone by the exact null-space solve of the KKT system:
 
@@ -126,6 +127,7 @@ class DynamicsSolver:
         self._kkt_data = mech.create_data()
         self._cd_data = self._cd_cdatas = None
         self.fallbacks = 0
+        self.exact = False  # set when no mu is accurate enough: then every call is the exact solve
         # pin 4.1's lcaba, reusing one Data, alternates between right and wrong
         # accelerations when a closure is attached to the universe (seen on a
         # welded xArm7: 4e-12, then 26 rad/s^2 off, then 4e-12 ...). A fresh
@@ -169,9 +171,13 @@ class DynamicsSolver:
             trials.append((not (converged and error <= MU_SELECTION_ACCURACY), self.settings.iter, error, mu))
         trials.sort(key=lambda t: (t[0], t[1] if not t[0] else t[2]))
         failed, iterations, error, mu = trials[0]
-        log.debug("lcaba mu = %.3g (%d iterations, error %.2g; sigma_max %.3g)", mu, iterations, error, sigma)
         if failed:
-            log.warning("no lcaba damping reached %.0e here (best %.2g at mu = %.3g); the exact solve will check it", MU_SELECTION_ACCURACY, error, mu)
+            # No damping is accurate here (widely spread inertias, e.g. rods
+            # whose spin inertia is 1e-6 of the rest): every call is solved exactly.
+            self.exact = True
+            log.info("no lcaba damping reaches %.0e here (best %.2g at mu = %.3g): using the exact KKT solve", MU_SELECTION_ACCURACY, error, mu)
+        else:
+            log.debug("lcaba mu = %.3g (%d iterations, error %.2g; sigma_max %.3g)", mu, iterations, error, sigma)
         return mu
 
     def lcaba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -183,6 +189,8 @@ class DynamicsSolver:
         tau_generalized = self._S_T @ tau
         if self.mu is None:
             self.mu = self._choose_mu(q, v, tau_generalized)
+        if self.exact:
+            return kkt_acceleration(self.mech, self._kkt_data, q, v, tau_generalized)
         a = self._lcaba(q, v, tau_generalized, self.mu)
         # A cheap check: one sum is non-finite if any entry is.
         if self.settings.iter < PROXIMAL_MAX_ITER and math.isfinite(float(np.sum(a))):
