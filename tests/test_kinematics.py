@@ -1,5 +1,7 @@
 """Kinematics: closed-form IK against Pinocchio, FK, and the velocity and acceleration maps."""
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -321,6 +323,33 @@ def test_vectorised_maps_equal_per_sample_calls(mech, paper_samples):
     for k in (0, 77, 200):
         single = kinematics.tree_motion(mech, s.pose[k], s.pose_dot[k], s.pose_ddot[k])
         assert np.array_equal(single.q[0], tm.q[k]) and np.allclose(single.a[0], tm.a[k], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", [PAPER_MODE, WorkingMode.from_name("LRL")], ids=str)
+def test_motion_of_samples_is_solved_once_and_slices_like_its_samples(mech, paper_samples, mode):
+    """kinematics.motion keeps pose, mode and t; a slice of it equals the motion of the sliced samples."""
+    s = paper_samples
+    whole = kinematics.motion(mech, s, mode)
+    assert len(whole) == len(s.t) and whole.mode == mode
+    assert np.array_equal(whole.pose, s.pose) and np.array_equal(whole.t, s.t)
+    assert np.array_equal(whole.theta, kinematics.inverse_kinematics(mech, s.pose, mode).theta)
+    for index in (slice(40, 90), np.array([3, 150, 7]), 123):
+        part = whole[index]
+        alone = kinematics.tree_motion(mech, s.pose[index], s.pose_dot[index], s.pose_ddot[index], mode)
+        for name in ("q", "v", "a", "G", "theta", "theta_dot", "theta_ddot"):
+            assert np.allclose(getattr(part, name), getattr(alone, name), rtol=0, atol=1e-12), name
+        assert np.array_equal(part.t, np.atleast_1d(s.t[index])) and part.q.ndim == 2
+
+
+def test_motion_names_the_time_of_an_unreachable_sample(mech, paper_samples):
+    """A trajectory sample out of reach raises UnreachablePoseError carrying its time and index."""
+    s = paper_samples
+    pose = s.pose.copy()
+    pose[17] = [0.05, 0.45, 0.1]
+    with pytest.raises(UnreachablePoseError) as error:
+        kinematics.motion(mech, dataclasses.replace(s, pose=pose), PAPER_MODE)
+    assert error.value.index == 17 and error.value.time == s.t[17]
+    assert f"at t = {s.t[17]:.4g} s: leg" in str(error.value)
 
 
 def test_unreachable_pose_names_leg_pose_and_excess(mech):

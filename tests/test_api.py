@@ -1,0 +1,85 @@
+"""The public API exported by ``rrc_rrs_pin`` itself: every name resolves, cheaply."""
+
+import importlib
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import rrc_rrs_pin
+
+ROOT = Path(__file__).resolve().parent.parent
+
+EXPECTED = {
+    "load_mechanism", "assemble", "inverse_dynamics", "forward_dynamics", "simulate",
+    "rrc_rrs_mechanism", "Parameters", "WorkingMode", "inverse_kinematics", "forward_kinematics",
+    "CycloidTrajectory", "PeriodicScreening", "sample_times", "driving_torques", "generalized_inertia",
+    "RrcRrsError",
+}  # fmt: skip
+"""What a user writes code against (issue 7, "A public API")."""
+
+
+def test_the_package_exports_the_users_names_and_a_version():
+    assert set(rrc_rrs_pin.__all__) == EXPECTED | {"__version__"}
+    assert re.fullmatch(r"\d+\.\d+\.\d+([.-]?(a|b|rc|dev)\d+)?", rrc_rrs_pin.__version__)
+    assert EXPECTED <= set(dir(rrc_rrs_pin))
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_each_export_is_the_defining_modules_own_object(name):
+    """rrc_rrs_pin.<name> is the object of the submodule that defines it, not a copy or a wrapper."""
+    value = getattr(rrc_rrs_pin, name)
+    home = importlib.import_module(f"rrc_rrs_pin.{rrc_rrs_pin._EXPORTS[name]}")
+    assert value is getattr(home, name)
+    assert callable(value)
+    assert value.__doc__, f"{name} has no docstring"
+
+
+def test_the_generic_names_come_from_the_closed_loop_layer():
+    for name in ("assemble", "inverse_dynamics", "forward_dynamics", "simulate"):
+        assert getattr(rrc_rrs_pin, name).__module__.startswith("rrc_rrs_pin.closedloop")
+
+
+def test_load_mechanism_with_no_arguments_is_the_papers_and_otherwise_generic():
+    """load_mechanism() is the paper's 2-RRC/1-RRS; with files it is any mechanism, without parameters."""
+    from rrc_rrs_pin.resources import CLOSURES_PATH, URDF_PATH
+
+    paper = rrc_rrs_pin.load_mechanism()
+    assert paper.params == rrc_rrs_pin.Parameters() and paper.actuated == ("leg1_hip", "leg2_hip", "leg3_hip")
+    generic = rrc_rrs_pin.load_mechanism(URDF_PATH, CLOSURES_PATH, visuals=False)
+    assert not hasattr(generic, "params") and generic.visual_model is None
+    assert generic.model.nv == paper.model.nv == 10
+
+
+def test_an_unknown_name_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="has no attribute 'velocity_basis'"):
+        rrc_rrs_pin.velocity_basis  # noqa: B018
+
+
+def test_the_version_is_the_one_the_build_uses():
+    """pyproject.toml takes the version from rrc_rrs_pin/__init__.py, so there is one source."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" in project["project"]["dynamic"] and "version" not in project["project"]
+    assert project["tool"]["hatch"]["version"]["path"] == "rrc_rrs_pin/__init__.py"
+
+
+def test_importing_the_package_loads_no_heavy_dependency():
+    """``import rrc_rrs_pin`` alone imports neither Pinocchio nor numpy, matplotlib or scipy."""
+    heavy = ("pinocchio", "numpy", "matplotlib", "scipy", "meshcat")
+    code = f"import sys, rrc_rrs_pin; print(','.join(m for m in {heavy!r} if m in sys.modules))"
+    loaded = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert loaded.stdout.strip() == ""
+    # ... and the check sees a heavy import when there is one.
+    code = code.replace("import sys, rrc_rrs_pin", "import sys, rrc_rrs_pin; rrc_rrs_pin.Parameters; import numpy")
+    loaded = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert "numpy" in loaded.stdout
+
+
+def test_the_readme_documents_every_export():
+    readme = (ROOT / "README.md").read_text()
+    missing = sorted(name for name in EXPECTED if not re.search(rf"\b{name}\b", readme))
+    assert missing == []
