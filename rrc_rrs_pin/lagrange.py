@@ -199,6 +199,7 @@ def _solve_legs(p: Parameters, poses: np.ndarray, mode: WorkingMode) -> tuple[np
             leg=leg,
             pose=poses[n],
             excess=excess,
+            index=n,
         )
 
     # Heron's form of the triangle B_i C_i P_i: 4 * area. It keeps the knee

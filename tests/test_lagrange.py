@@ -459,8 +459,9 @@ def test_batch_error_names_the_bad_sample():
     """In a batch, the error names the first bad sample's index."""
     poses = paper_trajectory(10)
     poses[6, 1] = 0.6
-    with pytest.raises(UnreachablePoseError, match=r"sample 6 of 10"):
+    with pytest.raises(UnreachablePoseError, match=r"sample 6 of 10") as info:
         lagrange.gravity_torques(PAPER, poses)
+    assert info.value.index == 6
 
 
 def test_stretched_and_folded_legs_raise_singular():
