@@ -9,15 +9,9 @@ Attributes are declared on each class and set by its constructor.
 
 from __future__ import annotations
 
-from .closedloop._errors import (
-    ClosureError,
-    ForwardDynamicsError,
-    ParameterError,
-    RrcRrsError,
-    SimulationError,
-    SingularConfigurationError,
-    unknown_name_message,
-)
+from .closedloop import _errors as _generic
+from .closedloop._errors import *  # noqa: F403 -- the generic family, listed in _generic.__all__
+from .closedloop._errors import RrcRrsError, unknown_name_message
 
 
 class UnreachablePoseError(RrcRrsError, ValueError):
@@ -66,14 +60,4 @@ class WorkingModeError(RrcRrsError, ValueError):
         self.reached = tuple(str(r) for r in reached)
 
 
-__all__ = [
-    "ClosureError",
-    "ForwardDynamicsError",
-    "ParameterError",
-    "RrcRrsError",
-    "SimulationError",
-    "SingularConfigurationError",
-    "UnreachablePoseError",
-    "WorkingModeError",
-    "unknown_name_message",
-]
+__all__ = [*_generic.__all__, "UnreachablePoseError", "WorkingModeError", "unknown_name_message"]

@@ -22,14 +22,7 @@ from ._closures import (
     residual_and_jacobian,
     velocity_basis,
 )
-from ._errors import (
-    ClosureError,
-    ForwardDynamicsError,
-    ParameterError,
-    RrcRrsError,
-    SimulationError,
-    SingularConfigurationError,
-)
+from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.__all__
 from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
 from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
 from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism

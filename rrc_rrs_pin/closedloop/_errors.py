@@ -13,6 +13,16 @@ from collections.abc import Iterable
 from typing import Any
 
 
+__all__ = [
+    "ClosureError",
+    "ForwardDynamicsError",
+    "ParameterError",
+    "RrcRrsError",
+    "SimulationError",
+    "SingularConfigurationError",
+]
+
+
 class RrcRrsError(Exception):
     """Base class of every error raised by rrc_rrs_pin on bad input or state."""
 
@@ -60,7 +70,7 @@ class SimulationError(RrcRrsError, RuntimeError):
     """A simulation stopped before its end; the motion computed so far is kept.
 
     Attributes:
-        time: the time of the step that failed [s].
+        time: the start of the step that failed, the last good state's time [s].
         cause: the error that stopped it.
         partial: the simulation up to the last good step (a ``Simulation``).
     """

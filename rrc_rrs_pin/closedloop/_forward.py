@@ -78,6 +78,8 @@ def kkt_acceleration(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarr
     a = a_p + Z @ y
     balance = float(np.abs(Z.T @ (M @ a + h - tau_generalized)).max(initial=0.0))
     scale = max(1.0, float(np.abs(tau_generalized).max()), float(np.abs(h).max()))
+    if not math.isfinite(balance):
+        raise ForwardDynamicsError("the state or the torques are not finite", residual=math.inf)
     if not balance <= KKT_BALANCE_TOLERANCE * scale:
         raise ForwardDynamicsError(
             f"no acceleration meets the equations of motion here (residual {balance:.3g} N m): the reduced "

@@ -23,9 +23,9 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._assembly import project_configuration
+from ._assembly import assemble, consistent_acceleration, project_configuration
 from ._closures import closure_drift, closure_jacobian, internal_modes, velocity_basis
-from ._errors import ParameterError
+from ._errors import ClosureError, ParameterError
 from ._mechanism import Mechanism
 
 CONSISTENCY_TOLERANCE = 1e-7
@@ -160,8 +160,6 @@ def trajectory_inverse_dynamics(mech: Mechanism, theta, theta_dot, theta_ddot, q
         ParameterError: on wrong shapes.
         ClosureError: when a sample does not assemble (the message gives its index).
     """
-    from ._assembly import assemble, consistent_acceleration
-
     theta, theta_dot, theta_ddot = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (theta, theta_dot, theta_ddot))
     na = len(mech.actuated)
     if not theta.shape == theta_dot.shape == theta_ddot.shape or theta.shape[1] != na:
@@ -171,12 +169,15 @@ def trajectory_inverse_dynamics(mech: Mechanism, theta, theta_dot, theta_ddot, q
     worst = 0.0
     previous = q_guess
     for k, (th, thd, thdd) in enumerate(zip(theta, theta_dot, theta_ddot)):
-        if k == 0:
-            assembly = assemble(mech, th, previous)
-        else:
-            start = previous.copy()
-            start[mech.actuated_q] = th
-            assembly = project_configuration(mech, start, fixed_v=mech.actuated_v, data=data)
+        try:
+            if k == 0:
+                assembly = assemble(mech, th, previous)
+            else:
+                start = previous.copy()
+                start[mech.actuated_q] = th
+                assembly = project_configuration(mech, start, fixed_v=mech.actuated_v, data=data)
+        except ClosureError as error:
+            raise ClosureError(f"sample {k} (theta = {np.round(th, 6).tolist()}): {error}", residual=error.residual, tolerance=error.tolerance) from None
         q = assembly.q
         worst = max(worst, assembly.residual)
         J = closure_jacobian(mech, data, q)

@@ -97,8 +97,9 @@ def simulate(
 
     Raises:
         ParameterError: on a bad step, duration, stabilisation or start.
-        SimulationError: when a step fails; it carries the time, the cause
-            and ``partial``, the Simulation up to the last good step.
+        SimulationError: when a step fails; it carries the time the step
+            started from, the cause and ``partial``, the Simulation up to
+            that time (the last good state).
     """
     if stabilisation not in STABILISATIONS:
         raise ParameterError(f"stabilisation {stabilisation!r} is not one of {', '.join(STABILISATIONS)}")
@@ -122,8 +123,14 @@ def simulate(
     step_drift = 0.0
     drift = float(np.abs(closure_residual(mech, kdata, q)).max(initial=0.0))
 
+    def torque(t, q, v):
+        tau = np.asarray(law(t, q, v), dtype=float)
+        if tau.shape != (na,) or not math.isfinite(float(np.sum(tau))):
+            raise ParameterError(f"the torque law returned {tau!r} at t = {t:.6g} s; it must return {na} finite values")
+        return tau
+
     def accel(t, q, v):
-        return forward(q, v, law(t, q, v))
+        return forward(q, v, torque(t, q, v))
 
     def partial(k: int) -> Simulation:
         return Simulation(dt * np.arange(k), Q[:k].copy(), V[:k].copy(), TAU[:k].copy(), drift, step_drift)
@@ -132,7 +139,7 @@ def simulate(
         t = k * dt
         Q[k], V[k] = q, v
         try:
-            TAU[k] = law(t, q, v)
+            TAU[k] = torque(t, q, v)
             if k == steps:
                 break
             a1 = accel(t, q, v)
@@ -161,7 +168,7 @@ def simulate(
                 v_next = v_next - np.linalg.lstsq(J, J @ v_next, rcond=None)[0]
         except RrcRrsError as error:
             raise SimulationError(
-                f"the simulation stopped at t = {t:.6g} s (step {k} of {steps}): {error}",
+                f"the simulation stopped in the step from t = {t:.6g} s to {t + dt:.6g} s (step {k + 1} of {steps}): {error}",
                 time=t, cause=error, partial=partial(k + 1),
             ) from error
         q, v = q_next, v_next

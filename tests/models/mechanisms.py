@@ -37,15 +37,15 @@ def four_bar() -> TreeMechanism:
 # --- Planar five-bar, heavy, closed by a 3D point ------------------------------
 
 
-def five_bar() -> TreeMechanism:
-    """Two cranks 0.3 m apart, heavy distal links (40 kg) meeting at a 3D point closure."""
+def five_bar(distal_mass: float = 40.0) -> TreeMechanism:
+    """Two cranks 0.3 m apart, heavy distal links (default 40 kg) meeting at a 3D point closure."""
     half, l1, l2 = 0.15, 0.25, 0.35
     bodies = [
         rod("left_crank", "world", "left_motor", "revolute", (-half, 0, 0), (l1, 0, 0), 2.0, axis=Y_DOWN),
-        rod("left_distal", "left_crank", "left_elbow", "revolute", (l1, 0, 0), (l2, 0, 0), 40.0, axis=Y_DOWN,
+        rod("left_distal", "left_crank", "left_elbow", "revolute", (l1, 0, 0), (l2, 0, 0), distal_mass, axis=Y_DOWN,
             sites={"left_tip": (l2, 0, 0)}),
         rod("right_crank", "world", "right_motor", "revolute", (half, 0, 0), (l1, 0, 0), 2.0, axis=Y_DOWN),
-        rod("right_distal", "right_crank", "right_elbow", "revolute", (l1, 0, 0), (l2, 0, 0), 40.0, axis=Y_DOWN,
+        rod("right_distal", "right_crank", "right_elbow", "revolute", (l1, 0, 0), (l2, 0, 0), distal_mass, axis=Y_DOWN,
             sites={"right_tip": (l2, 0, 0)}),
     ]  # fmt: skip
     return TreeMechanism("five_bar", bodies, [("tip", "3d", "left_tip", "right_tip")], ["left_motor", "right_motor"])
