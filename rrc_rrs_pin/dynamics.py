@@ -97,7 +97,7 @@ def _batches(mech: Mechanism) -> tuple[_BatchedRnea, _BatchedRnea]:
 def _motion_of(mech: Mechanism, samples, mode: WorkingMode) -> kinematics.TreeMotion:
     if isinstance(samples, kinematics.TreeMotion):
         return samples
-    return kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode)
+    return kinematics.motion(mech, samples, mode)
 
 
 def driving_torques(
@@ -165,15 +165,25 @@ def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE, t
 
     M G is formed column by column as rnea(q, 0, G e_j) on a gravity-free
     copy of the model, which equals M(q) G e_j exactly and runs batched in C++.
+
+    Args:
+        mech: the 2-RRC/1-RRS mechanism.
+        pose: platform poses, shape (3,) or (N, 3); or the TreeMotion the
+            kinematics already computed (its q and G are used, nothing is re-solved).
+        mode: the working mode (ignored for a TreeMotion).
+        threads: threads of the batched rnea; default: every core available.
     """
-    single = np.asarray(pose).ndim == 1
-    pose = np.atleast_2d(np.asarray(pose, dtype=float))
-    ik = kinematics.inverse_kinematics(mech, pose, mode)
-    G = kinematics.closed_form_velocity_basis(mech, pose, mode)
+    if isinstance(pose, kinematics.TreeMotion):
+        single, q, G = False, pose.q, pose.G
+    else:
+        single = np.asarray(pose).ndim == 1
+        pose = np.atleast_2d(np.asarray(pose, dtype=float))
+        q = kinematics.inverse_kinematics(mech, pose, mode).q
+        G = kinematics.closed_form_velocity_basis(mech, pose, mode)
     weightless = _batches(mech)[1]
-    zero = np.zeros_like(ik.q)
+    zero = np.zeros_like(q)
     threads = threads or default_threads()
-    MG = np.stack([weightless(ik.q, zero, G[:, :, j], threads) for j in range(G.shape[2])], axis=-1)
+    MG = np.stack([weightless(q, zero, G[:, :, j], threads) for j in range(G.shape[2])], axis=-1)
     J_hat = np.einsum("nvi,nvj->nij", G, MG)
     J_hat = 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # exact in theory; remove rounding asymmetry
     return J_hat[0] if single else J_hat

@@ -129,6 +129,10 @@ def test_actuator_state_inverse_dynamics_matches_pose_route(mech):
 def test_generalized_inertia_is_symmetric_positive_definite(mech, paper_samples):
     """J-hat = G^T M G is symmetric positive definite, with J12, J13 negative along the example (SPEC)."""
     J_hat = dynamics.generalized_inertia(mech, paper_samples.pose)
+    # From the kinematics' motion object, nothing re-solved, the same J-hat.
+    motion = kinematics.motion(mech, paper_samples)
+    assert np.array_equal(dynamics.generalized_inertia(mech, motion), J_hat)
+    assert np.array_equal(dynamics.driving_torques(mech, motion).tau, dynamics.driving_torques(mech, paper_samples).tau)
     assert np.abs(J_hat - np.swapaxes(J_hat, 1, 2)).max() < 1e-15
     assert np.all(np.linalg.eigvalsh(J_hat) > 0)
     entries = dynamics.inertia_entries(J_hat)

@@ -13,6 +13,7 @@ from ._assembly import (
 )
 from ._closures import (
     MobilityReport,
+    actuation_bases,
     closure_drift,
     closure_jacobian,
     closure_residual,
@@ -49,6 +50,7 @@ __all__ = [
     "SingularConfigurationError",
     "TorqueLaw",
     "TrajectoryInverseDynamics",
+    "actuation_bases",
     "assemble",
     "build_mechanism",
     "closure_drift",

@@ -130,11 +130,9 @@ def internal_modes(mech: Mechanism, J: np.ndarray) -> np.ndarray:
     no singularity: the actuators simply do not move them. The basis is in
     reduced row-echelon form, so that decoupled modes come out separately.
     """
-    _, _, Vt, rank = _passive_svd(mech, J)
-    null = Vt[rank:]  # (k, n_passive), orthonormal rows
-    N = np.zeros((mech.model.nv, len(null)))
-    if len(null):
-        N[mech.passive_v] = _row_echelon(null).T
+    N = actuation_bases(mech, J)[1]
+    if N.shape[1]:
+        N[mech.passive_v] = _row_echelon(N[mech.passive_v].T).T
     return N
 
 
@@ -158,12 +156,13 @@ def _row_echelon(A: np.ndarray) -> np.ndarray:
     return A / np.linalg.norm(A, axis=1, keepdims=True)
 
 
-def velocity_basis(mech: Mechanism, J: np.ndarray) -> np.ndarray:
-    """G, shape (nv, na), with J G = 0 and S G = I, so that v = G theta_dot.
+def actuation_bases(mech: Mechanism, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, N) from one SVD of the passive columns J_p: the velocity basis and an orthonormal internal-mode basis.
 
-    Splitting v into actuated and passive parts, J_a theta_dot + J_p v_p = 0,
-    so v_p = -J_p^+ J_a theta_dot: the minimum-norm choice, which leaves the
-    internal modes (the null space of J_p, see :func:`internal_modes`) at rest.
+    G, shape (nv, na): J G = 0, S G = I, so that v = G theta_dot. Splitting v
+    into actuated and passive parts, J_a theta_dot + J_p v_p = 0, so
+    v_p = -J_p^+ J_a theta_dot: the minimum-norm choice, which leaves the
+    internal modes N, shape (nv, k) (the null space of J_p), at rest.
 
     Raises:
         SingularConfigurationError: when J_a theta_dot is not in the range of
@@ -180,10 +179,18 @@ def velocity_basis(mech: Mechanism, J: np.ndarray) -> np.ndarray:
             f"the closures lock the actuators here: the actuated columns leave a residual of "
             f"{np.abs(locked).max():.3g} outside the passive joints' reach (the actuators are not independent)"
         )
-    G = np.zeros((mech.model.nv, len(mech.actuated_v)))
+    nv = mech.model.nv
+    G = np.zeros((nv, len(mech.actuated_v)))
     G[mech.actuated_v] = np.eye(len(mech.actuated_v))
     G[mech.passive_v] = -Vt[:rank].T @ ((U_r.T @ J_a) / s[:rank, None])
-    return G
+    N = np.zeros((nv, len(mech.passive_v) - rank))
+    N[mech.passive_v] = Vt[rank:].T
+    return G, N
+
+
+def velocity_basis(mech: Mechanism, J: np.ndarray) -> np.ndarray:
+    """G, shape (nv, na), with J G = 0 and S G = I: see :func:`actuation_bases`."""
+    return actuation_bases(mech, J)[0]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._assembly import assemble, consistent_acceleration, project_configuration
-from ._closures import closure_drift, closure_jacobian, internal_modes, velocity_basis
+from ._closures import actuation_bases, closure_drift, closure_jacobian, velocity_basis
 from ._errors import ClosureError, ParameterError
 from ._mechanism import Mechanism
 
@@ -78,7 +78,7 @@ def _one_state(mech: Mechanism, data: pin.Data, q, v, a, k: int, count: int):
                 "closedloop.consistent_velocity/consistent_acceleration or trajectory_inverse_dynamics"
             )
     generalized = pin.rnea(mech.model, data, q, v, a).copy()
-    N = internal_modes(mech, J)
+    G, N = actuation_bases(mech, J)
     if N.shape[1]:
         M = pin.crba(mech.model, data, q)
         M = np.triu(M) + np.triu(M, 1).T
@@ -86,7 +86,6 @@ def _one_state(mech: Mechanism, data: pin.Data, q, v, a, k: int, count: int):
         delta = -np.linalg.lstsq(N.T @ MN, N.T @ generalized, rcond=None)[0]
         a = a + N @ delta
         generalized = generalized + MN @ delta
-    G = velocity_basis(mech, J)
     tau = G.T @ generalized
     residual = generalized.copy()
     residual[mech.actuated_v] -= tau
