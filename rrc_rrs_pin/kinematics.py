@@ -145,7 +145,7 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_kappa = np.clip((l1**2 + r**2 - l2**2) / (2 * l1 * r), -1.0, 1.0)
     kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
-    sign = np.array([knee.kappa_sign for knee in mode])
+    sign = np.array([knee.kappa_sign for knee in WorkingMode.of(mode)])
     theta = np.arctan2(w, u) + sign * kappa
     alpha = np.arctan2(w - l1 * np.sin(theta), u - l1 * np.cos(theta))
     sin_knee = np.abs(np.sin(alpha - theta))
@@ -371,7 +371,7 @@ def inverse_kinematics(mech: RrcRrsMechanism, pose, mode: WorkingMode = PAPER_MO
     Raises:
         UnreachablePoseError, SingularConfigurationError: see :func:`solve_legs`.
     """
-    pose = np.asarray(pose, dtype=float)
+    pose, mode = np.asarray(pose, dtype=float), WorkingMode.of(mode)
     theta, alpha = solve_legs(mech.params, pose, mode)
     return InverseKinematics(pose, theta, alpha, tree_vector(mech, theta, alpha, pose), mode)
 
@@ -467,6 +467,7 @@ def tree_motion(mech: RrcRrsMechanism, pose, pose_dot, pose_ddot, mode: WorkingM
         SingularConfigurationError: a leg or direct-kinematics singularity.
     """
     x, xd, xdd = (_as_samples(a)[0] for a in (pose, pose_dot, pose_ddot))
+    mode = WorkingMode.of(mode)
     legs = _Legs.solve(mech.params, x, mode)
     motion = _leg_motion(mech.params, legs, x, xd, xdd)
     q = tree_vector(mech, motion.theta, motion.alpha, x)
@@ -750,14 +751,14 @@ def forward_kinematics(
     Args:
         mech: the 2-RRC/1-RRS mechanism (it needs ``mech.params``).
         theta: actuator angles, shape (3,) [rad], any winding.
-        mode: the working mode the result must be in.
+        mode: the working mode the result must be in (or its name, e.g. "RRR").
         guess: a pose (x_p, z_p, gamma) near the wanted assembly.
         tol: largest closure residual accepted [m, rad].
         max_iter: Newton iterations allowed per assembly.
 
     Raises:
-        ParameterError: theta is not 3 finite angles, or ``mech`` has no
-            2-RRC/1-RRS parameters.
+        ParameterError: theta is not 3 finite angles, guess not one finite
+            pose, mode not a mode, or ``mech`` has no 2-RRC/1-RRS parameters.
         ClosureError: theta assembles in no mode at all (out of the workspace).
         WorkingModeError: theta assembles, but not in ``mode``; the message
             names the modes it does assemble in.
@@ -768,6 +769,14 @@ def forward_kinematics(
             "forward_kinematics needs a 2-RRC/1-RRS mechanism with parameters; "
             "assemble another mechanism with rrc_rrs_pin.closedloop.assemble"
         )
+    mode = WorkingMode.of(mode)
+    if guess is None:
+        target = CENTRE_POSE
+    else:
+        target, single = _as_samples(guess)
+        if not single:
+            raise ParameterError(f"guess must be one pose (x_p, z_p, gamma), got shape {np.shape(guess)}")
+        target = target[0]
     found = assembly_modes(mech.params, theta, max_iter)
     theta = found.theta
     if len(found.poses) == 0:
@@ -784,7 +793,6 @@ def forward_kinematics(
             f"{_theta_text(theta)} has no assembly in working mode {mode.name}; it assembles in {reached}{singular}",
             theta=theta, mode=mode.name, reached=found.regular_modes,
         )
-    target = CENTRE_POSE if guess is None else np.asarray(guess, dtype=float)
     offset = found.poses[candidates] - target
     offset[:, 2] = mech.params.b4 * _wrapped(offset[:, 2])
     best = candidates[int(np.argmin(np.linalg.norm(offset, axis=1)))]

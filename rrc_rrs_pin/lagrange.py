@@ -123,15 +123,6 @@ def _as_samples(values, name: str, count: int | None = None) -> tuple[np.ndarray
     return array, single
 
 
-def _as_mode(mode) -> WorkingMode:
-    """Accept a WorkingMode or its three-letter name ("RRR" is the paper's)."""
-    if isinstance(mode, WorkingMode):
-        return mode
-    if isinstance(mode, str):
-        return WorkingMode.from_name(mode)
-    raise ParameterError(f"mode must be a WorkingMode or a name such as 'RRR', got {mode!r}")
-
-
 def _pose_text(pose: np.ndarray) -> str:
     return "({:.4g}, {:.4g}, {:.4g})".format(*(float(v) for v in pose))
 
@@ -262,7 +253,7 @@ def leg_angles(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
         ParameterError: on a malformed or non-finite pose.
     """
     poses, single = _as_samples(pose, "pose")
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     return _out(theta, single), _out(alpha, single)
 
 
@@ -396,7 +387,7 @@ def partial_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE
         UnreachablePoseError: a leg cannot reach its target.
     """
     poses, single = _as_samples(pose, "pose")
-    kin = _kinematics(params, poses, _as_mode(mode), order=1)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=1)
     return {key: _out(kin.first[:, 3 + k, :], single) for k, key in enumerate(_KEYS)}
 
 
@@ -418,7 +409,7 @@ def second_partial_derivatives(params: Parameters, pose, mode: WorkingMode = PAP
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    kin = _kinematics(params, poses, _as_mode(mode), order=2)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=2)
     return {key: _out(kin.second[:, 3 + k], single) for k, key in enumerate(_KEYS)}
 
 
@@ -567,7 +558,7 @@ def lagrangian_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE)
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    inertia, _ = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=1))
+    inertia, _ = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=1))
     return _out(inertia, single)
 
 
@@ -590,7 +581,7 @@ def lagrangian_inertia_derivatives(params: Parameters, pose, mode: WorkingMode =
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    _, d_inertia = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=2))
+    _, d_inertia = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=2))
     return _out(d_inertia, single)
 
 
@@ -637,7 +628,7 @@ def gravity_torques(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) ->
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    return _out(_gravity(params, _kinematics(params, poses, _as_mode(mode), order=1)), single)
+    return _out(_gravity(params, _kinematics(params, poses, WorkingMode.of(mode), order=1)), single)
 
 
 def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
@@ -665,7 +656,7 @@ def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PA
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
-    _, d_inertia = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=2))
+    _, d_inertia = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=2))
     return _out(_christoffel_terms(d_inertia, rates), single)
 
 
@@ -690,7 +681,7 @@ def lagrangian_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: Wo
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
     accelerations, _ = _as_samples(theta_ddot, "theta_ddot", poses.shape[0])
-    kin = _kinematics(params, poses, _as_mode(mode), order=2)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=2)
     inertia, d_inertia = _inertia(params, kin)
     tau = (
         np.einsum("nij,nj->ni", inertia, accelerations)
@@ -719,7 +710,7 @@ def kinetic_energy(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPE
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
-    inertia, _ = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=1))
+    inertia, _ = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=1))
     return _out(0.5 * np.einsum("ni,nij,nj->n", rates, inertia, rates), single)
 
 
@@ -742,7 +733,7 @@ def potential_energy(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -
         ParameterError: on a malformed pose.
     """
     poses, single = _as_samples(pose, "pose")
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     p = params
     l1, l2 = _lengths(p)
     m1 = np.array([p.m11, p.m21, p.m31])
@@ -805,7 +796,7 @@ def theta_rates(params: Parameters, pose, pose_dot, mode: WorkingMode = PAPER_MO
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(pose_dot, "pose_dot", poses.shape[0])
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     theta_dot, _ = _leg_rates(params, theta, alpha, *_target_rates(params, poses, rates))
     return _out(theta_dot, single)
 
@@ -836,7 +827,7 @@ def theta_accelerations(
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(pose_dot, "pose_dot", poses.shape[0])
     accelerations, _ = _as_samples(pose_ddot, "pose_ddot", poses.shape[0])
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     u_dot, w_dot, u_dd, w_dd = _target_rates(params, poses, rates, accelerations)
     theta_dot, alpha_dot = _leg_rates(params, theta, alpha, u_dot, w_dot)
     l1, l2 = _lengths(params)

@@ -67,6 +67,19 @@ class WorkingMode(NamedTuple):
         return cls(*(Knee(c) for c in text))
 
     @classmethod
+    def of(cls, mode: WorkingMode | str) -> WorkingMode:
+        """Accept a WorkingMode or its three-letter name ("RRR" is the paper's).
+
+        Raises:
+            ParameterError: for anything else, or a malformed name.
+        """
+        if isinstance(mode, WorkingMode):
+            return mode
+        if isinstance(mode, str):
+            return cls.from_name(mode)
+        raise ParameterError(f"working mode must be a WorkingMode or a name such as 'RRR', got {mode!r}")
+
+    @classmethod
     def all(cls) -> tuple[WorkingMode, ...]:
         """All 8 working modes, the paper's "RRR" first."""
         return tuple(cls(*knees) for knees in itertools.product((Knee.RIGHT, Knee.LEFT), repeat=3))

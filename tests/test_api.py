@@ -1,5 +1,7 @@
 """The public API exported by ``rrc_rrs_pin`` itself: every name resolves, cheaply."""
 
+import ast
+import collections
 import importlib
 import re
 import subprocess
@@ -83,3 +85,27 @@ def test_the_readme_documents_every_export():
     readme = (ROOT / "README.md").read_text()
     missing = sorted(name for name in EXPECTED if not re.search(rf"\b{name}\b", readme))
     assert missing == []
+
+
+SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
+"""Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default."""
+
+
+def public_definitions(root: Path) -> dict[str, set[str]]:
+    """Each public function or class defined at module level under ``root``, and the files defining it."""
+    found = collections.defaultdict(set)
+    for path in root.rglob("*.py"):
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                found[node.name].add(path.relative_to(root.parent).as_posix())
+    return found
+
+
+def test_no_public_name_means_two_things_in_two_modules(tmp_path):
+    """A public function or class is defined in one module only (re-exports are fine); the check can fail."""
+    twice = {name: files for name, files in public_definitions(ROOT / "rrc_rrs_pin").items() if len(files) > 1}
+    assert twice == SAME_MEANING
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "a.py").write_text("def velocity_basis():\n    pass\n")
+    (tmp_path / "pkg" / "b.py").write_text("from .a import velocity_basis\nclass velocity_basis:\n    pass\n")
+    assert public_definitions(tmp_path / "pkg") == {"velocity_basis": {"pkg/a.py", "pkg/b.py"}}

@@ -159,11 +159,17 @@ def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta)
         assert np.abs(np.hypot(u[0] - knee[0], w[0] - knee[1]) - 0.2).max() < 1e-12
 
 
+@pytest.fixture(scope="module")
+def newton_10(mech):
+    """The assemblies of theta = (10, 10, 10) rad that random-start Newton finds (computed once)."""
+    return newton_assemblies(mech, np.random.default_rng(10), np.array([10.0, 10.0, 10.0]))
+
+
 @pytest.mark.parametrize("mode", MODES, ids=str)
-def test_fk_of_10_10_10_returns_the_requested_mode_or_says_which_it_reaches(mech, rng, mode):
+def test_fk_of_10_10_10_returns_the_requested_mode_or_says_which_it_reaches(mech, newton_10, mode):
     """theta = (10, 10, 10) rad: FK gives a pose of the asked mode when Pinocchio finds one, else WorkingModeError."""
     theta = np.array([10.0, 10.0, 10.0])
-    newton = newton_assemblies(mech, rng, theta)
+    newton = newton_10
     regular = {name for _, name, sin_knee in newton if sin_knee > kinematics.LEG_SINGULARITY_TOLERANCE}
     if mode.name in regular:
         fk = kinematics.forward_kinematics(mech, theta, mode)
@@ -202,6 +208,16 @@ def test_fk_rejects_bad_theta_and_generic_mechanisms(mech):
         kinematics.forward_kinematics(mech, [0.1, float("nan"), 0.2])
     with pytest.raises(ParameterError, match="3 finite angles"):
         kinematics.forward_kinematics(mech, [0.1, 0.2])
+    with pytest.raises(ParameterError, match="guess must be one pose"):
+        kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], guess=np.zeros((2, 3)))
+    with pytest.raises(ParameterError, match="NaN"):
+        kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], guess=[0.0, float("nan"), 0.0])
+    with pytest.raises(ParameterError, match="three letters"):
+        kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], "RRX")
+    with pytest.raises(ParameterError, match="got 3"):
+        kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], 3)
+    by_name = kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], "rrl")
+    assert by_name.mode == WorkingMode.from_name("RRL") == kinematics.forward_kinematics(mech, [0.9, 0.7, 0.6], by_name.mode).mode
     from rrc_rrs_pin.resources import CLOSURES_PATH, URDF_PATH
 
     generic = closedloop.load_mechanism(URDF_PATH, CLOSURES_PATH, visuals=False)
