@@ -56,7 +56,7 @@ def test_far_guess_on_the_delta_still_assembles_without_winding(tmp_path):
 def test_unreachable_theta_names_the_residual_and_the_cause(tmp_path):
     """Cranks pointing away from each other cannot meet: ClosureError with the residual and the closure."""
     mech = _load(tmp_path, mechanisms.five_bar)
-    with pytest.raises(ClosureError, match=r"closure residual \S+ stayed above .*closure 'tip' is \S+ apart.*outside the workspace") as error:
+    with pytest.raises(ClosureError, match=r"closure residual \S+ stayed above .*closure 'tip' is \S+ apart.*held joints' values are probably outside the workspace") as error:
         closedloop.assemble(mech, [np.pi, 0.0])
     assert error.value.residual > 0.1 and error.value.tolerance == pytest.approx(1e-12)
 

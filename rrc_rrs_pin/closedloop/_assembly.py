@@ -126,10 +126,13 @@ def project_configuration(
     free = np.setdiff1d(np.arange(mech.model.nv), [] if fixed_v is None else fixed_v)
     q, norm, iterations, r = _newton(mech, start, free, tol, max_iter, data)
     if not norm <= tol:
+        if fixed_v is None:
+            cause = "the configuration is too far from any assembly (too large a step) or near a singularity"
+        else:
+            cause = "the held joints' values are probably outside the workspace, or the guess is far from an assembly or near a singularity"
         raise ClosureError(
             f"assembly failed: closure residual {norm:.3g} stayed above the tolerance {tol:.3g} after "
-            f"{iterations} damped Newton steps ({_worst_closure(mech, r)}); the actuator angles are "
-            "probably outside the workspace, or the guess is far from an assembly or near a singularity",
+            f"{iterations} damped Newton steps ({_worst_closure(mech, r)}); {cause}",
             residual=norm,
             tolerance=tol,
         )
