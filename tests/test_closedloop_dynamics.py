@@ -37,7 +37,7 @@ def test_measured_damping_is_right_where_a_fixed_one_is_silently_wrong(tmp_path,
     a_fixed = pin.lcaba(mech.model, fixed, q, v, mech.selection.T @ tau, mech.constraint_models, mech.create_constraint_datas(), settings)
     assert settings.iter == 100 and np.abs(a_fixed - a_mj).max() > 1e-2 * np.abs(a_mj).max()
     result = closedloop.forward_dynamics(mech, q, v, tau)
-    assert result.mu < 1e-6  # chosen for this model's scale
+    assert result.mu < 1e-6 and not result.exact  # chosen for this model's scale, and lcaba's answer
     assert np.abs(result.a - a_mj).max() < MUJOCO_TOLERANCE * np.abs(a_mj).max()
 
 

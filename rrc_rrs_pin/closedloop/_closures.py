@@ -233,10 +233,10 @@ def mobility_report(mech: Mechanism, q: np.ndarray) -> MobilityReport:
     """nq, nv, closure rows, their rank, the mobility and the internal modes at an assembled q."""
     J = closure_jacobian(mech, mech.create_data(), q)
     N = internal_modes(mech, J)
-    owners = []  # the joint name of each velocity index
+    owners = [""] * mech.model.nv  # the joint name of each velocity index
     for jid in range(1, mech.model.njoints):
         joint = mech.model.joints[jid]
-        owners += [mech.model.names[jid]] * joint.nv
+        owners[joint.idx_v : joint.idx_v + joint.nv] = [mech.model.names[jid]] * joint.nv
     internal = []
     for mode in N.T:
         share = np.abs(mode) / np.abs(mode).max()

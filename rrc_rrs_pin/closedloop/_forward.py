@@ -242,12 +242,15 @@ class ForwardDynamics:
         theta_ddot: actuator accelerations S a, shape (na,).
         reactions: minimum-norm closure reactions lam, shape (m,), world axes.
         mu: the proximal damping lcaba used.
+        exact: True when the exact KKT solve gave a (no damping is accurate
+            on this mechanism, or lcaba stopped at its cap on this call).
     """
 
     a: np.ndarray
     theta_ddot: np.ndarray
     reactions: np.ndarray
     mu: float
+    exact: bool
 
 
 def forward_dynamics(mech: Mechanism, q, v, tau, *, mu: float | None = None) -> ForwardDynamics:
@@ -271,8 +274,9 @@ def forward_dynamics(mech: Mechanism, q, v, tau, *, mu: float | None = None) -> 
     if not (np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(tau).all()):
         raise ParameterError("q, v or tau contains NaN or infinity")
     solver = solver_for(mech) if mu is None else DynamicsSolver(mech, mu)
+    fallbacks = solver.fallbacks
     a = solver.lcaba(q, v, tau).copy()
     data = mech.create_data()
     residual = pin.rnea(model, data, q, v, a).copy() - solver.generalized_torque(tau)
     lam = np.linalg.lstsq(closure_jacobian(mech, data, q).T, residual, rcond=None)[0]
-    return ForwardDynamics(a, a[mech.actuated_v], lam, solver.mu)
+    return ForwardDynamics(a, a[mech.actuated_v], lam, solver.mu, solver.exact or solver.fallbacks > fallbacks)
