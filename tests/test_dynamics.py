@@ -320,3 +320,14 @@ def test_tabulated_torque_law_is_exact_on_its_grid_and_linear_between(mech):
     q_act = [mech.joint_index_q(n) for n in mech.actuated]
     q[q_act], v[mech.actuated_v] = 0.1, 0.2
     assert np.allclose(pd(t[5], q, v), tau[5] + 2.0 * (tau[5] - 0.1) + 3.0 * (0 - 0.2), rtol=0, atol=1e-15)
+
+
+def test_generic_trajectory_route_from_theta_equals_the_closed_form(mech):
+    """From theta(t) alone, the generic layer (warm-started assembly, G from the closure Jacobian) gives the closed form's torques."""
+    samples = PeriodicScreening().sample(np.linspace(1.0, 1.2, 21))
+    fast = dynamics.driving_torques(mech, samples)
+    legs = fast.motion.legs
+    generic = closedloop.trajectory_inverse_dynamics(mech, legs.theta, legs.theta_dot, legs.theta_ddot, fast.motion.q[0] + 0.01)
+    assert generic.residual < 1e-10
+    assert np.abs(generic.q - fast.motion.q).max() < 1e-9  # the same assembly branch, sample after sample
+    assert np.abs(generic.tau - fast.tau).max() < 1e-9 * np.abs(fast.tau).max()

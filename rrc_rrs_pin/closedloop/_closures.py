@@ -90,7 +90,7 @@ def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndar
         return np.zeros(3), np.zeros(3)
     v = placement.actInv(data.v[joint])
     a = placement.actInv(data.a[joint])
-    linear = a.linear + np.cross(v.angular, v.linear)
+    linear = a.linear + pin.skew(v.angular) @ v.linear  # omega x v; np.cross costs 10x more here
     return rotation @ linear, rotation @ a.angular
 
 
