@@ -94,6 +94,15 @@ def _batches(mech: Mechanism) -> tuple[_BatchedRnea, _BatchedRnea]:
     return batches
 
 
+def _require_rrc_rrs(mech: Mechanism, what: str) -> None:
+    """A one-line error, not an AttributeError, when a closed-form route gets another mechanism."""
+    if getattr(mech, "params", None) is None:
+        raise ParameterError(
+            f"{what} is the 2-RRC/1-RRS's closed-form route and needs its parameters (rrc_rrs_mechanism); for "
+            "another mechanism use rrc_rrs_pin.closedloop (inverse_dynamics, trajectory_inverse_dynamics, simulate)"
+        )
+
+
 def _motion_of(mech: Mechanism, samples, mode: WorkingMode) -> kinematics.TreeMotion:
     if isinstance(samples, kinematics.TreeMotion):
         return samples
@@ -127,11 +136,7 @@ def driving_torques(
             ``closedloop.inverse_dynamics`` for any other).
         UnreachablePoseError, SingularConfigurationError: from the kinematics.
     """
-    if getattr(mech, "params", None) is None:
-        raise ParameterError(
-            "driving_torques is the 2-RRC/1-RRS's closed-form route and needs its parameters; "
-            "for another mechanism use rrc_rrs_pin.closedloop.inverse_dynamics or trajectory_inverse_dynamics"
-        )
+    _require_rrc_rrs(mech, "driving_torques")
     motion = _motion_of(mech, samples, mode)
     generalized = _batches(mech)[0](motion.q, motion.v, motion.a, threads or default_threads())
     tau = np.einsum("nvj,nv->nj", motion.G, generalized)
@@ -173,6 +178,7 @@ def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE, t
         mode: the working mode (ignored for a TreeMotion).
         threads: threads of the batched rnea; default: every core available.
     """
+    _require_rrc_rrs(mech, "generalized_inertia")
     if isinstance(pose, kinematics.TreeMotion):
         single, q, G = False, pose.q, pose.G
     else:
@@ -260,6 +266,7 @@ def computed_torque(
     mechanism's gravity stiffness along the paper's example (about -150 N m/rad),
     which makes open-loop feed-forward diverge within seconds.
     """
+    _require_rrc_rrs(mech, "computed_torque")
     duration = trajectory.duration if duration is None else duration
     t = np.linspace(0.0, duration, 2 * int(round(duration / dt)) + 1)
     samples = trajectory.sample(t)

@@ -331,3 +331,21 @@ def test_generic_trajectory_route_from_theta_equals_the_closed_form(mech):
     assert generic.residual < 1e-10
     assert np.abs(generic.q - fast.motion.q).max() < 1e-9  # the same assembly branch, sample after sample
     assert np.abs(generic.tau - fast.tau).max() < 1e-9 * np.abs(fast.tau).max()
+
+
+def test_closed_form_routes_refuse_another_mechanism_in_one_line(tmp_path):
+    """driving_torques, generalized_inertia and computed_torque on a generic mechanism name the generic routes."""
+    from rrc_rrs_pin.errors import ParameterError
+
+    from .models.mechanisms import five_bar
+
+    other = closedloop.load_mechanism(*five_bar().write(tmp_path), visuals=False)
+    samples = CycloidTrajectory().sample([0.0])
+    calls = {
+        "driving_torques": lambda: dynamics.driving_torques(other, samples),
+        "generalized_inertia": lambda: dynamics.generalized_inertia(other, samples.pose),
+        "computed_torque": lambda: dynamics.computed_torque(other, CycloidTrajectory(), 1e-3, duration=0.01),
+    }
+    for name, call in calls.items():
+        with pytest.raises(ParameterError, match=f"{name} is the 2-RRC/1-RRS's closed-form route.*closedloop"):
+            call()
