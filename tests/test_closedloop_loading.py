@@ -154,3 +154,18 @@ def test_actuating_a_ball_joint_is_refused(tmp_path):
     urdf, closures = spec.write(tmp_path)
     with pytest.raises(ParameterError, match="actuated joint 'rod_a_ball' has 3 velocities"):
         closedloop.load_mechanism(urdf, closures, visuals=False)
+
+
+def test_rewrite_keeps_the_other_joints_data(rssr_files):
+    """A URDF damping and limits on a kept joint survive the spherical rewrite of its neighbours."""
+    _, urdf, _, yaml = rssr_files
+    text = urdf.read_text().replace(
+        '<joint name="rocker" type="revolute">', '<joint name="rocker" type="revolute"><dynamics damping="0.25" friction="0.5"/>'
+    )
+    urdf.write_text(text)
+    plain = pin.buildModelFromUrdf(str(urdf))
+    mech = closedloop.load_mechanism(urdf, yaml, visuals=False)
+    i_old, i_new = plain.joints[plain.getJointId("rocker")].idx_v, mech.joint_index_v("rocker")
+    assert plain.damping[i_old] == 0.25
+    assert (mech.model.damping[i_new], mech.model.friction[i_new]) == (0.25, 0.5)
+    assert mech.model.upperPositionLimit[mech.joint_index_q("rocker")] == plain.upperPositionLimit[plain.joints[plain.getJointId("rocker")].idx_q]

@@ -109,6 +109,13 @@ def joint_id(model: pin.Model, name: str) -> int:
     return model.getJointId(name)
 
 
+_PER_VELOCITY = (
+    "effortLimit", "velocityLimit", "armature", "damping", "friction", "rotorInertia", "rotorGearRatio",
+    "lowerDryFrictionLimit", "upperDryFrictionLimit",
+)  # fmt: skip
+"""Per-velocity joint data that a rewrite carries over for the joints it keeps."""
+
+
 def _rewrite_spherical(model: pin.Model, names: set[str]) -> pin.Model:
     """A copy of ``model`` whose joints in ``names`` are pin.JointModelSpherical.
 
@@ -126,8 +133,9 @@ def _rewrite_spherical(model: pin.Model, names: set[str]) -> pin.Model:
             old, fresh = model.joints[jid], new.joints[new_id]
             for limits in ("lowerPositionLimit", "upperPositionLimit"):
                 getattr(new, limits)[fresh.idx_q : fresh.idx_q + fresh.nq] = getattr(model, limits)[old.idx_q : old.idx_q + old.nq]
-            for limits in ("effortLimit", "velocityLimit"):
-                getattr(new, limits)[fresh.idx_v : fresh.idx_v + fresh.nv] = getattr(model, limits)[old.idx_v : old.idx_v + old.nv]
+            for per_velocity in _PER_VELOCITY:
+                if hasattr(model, per_velocity):  # names of pin 4.1; older wheels lack some
+                    getattr(new, per_velocity)[fresh.idx_v : fresh.idx_v + fresh.nv] = getattr(model, per_velocity)[old.idx_v : old.idx_v + old.nv]
     for frame in list(model.frames)[1:]:
         new.addFrame(pin.Frame(frame), False)
     new.gravity = model.gravity
