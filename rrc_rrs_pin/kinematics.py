@@ -37,6 +37,7 @@ That object is what the dynamics and the analysis take.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import numpy as np
 import pinocchio as pin
@@ -193,8 +194,9 @@ class _Legs:
     def solve(cls, params: Parameters, pose: np.ndarray, mode: WorkingMode) -> _Legs:
         theta, alpha = solve_legs(params, pose, mode)
         l1, l2 = _leg_lengths(params)
-        return cls(theta, alpha, np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha),
-                   np.sin(alpha - theta), np.cos(alpha - theta), l1, l2)
+        ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+        # sin and cos of alpha - theta by the angle-difference identities: no more trigonometry.
+        return cls(theta, alpha, ct, st, ca, sa, sa * ct - ca * st, ca * ct + sa * st, l1, l2)
 
     def rates(self, u_dot, w_dot):
         """(theta_dot, alpha_dot) from the targets' rates: projections on n_alpha and n_theta."""
@@ -245,20 +247,24 @@ def _leg_motion(params, legs: _Legs, x, xd, xdd, single=False) -> LegMotion:
     return LegMotion(*(f[0] for f in fields)) if single else LegMotion(*fields)
 
 
-def _direct_jacobian(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.ndarray:
-    """Jx, shape (N, 3, 3): rows n_alpha^T dP_i/dx, so that Jx x_dot = diag(l1 s) theta_dot.
+def _direct_inverse(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.ndarray:
+    """Jx^-1, shape (N, 3, 3), where Jx has rows n_alpha^T dP_i/dx: Jx x_dot = diag(l1 s) theta_dot.
+
+    Jx = [[a, b, 0], [0, p, r], [0, m, n]] (legs 2 and 3 do not see x_p), so
+    its inverse is written out: the 2x2 block of legs 2, 3 gives (z_p, gamma),
+    then leg 1 gives x_p. No batched LAPACK call, and det Jx = a (p n - r m).
 
     Raises:
         SingularConfigurationError: where det Jx vanishes (a direct-kinematics singularity).
     """
     g = pose[:, 2]
     b4 = params.b4
-    Jx = np.zeros((len(pose), 3, 3))
-    Jx[:, 0, 0], Jx[:, 0, 1] = legs.cos_alpha[:, 0], legs.sin_alpha[:, 0]
-    Jx[:, 1, 1], Jx[:, 1, 2] = legs.sin_alpha[:, 1], b4 * np.sin(legs.alpha[:, 1] - g)
-    Jx[:, 2, 1], Jx[:, 2, 2] = legs.sin_alpha[:, 2], -b4 * np.sin(legs.alpha[:, 2] - g)
+    a, b = legs.cos_alpha[:, 0], legs.sin_alpha[:, 0]
+    p, r = legs.sin_alpha[:, 1], b4 * np.sin(legs.alpha[:, 1] - g)
+    m, n = legs.sin_alpha[:, 2], -b4 * np.sin(legs.alpha[:, 2] - g)
     # det Jx = -b4 cos(alpha1) [sin(alpha2) sin(alpha3 - gamma) + sin(alpha3) sin(alpha2 - gamma)]
-    det = Jx[:, 0, 0] * (Jx[:, 1, 1] * Jx[:, 2, 2] - Jx[:, 1, 2] * Jx[:, 2, 1])
+    block = p * n - r * m
+    det = a * block
     bad = np.abs(det) / b4 < DIRECT_SINGULARITY_TOLERANCE
     if np.any(bad):
         k = int(np.argmax(bad))
@@ -266,12 +272,17 @@ def _direct_jacobian(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.nd
             f"direct-kinematics singularity at {_pose_text(pose[k])}: |det Jx| / b4 = {abs(det[k]) / b4:.3g} "
             f"< {DIRECT_SINGULARITY_TOLERANCE:g}; the actuators do not hold the platform there"
         )
-    return Jx
+    inverse = np.zeros((len(pose), 3, 3))
+    inverse[:, 1, 1], inverse[:, 1, 2] = n / block, -r / block
+    inverse[:, 2, 1], inverse[:, 2, 2] = -m / block, p / block
+    inverse[:, 0, 0] = 1.0 / a
+    inverse[:, 0, 1:] = -(b / a)[:, None] * inverse[:, 1, 1:]
+    return inverse
 
 
 def _pose_jacobian(params: Parameters, legs: _Legs, pose: np.ndarray) -> np.ndarray:
-    Jx = _direct_jacobian(params, legs, pose)
-    return np.linalg.solve(Jx, (legs.l1 * legs.s)[:, :, None] * np.eye(3))
+    """K = Jx^-1 diag(l1 s), shape (N, 3, 3)."""
+    return _direct_inverse(params, legs, pose) * (legs.l1 * legs.s)[:, None, :]
 
 
 def pose_jacobian(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
@@ -304,10 +315,9 @@ def platform_accelerations(params: Parameters, pose, pose_dot, theta_ddot, mode:
     xd, _ = _as_samples(pose_dot)
     tdd, _ = _as_samples(theta_ddot)
     legs = _Legs.solve(params, x, mode)
-    Jx = _direct_jacobian(params, legs, x)
+    inverse = _direct_inverse(params, legs, x)
     quadratic = _leg_motion(params, legs, x, xd, np.zeros_like(xd)).theta_ddot
-    rhs = legs.l1 * legs.s * (tdd - quadratic)
-    xdd = np.linalg.solve(Jx, rhs[..., None])[..., 0]
+    xdd = np.einsum("nij,nj->ni", inverse, legs.l1 * legs.s * (tdd - quadratic))
     return xdd[0] if single else xdd
 
 
@@ -329,6 +339,25 @@ TREE_COORDINATES = {
 }
 
 
+_TREE_INDICES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _tree_indices(mech: RrcRrsMechanism) -> tuple[int, ...]:
+    """The q index of each joint of TREE_COORDINATES, looked up once per mechanism."""
+    indices = _TREE_INDICES.get(mech)
+    if indices is None:
+        indices = _TREE_INDICES[mech] = tuple(mech.joint_index_q(name) for name in TREE_COORDINATES)
+    return indices
+
+
+def _tree_array(mech: RrcRrsMechanism, th: np.ndarray, al: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The tree map on arrays (N, 3, ...) -> (N, nq, ...); trailing axes ride along (e.g. G's columns)."""
+    out = np.zeros((len(th), mech.model.nq) + th.shape[2:])
+    for index, value in zip(_tree_indices(mech), TREE_COORDINATES.values()):
+        out[:, index] = value(th, al, x)
+    return out
+
+
 def tree_vector(mech: RrcRrsMechanism, theta, alpha, pose) -> np.ndarray:
     """Assemble q (or v, or a) of the tree from theta, alpha and the pose (or their derivatives).
 
@@ -340,9 +369,7 @@ def tree_vector(mech: RrcRrsMechanism, theta, alpha, pose) -> np.ndarray:
     """
     single = np.asarray(theta).ndim == 1
     th, al, x = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (theta, alpha, pose))
-    out = np.zeros((len(th), mech.model.nq))
-    for name, value in TREE_COORDINATES.items():
-        out[:, mech.joint_index_q(name)] = value(th, al, x)
+    out = _tree_array(mech, th, al, x)
     return out[0] if single else out
 
 
@@ -426,16 +453,22 @@ class TreeMotion:
 
 
 def _velocity_basis(mech: RrcRrsMechanism, legs: _Legs, pose: np.ndarray) -> np.ndarray:
-    K = _pose_jacobian(mech.params, legs, pose)
-    n = len(pose)
-    G = np.empty((n, mech.model.nv, 3))
-    for j in range(3):
-        xd = K[:, :, j]
-        theta_dot = np.zeros((n, 3))
-        theta_dot[:, j] = 1.0
-        _, alpha_dot = legs.rates(*_target_rates(mech.params, pose, xd))
-        G[:, :, j] = tree_vector(mech, theta_dot, alpha_dot, xd)
-    return G
+    """G, shape (N, nv, 3): column j is the tree velocity of theta_dot = e_j, all three at once.
+
+    x_dot = K e_j, the legs' targets move with it (Eq. 10-12 differentiated),
+    alpha_dot follows, and the tree map assembles v; the column index j rides
+    along as a trailing axis.
+    """
+    K = _pose_jacobian(mech.params, legs, pose)  # (N, pose, j)
+    g = pose[:, 2, None]
+    b4c, b4s = mech.params.b4 * np.cos(g), mech.params.b4 * np.sin(g)
+    x_dot, z_dot, g_dot = K[:, 0], K[:, 1], K[:, 2]  # (N, j) each
+    u_dot = np.stack([x_dot, -b4s * g_dot, b4s * g_dot], axis=1)  # (N, leg, j)
+    w_dot = np.stack([z_dot, z_dot + b4c * g_dot, z_dot - b4c * g_dot], axis=1)
+    # l2 s alpha_dot = -n_theta . e_dot, each leg's factors broadcast over the columns j.
+    alpha_dot = -(legs.cos_theta[..., None] * u_dot + legs.sin_theta[..., None] * w_dot) / (legs.l2 * legs.s)[..., None]
+    theta_dot = np.broadcast_to(np.eye(3), alpha_dot.shape)
+    return _tree_array(mech, theta_dot, alpha_dot, K)
 
 
 def closed_form_velocity_basis(mech: RrcRrsMechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
