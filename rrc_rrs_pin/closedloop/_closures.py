@@ -163,29 +163,45 @@ def actuation_bases(mech: Mechanism, J: np.ndarray) -> tuple[np.ndarray, np.ndar
     into actuated and passive parts, J_a theta_dot + J_p v_p = 0, so
     v_p = -J_p^+ J_a theta_dot: the minimum-norm choice, which leaves the
     internal modes N, shape (nv, k) (the null space of J_p), at rest.
+    J may also be N stacked Jacobians (N, m, nv): then G is (N, nv, na) and
+    N (N, nv, k), which needs the same rank at every sample.
 
     Raises:
         SingularConfigurationError: when J_a theta_dot is not in the range of
             J_p for some theta_dot: the closures lock the actuators here (the
-            actuators are not independent, e.g. a four-bar driven at a dead point).
+            actuators are not independent, e.g. a four-bar driven at a dead point);
+            or, for stacked J, when the rank changes between samples.
     """
-    J_a = J[:, mech.actuated_v]
-    U, s, Vt, rank = _passive_svd(mech, J)
-    U_r = U[:, :rank]
-    locked = J_a - U_r @ (U_r.T @ J_a)
-    scale = max(float(np.abs(J).max()), 1.0)
-    if np.abs(locked).max(initial=0.0) > 1e-8 * scale:
+    single = J.ndim == 2
+    Js = J[None] if single else J
+    J_a, J_p = Js[:, :, mech.actuated_v], Js[:, :, mech.passive_v]
+    U, s, Vt = np.linalg.svd(J_p, full_matrices=True)
+    largest = np.maximum(s[:, :1], 1.0) if s.shape[1] else np.ones((len(Js), 1))
+    ranks = np.sum(s > RANK_TOLERANCE * largest, axis=1)
+    if np.any(ranks != ranks[0]):
+        k = int(np.argmax(ranks != ranks[0]))
         raise SingularConfigurationError(
-            f"the closures lock the actuators here: the actuated columns leave a residual of "
-            f"{np.abs(locked).max():.3g} outside the passive joints' reach (the actuators are not independent)"
+            f"the closure rank changes from {ranks[0]} to {ranks[k]} at sample {k}: the motion passes a singularity"
         )
-    nv = mech.model.nv
-    G = np.zeros((nv, len(mech.actuated_v)))
-    G[mech.actuated_v] = np.eye(len(mech.actuated_v))
-    G[mech.passive_v] = -Vt[:rank].T @ ((U_r.T @ J_a) / s[:rank, None])
-    N = np.zeros((nv, len(mech.passive_v) - rank))
-    N[mech.passive_v] = Vt[rank:].T
-    return G, N
+    rank = int(ranks[0]) if len(ranks) else 0
+    U_r = U[:, :, :rank]
+    reach = np.swapaxes(U_r, 1, 2) @ J_a  # (n, rank, na)
+    locked = np.abs(J_a - U_r @ reach).max(axis=(1, 2), initial=0.0)
+    scale = np.maximum(np.abs(Js).max(axis=(1, 2), initial=0.0), 1.0)
+    if np.any(locked > 1e-8 * scale):
+        k = int(np.argmax(locked > 1e-8 * scale))
+        where = "" if single else f" (sample {k})"
+        raise SingularConfigurationError(
+            f"the closures lock the actuators here{where}: the actuated columns leave a residual of "
+            f"{locked[k]:.3g} outside the passive joints' reach (the actuators are not independent)"
+        )
+    n, nv, na = len(Js), mech.model.nv, len(mech.actuated_v)
+    G = np.zeros((n, nv, na))
+    G[:, mech.actuated_v, :] = np.eye(na)
+    G[:, mech.passive_v, :] = -np.swapaxes(Vt[:, :rank], 1, 2) @ (reach / s[:, :rank, None])
+    N = np.zeros((n, nv, len(mech.passive_v) - rank))
+    N[:, mech.passive_v, :] = np.swapaxes(Vt[:, rank:], 1, 2)
+    return (G[0], N[0]) if single else (G, N)
 
 
 def velocity_basis(mech: Mechanism, J: np.ndarray) -> np.ndarray:

@@ -66,35 +66,29 @@ def _check_state(mech: Mechanism, q, v, a) -> tuple[np.ndarray, np.ndarray, np.n
     return q, v, a, single
 
 
-def _one_state(mech: Mechanism, data: pin.Data, q, v, a, k: int, count: int):
-    J = closure_jacobian(mech, data, q)
-    drift = closure_drift(mech, data, q, v)
-    where = f" at sample {k}" if count > 1 else ""
-    for name, value, terms in (("J v", J @ v, np.abs(J) @ np.abs(v)), ("J a + Jdot v", J @ a + drift, np.abs(J) @ np.abs(a) + np.abs(drift))):
-        worst = float(np.abs(value).max(initial=0.0))
-        if worst > CONSISTENCY_TOLERANCE * max(1.0, float(terms.max(initial=0.0))):
+def _check_consistency(J: np.ndarray, v: np.ndarray, a: np.ndarray, drift: np.ndarray) -> None:
+    """ParameterError naming the first sample whose v or a leaves the closures (J (n, m, nv), v, a (n, nv))."""
+    absolute = np.abs(J)
+    for name, value, terms in (
+        ("J v", np.einsum("nmv,nv->nm", J, v), np.einsum("nmv,nv->nm", absolute, np.abs(v))),
+        ("J a + Jdot v", np.einsum("nmv,nv->nm", J, a) + drift, np.einsum("nmv,nv->nm", absolute, np.abs(a)) + np.abs(drift)),
+    ):
+        worst = np.abs(value).max(axis=1, initial=0.0)
+        bad = worst > CONSISTENCY_TOLERANCE * np.maximum(1.0, terms.max(axis=1, initial=0.0))
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            where = f" at sample {k}" if len(J) > 1 else ""
             raise ParameterError(
-                f"the state{where} is not consistent with the closures: |{name}| = {worst:.3g}; build v and a with "
+                f"the state{where} is not consistent with the closures: |{name}| = {worst[k]:.3g}; build v and a with "
                 "closedloop.consistent_velocity/consistent_acceleration or trajectory_inverse_dynamics"
             )
-    generalized = pin.rnea(mech.model, data, q, v, a).copy()
-    G, N = actuation_bases(mech, J)
-    if N.shape[1]:
-        M = pin.crba(mech.model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        MN = M @ N
-        delta = -np.linalg.lstsq(N.T @ MN, N.T @ generalized, rcond=None)[0]
-        a = a + N @ delta
-        generalized = generalized + MN @ delta
-    tau = G.T @ generalized
-    residual = generalized.copy()
-    residual[mech.actuated_v] -= tau
-    lam = np.linalg.lstsq(J.T, residual, rcond=None)[0]
-    return tau, lam, a, N.shape[1]
 
 
 def inverse_dynamics(mech: Mechanism, q, v, a) -> InverseDynamics:
     """Actuator torques tau for a consistent motion (q, v, a), of one state or N stacked states.
+
+    Pinocchio computes J, Jdot v and rnea sample by sample; the linear algebra
+    then runs on the stacked arrays at once.
 
     Args:
         mech: the mechanism.
@@ -110,15 +104,36 @@ def inverse_dynamics(mech: Mechanism, q, v, a) -> InverseDynamics:
     Raises:
         ParameterError: on wrong shapes, non-finite values, or a state that
             violates the closures.
-        SingularConfigurationError: when the closures lock the actuators.
+        SingularConfigurationError: when the closures lock the actuators, or
+            the closure rank changes along the samples.
     """
     q, v, a, single = _check_state(mech, q, v, a)
-    data = mech.create_data()
-    results = [_one_state(mech, data, *state, k, len(q)) for k, state in enumerate(zip(q, v, a))]
-    tau, lam, used, modes = (np.array(x) for x in zip(*results))
-    if single:
-        return InverseDynamics(tau[0], lam[0], used[0], int(modes[0]))
-    return InverseDynamics(tau, lam, used, int(modes.max(initial=0)))
+    model, data = mech.model, mech.create_data()
+    n, m, nv = len(q), mech.constraint_rows, model.nv
+    J, drift, generalized = np.empty((n, m, nv)), np.empty((n, m)), np.empty((n, nv))
+    for k in range(n):
+        J[k] = closure_jacobian(mech, data, q[k])
+        drift[k] = closure_drift(mech, data, q[k], v[k])
+        generalized[k] = pin.rnea(model, data, q[k], v[k], a[k])
+    _check_consistency(J, v, a, drift)
+    G, N = actuation_bases(mech, J)
+    if N.shape[2]:
+        M = np.empty((n, nv, nv))
+        for k in range(n):
+            upper = pin.crba(model, data, q[k])
+            M[k] = np.triu(upper) + np.triu(upper, 1).T
+        MN = M @ N
+        N_T = np.swapaxes(N, 1, 2)
+        delta = -np.linalg.pinv(N_T @ MN, rcond=1e-12) @ (N_T @ generalized[..., None])
+        a = a + (N @ delta)[..., 0]
+        generalized = generalized + (MN @ delta)[..., 0]
+    tau = np.einsum("nvj,nv->nj", G, generalized)
+    residual = generalized.copy()
+    residual[:, mech.actuated_v] -= tau
+    # The minimum-norm reactions, with lstsq's own cut-off for the redundant rows.
+    lam = (np.linalg.pinv(np.swapaxes(J, 1, 2), rcond=np.finfo(float).eps * max(m, nv)) @ residual[..., None])[..., 0]
+    modes = N.shape[2]
+    return InverseDynamics(tau[0], lam[0], a[0], modes) if single else InverseDynamics(tau, lam, a, modes)
 
 
 @dataclasses.dataclass(frozen=True)
