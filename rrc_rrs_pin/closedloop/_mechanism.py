@@ -33,6 +33,10 @@ class Mechanism:
         actuated_q: their configuration indices, shape (na,).
         passive_v: the other velocity indices, shape (nv - na,).
         urdf: the URDF text of the tree.
+
+    The closure functions write their placements into scratch constraint
+    datas held here, so one Mechanism serves one thread at a time; build one
+    per thread to compute in parallel.
     """
 
     model: pin.Model
