@@ -145,7 +145,9 @@ def driving_torques(
         data = mech.create_data()
         residual = generalized.copy()
         residual[:, mech.actuated_v] -= tau
-        lam = np.array([np.linalg.lstsq(closure_jacobian(mech, data, q).T, r, rcond=None)[0] for q, r in zip(motion.q, residual)])
+        J_T = np.array([closure_jacobian(mech, data, q).T for q in motion.q])
+        # Minimum-norm, with lstsq's own cut-off for the redundant rows, on all samples at once.
+        lam = (np.linalg.pinv(J_T, rcond=np.finfo(float).eps * max(J_T.shape[1:])) @ residual[..., None])[..., 0]
     return DrivingTorques(tau, lam, motion)
 
 
