@@ -837,7 +837,7 @@ def forward_kinematics(
             f"{_theta_text(theta)}: the assembly {_pose_text(pose)} is on a leg singularity, between working modes"
         )
     q = ik.q.copy()
-    q[[mech.joint_index_q(name) for name in mech.actuated]] = theta
+    q[mech.actuated_q] = theta
     residual = float(np.linalg.norm(closure_residual(mech, mech.create_data(), q)))
     if residual > tol:
         raise ClosureError(
