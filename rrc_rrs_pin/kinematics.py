@@ -130,6 +130,16 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
         SingularConfigurationError: a leg is stretched or folded.
     """
     pose, single = _as_samples(pose)
+    legs = _Legs.solve(params, pose, mode)
+    return (legs.theta[0], legs.alpha[0]) if single else (legs.theta, legs.alpha)
+
+
+def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tuple[np.ndarray, ...]:
+    """:func:`solve_legs` on (N, 3) poses: theta, alpha and their cosines and sines, each (N, 3).
+
+    The distal link's direction comes from C_i P_i itself, so alpha's cosine
+    and sine cost no trigonometry.
+    """
     l1, l2 = _leg_lengths(params)
     u, w = leg_targets(params, pose)
     r = np.hypot(u, w)
@@ -148,8 +158,12 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
     kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
     sign = np.array([knee.kappa_sign for knee in WorkingMode.of(mode)])
     theta = np.arctan2(w, u) + sign * kappa
-    alpha = np.arctan2(w - l1 * np.sin(theta), u - l1 * np.cos(theta))
-    sin_knee = np.abs(np.sin(alpha - theta))
+    cos_theta, sin_theta = np.cos(theta), np.sin(theta)
+    du, dw = u - l1 * cos_theta, w - l1 * sin_theta  # C_i P_i, of length l2
+    alpha = np.arctan2(dw, du)
+    length = np.hypot(du, dw)
+    cos_alpha, sin_alpha = du / length, dw / length
+    sin_knee = np.abs(sin_alpha * cos_theta - cos_alpha * sin_theta)  # |sin(alpha - theta)|
     if np.any(sin_knee < LEG_SINGULARITY_TOLERANCE) or np.any(r == 0):
         k, leg = np.argwhere((sin_knee < LEG_SINGULARITY_TOLERANCE) | (r == 0))[0]
         state = "stretched" if r[k, leg] > 0.5 * outer[leg] else "folded"
@@ -157,7 +171,7 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
             f"leg {leg + 1} is {state} at {_pose_text(pose[k])}: |sin(alpha - theta)| = {sin_knee[k, leg]:.3g} "
             f"< {LEG_SINGULARITY_TOLERANCE:g}; its joint rates are unbounded there"
         )
-    return (theta[0], alpha[0]) if single else (theta, alpha)
+    return theta, alpha, cos_theta, sin_theta, cos_alpha, sin_alpha
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,9 +206,8 @@ class _Legs:
 
     @classmethod
     def solve(cls, params: Parameters, pose: np.ndarray, mode: WorkingMode) -> _Legs:
-        theta, alpha = solve_legs(params, pose, mode)
+        theta, alpha, ct, st, ca, sa = _solve_legs(params, pose, mode)
         l1, l2 = _leg_lengths(params)
-        ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
         # sin and cos of alpha - theta by the angle-difference identities: no more trigonometry.
         return cls(theta, alpha, ct, st, ca, sa, sa * ct - ca * st, ca * ct + sa * st, l1, l2)
 
