@@ -20,6 +20,8 @@ FD_STEP = 1e-6  # [s]: central differences, error O(h^2) ~ 1e-12 times third der
 FD_TOLERANCE = 1e-7  # relative; central-difference truncation plus rounding/h ~ 1e-10
 CONSTRAINT_TOLERANCE = 1e-10  # the acceptance bound on J_c v and J_c a + Jdot_c v
 MODES = WorkingMode.all()
+UNEQUAL = Parameters(b2=0.10, b4=0.13, l11=0.18, l12=0.24, l21=0.21, l22=0.17, l31=0.19, l32=0.23)
+"""A geometry with every link length different, so that nothing rests on the paper's symmetries."""
 
 
 def platform_placement_error(mech, q, pose):
@@ -92,6 +94,17 @@ def test_fk_of_ik_and_ik_of_fk_round_trip(mech, rng, mode):
         assert np.abs(theta_back - ik.theta).max() < ROUND_TRIP_TOLERANCE
 
 
+def test_fk_round_trips_on_an_unequal_geometry_in_every_mode(rng):
+    """With every link length different, FK(IK(x)) = x near a guess and the hips come back, in all 8 modes."""
+    mech = rrc_rrs_mechanism(UNEQUAL, visuals=False)
+    for pose in np.array([0.02, 0.24, 0.1]) + rng.uniform(-0.02, 0.02, (3, 3)):
+        for mode in MODES:
+            ik = kinematics.inverse_kinematics(mech, pose, mode)
+            fk = kinematics.forward_kinematics(mech, ik.theta, mode, guess=pose + 0.005)
+            assert np.abs(fk.pose - pose).max() < ROUND_TRIP_TOLERANCE and fk.residual < 1e-12
+            assert knee_modes(mech, fk.q)[0] == mode.name
+
+
 @pytest.mark.parametrize("mode", MODES, ids=str)
 def test_fk_without_guess_returns_the_trajectorys_own_pose(mech, paper_samples, mode):
     """Along the paper's trajectory, FK from the default start returns the commanded pose in every mode."""
@@ -138,10 +151,19 @@ def pose_distance(mech, a, b):
     return max(abs(d[0]), abs(d[1]), mech.params.b4 * abs(np.angle(np.exp(1j * d[2]))))
 
 
-@pytest.mark.parametrize("theta", [[10.0, 10.0, 10.0], "random", "random"], ids=["10-10-10", "random-1", "random-2"])
-def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta):
+@pytest.mark.parametrize(
+    ("theta", "params"),
+    [([10.0, 10.0, 10.0], None), ("random", None), ("random", None), ("random", UNEQUAL), ("RLR", UNEQUAL)],
+    ids=["10-10-10", "random-1", "random-2", "unequal-random", "unequal-RLR"],
+)
+def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta, params):
     """Every assembly that random-start Newton on the closures reaches is in assembly_modes, in the same mode."""
-    theta = rng.uniform(-np.pi, np.pi, 3) if theta == "random" else np.array(theta)
+    mech = mech if params is None else rrc_rrs_mechanism(params, visuals=False)
+    if theta == "random":
+        theta = rng.uniform(-np.pi, np.pi, 3)
+    elif isinstance(theta, str):  # the hips of a pose in that mode: 8 assemblies on the unequal geometry
+        theta = kinematics.solve_legs(mech.params, [0.02, 0.24, 0.1], WorkingMode.from_name(theta))[0]
+    theta = np.asarray(theta, dtype=float)
     found = kinematics.assembly_modes(mech.params, theta)
     newton = newton_assemblies(mech, rng, theta)
     assert len(newton) >= 2
@@ -152,11 +174,11 @@ def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta)
         if not found.singular[k]:
             assert found.modes[k].name == mode_name
     # Nothing spurious: each closed-form assembly closes the legs' circles exactly.
+    p = mech.params
+    l1, l2 = np.array([p.l11, p.l21, p.l31]), np.array([p.l12, p.l22, p.l32])
     for pose in found.poses:
-        u, w = kinematics.leg_targets(mech.params, pose[None])
-        l1 = np.array([mech.params.l11, mech.params.l21, mech.params.l31])
-        knee = np.stack([l1 * np.cos(theta), l1 * np.sin(theta)])
-        assert np.abs(np.hypot(u[0] - knee[0], w[0] - knee[1]) - 0.2).max() < 1e-12
+        u, w = kinematics.leg_targets(p, pose[None])
+        assert np.abs(np.hypot(u[0] - l1 * np.cos(theta), w[0] - l1 * np.sin(theta)) - l2).max() < 1e-12
 
 
 @pytest.fixture(scope="module")
