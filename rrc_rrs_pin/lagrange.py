@@ -64,11 +64,11 @@ __all__ = [
     "leg_angles",
     "partial_derivatives",
     "second_partial_derivatives",
-    "generalized_inertia",
-    "generalized_inertia_derivatives",
+    "lagrangian_inertia",
+    "lagrangian_inertia_derivatives",
     "gravity_torques",
     "velocity_torques",
-    "driving_torques",
+    "lagrangian_torques",
     "kinetic_energy",
     "potential_energy",
     "theta_rates",
@@ -121,15 +121,6 @@ def _as_samples(values, name: str, count: int | None = None) -> tuple[np.ndarray
         row = int(np.argwhere(~np.isfinite(array))[0, 0])
         raise ParameterError(f"{name} must be finite, got {tuple(array[row])} (sample {row})")
     return array, single
-
-
-def _as_mode(mode) -> WorkingMode:
-    """Accept a WorkingMode or its three-letter name ("RRR" is the paper's)."""
-    if isinstance(mode, WorkingMode):
-        return mode
-    if isinstance(mode, str):
-        return WorkingMode.from_name(mode)
-    raise ParameterError(f"mode must be a WorkingMode or a name such as 'RRR', got {mode!r}")
 
 
 def _pose_text(pose: np.ndarray) -> str:
@@ -199,6 +190,7 @@ def _solve_legs(p: Parameters, poses: np.ndarray, mode: WorkingMode) -> tuple[np
             leg=leg,
             pose=poses[n],
             excess=excess,
+            index=n,
         )
 
     # Heron's form of the triangle B_i C_i P_i: 4 * area. It keeps the knee
@@ -261,7 +253,7 @@ def leg_angles(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
         ParameterError: on a malformed or non-finite pose.
     """
     poses, single = _as_samples(pose, "pose")
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     return _out(theta, single), _out(alpha, single)
 
 
@@ -395,7 +387,7 @@ def partial_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE
         UnreachablePoseError: a leg cannot reach its target.
     """
     poses, single = _as_samples(pose, "pose")
-    kin = _kinematics(params, poses, _as_mode(mode), order=1)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=1)
     return {key: _out(kin.first[:, 3 + k, :], single) for k, key in enumerate(_KEYS)}
 
 
@@ -417,7 +409,7 @@ def second_partial_derivatives(params: Parameters, pose, mode: WorkingMode = PAP
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    kin = _kinematics(params, poses, _as_mode(mode), order=2)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=2)
     return {key: _out(kin.second[:, 3 + k], single) for k, key in enumerate(_KEYS)}
 
 
@@ -546,7 +538,7 @@ def _inertia(p: Parameters, kin: _Kinematics) -> tuple[np.ndarray, np.ndarray | 
     return inertia, _eq25(p, derivative, value) + _eq25(p, value, derivative)
 
 
-def generalized_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The generalized inertia J-hat of Eq. 25 in theta coordinates [kg m^2].
 
     T = 1/2 theta_dot^T J-hat theta_dot. The entries are the printed
@@ -566,11 +558,11 @@ def generalized_inertia(params: Parameters, pose, mode: WorkingMode = PAPER_MODE
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    inertia, _ = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=1))
+    inertia, _ = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=1))
     return _out(inertia, single)
 
 
-def generalized_inertia_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_inertia_derivatives(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The analytic derivatives of J-hat (Eq. 25) with respect to theta [kg m^2/rad].
 
     Obtained by the product rule on the printed Eq. 25, with the second
@@ -589,7 +581,7 @@ def generalized_inertia_derivatives(params: Parameters, pose, mode: WorkingMode 
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    _, d_inertia = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=2))
+    _, d_inertia = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=2))
     return _out(d_inertia, single)
 
 
@@ -636,7 +628,7 @@ def gravity_torques(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) ->
             :func:`partial_derivatives`.
     """
     poses, single = _as_samples(pose, "pose")
-    return _out(_gravity(params, _kinematics(params, poses, _as_mode(mode), order=1)), single)
+    return _out(_gravity(params, _kinematics(params, poses, WorkingMode.of(mode), order=1)), single)
 
 
 def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
@@ -646,7 +638,7 @@ def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PA
     symbols Gamma_ijk = 1/2 (dJ_ij/d theta_k + dJ_ik/d theta_j - dJ_jk/d theta_i)
     of J-hat; every printed coefficient of Eq. 26-28 is one of these sums
     (e.g. the theta_dot_2 theta_dot_3 term of Eq. 26 is 2 Gamma_123). The
-    derivatives of J-hat are analytic (:func:`generalized_inertia_derivatives`).
+    derivatives of J-hat are analytic (:func:`lagrangian_inertia_derivatives`).
 
     Args:
         params: the mechanism.
@@ -664,11 +656,11 @@ def velocity_torques(params: Parameters, pose, theta_dot, mode: WorkingMode = PA
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
-    _, d_inertia = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=2))
+    _, d_inertia = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=2))
     return _out(_christoffel_terms(d_inertia, rates), single)
 
 
-def driving_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
+def lagrangian_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
     """The actuator torques of Eq. 26-28: tau = J-hat theta_ddot + c(theta, theta_dot) + g(theta) [N m].
 
     Args:
@@ -689,7 +681,7 @@ def driving_torques(params: Parameters, pose, theta_dot, theta_ddot, mode: Worki
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
     accelerations, _ = _as_samples(theta_ddot, "theta_ddot", poses.shape[0])
-    kin = _kinematics(params, poses, _as_mode(mode), order=2)
+    kin = _kinematics(params, poses, WorkingMode.of(mode), order=2)
     inertia, d_inertia = _inertia(params, kin)
     tau = (
         np.einsum("nij,nj->ni", inertia, accelerations)
@@ -718,7 +710,7 @@ def kinetic_energy(params: Parameters, pose, theta_dot, mode: WorkingMode = PAPE
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(theta_dot, "theta_dot", poses.shape[0])
-    inertia, _ = _inertia(params, _kinematics(params, poses, _as_mode(mode), order=1))
+    inertia, _ = _inertia(params, _kinematics(params, poses, WorkingMode.of(mode), order=1))
     return _out(0.5 * np.einsum("ni,nij,nj->n", rates, inertia, rates), single)
 
 
@@ -741,7 +733,7 @@ def potential_energy(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -
         ParameterError: on a malformed pose.
     """
     poses, single = _as_samples(pose, "pose")
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     p = params
     l1, l2 = _lengths(p)
     m1 = np.array([p.m11, p.m21, p.m31])
@@ -804,7 +796,7 @@ def theta_rates(params: Parameters, pose, pose_dot, mode: WorkingMode = PAPER_MO
     """
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(pose_dot, "pose_dot", poses.shape[0])
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     theta_dot, _ = _leg_rates(params, theta, alpha, *_target_rates(params, poses, rates))
     return _out(theta_dot, single)
 
@@ -835,7 +827,7 @@ def theta_accelerations(
     poses, single = _as_samples(pose, "pose")
     rates, _ = _as_samples(pose_dot, "pose_dot", poses.shape[0])
     accelerations, _ = _as_samples(pose_ddot, "pose_ddot", poses.shape[0])
-    theta, alpha = _solve_legs(params, poses, _as_mode(mode))
+    theta, alpha = _solve_legs(params, poses, WorkingMode.of(mode))
     u_dot, w_dot, u_dd, w_dd = _target_rates(params, poses, rates, accelerations)
     theta_dot, alpha_dot = _leg_rates(params, theta, alpha, u_dot, w_dot)
     l1, l2 = _lengths(params)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import closures, dynamics, kinematics
+from rrc_rrs_pin import closedloop, closures, dynamics, kinematics
 from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, PoseSamples
-from rrc_rrs_pin.welded_arm import welded_arm
+from .models.welded_arm import welded_arm
 from rrc_rrs_pin.working_modes import WorkingMode
 
 from .conftest import random_poses
@@ -67,9 +67,9 @@ def test_static_torque_equals_virtual_work(mech):
 
 def test_gravity_torques_scale_with_g(mech):
     """Static torques are linear in g: g = 0 gives zero torque at rest."""
-    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.model import rrc_rrs_mechanism
 
-    zero_g = load_mechanism(mech.params.replace(g=0.0))
+    zero_g = rrc_rrs_mechanism(mech.params.replace(g=0.0))
     tau = dynamics.driving_torques(zero_g, static_samples([0.0, 0.24, 0.1])).tau
     assert np.abs(tau).max() < 1e-14
 
@@ -90,14 +90,14 @@ def test_lcaba_of_the_inverse_dynamics_torques_returns_the_acceleration(mech, rn
 
 
 def test_trajectory_torques_equal_generic_numerical_route(mech, paper_samples):
-    """The analytic-G fast path equals the generic route (G from the closure Jacobian)."""
+    """The analytic-G fast path equals the generic route (G from the closure Jacobian), stacked over samples."""
     inverse = dynamics.driving_torques(mech, paper_samples, reactions=True)
-    for k in (0, 60, 130, 200):
-        m = inverse.motion
-        generic = dynamics.inverse_dynamics(mech, m.q[k], m.v[k], m.a[k])
-        assert np.abs(generic.tau - inverse.tau[k]).max() < 1e-12 * np.abs(inverse.tau[k]).max()
-        assert generic.balance_residual < 1e-10
-        assert np.allclose(generic.reactions, inverse.reactions[k], rtol=0, atol=1e-9)
+    m, k = inverse.motion, [0, 60, 130, 200]
+    generic = closedloop.inverse_dynamics(mech, m.q[k], m.v[k], m.a[k])
+    assert generic.tau.shape == (4, 3) and generic.internal_modes == 0
+    assert np.abs(generic.tau - inverse.tau[k]).max() < 1e-12 * np.abs(inverse.tau[k]).max()
+    assert np.allclose(generic.reactions, inverse.reactions[k], rtol=0, atol=1e-9)
+    assert np.array_equal(generic.a, m.a[k])  # no internal modes: the given a is used as it is
 
 
 def test_reactions_balance_and_indeterminate_moments_are_zero(mech, paper_samples):
@@ -129,6 +129,10 @@ def test_actuator_state_inverse_dynamics_matches_pose_route(mech):
 def test_generalized_inertia_is_symmetric_positive_definite(mech, paper_samples):
     """J-hat = G^T M G is symmetric positive definite, with J12, J13 negative along the example (SPEC)."""
     J_hat = dynamics.generalized_inertia(mech, paper_samples.pose)
+    # From the kinematics' motion object, nothing re-solved, the same J-hat.
+    motion = kinematics.motion(mech, paper_samples)
+    assert np.array_equal(dynamics.generalized_inertia(mech, motion), J_hat)
+    assert np.array_equal(dynamics.driving_torques(mech, motion).tau, dynamics.driving_torques(mech, paper_samples).tau)
     assert np.abs(J_hat - np.swapaxes(J_hat, 1, 2)).max() < 1e-15
     assert np.all(np.linalg.eigvalsh(J_hat) > 0)
     entries = dynamics.inertia_entries(J_hat)
@@ -142,7 +146,7 @@ def test_kinetic_energy_of_the_tree_equals_theta_form(mech, rng):
     data = mech.create_data()
     for pose in random_poses(rng, 5):
         theta_dot = rng.normal(size=3)
-        G = kinematics.velocity_basis(mech, pose)
+        G = kinematics.closed_form_velocity_basis(mech, pose)
         q = kinematics.inverse_kinematics(mech, pose).q
         T_tree = pin.computeKineticEnergy(mech.model, data, q, G @ theta_dot)
         T_theta = 0.5 * theta_dot @ dynamics.generalized_inertia(mech, pose) @ theta_dot
@@ -203,7 +207,7 @@ def test_unstabilised_rk4_drifts_and_projection_removes_it(mech):
     law = dynamics.computed_torque(mech, trajectory, dt, duration=0.4)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
     free = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, stabilisation="none")
-    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4)
+    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, projection_tolerance=1e-12)
     assert free.closure_drift > 1e-13 and held.closure_drift < 1e-12
 
 
@@ -217,7 +221,7 @@ def test_welded_arm_passes_fd_of_id(rng):
         J = closures.closure_jacobian(mech, data, q0)
         v = closures.velocity_basis(mech, J) @ [theta_dot]
         a = closures.consistent_acceleration(mech, data, q0, v, [theta_ddot])
-        inverse = dynamics.inverse_dynamics(mech, q0, v, a)
+        inverse = closedloop.inverse_dynamics(mech, q0, v, a)
         a_lcaba = solver.lcaba(q0, v, inverse.tau)
         assert np.abs(a_lcaba - a).max() < FD_ID_TOLERANCE * max(1.0, np.abs(a).max())
         assert np.abs(solver.constraint_dynamics(q0, v, inverse.tau) - a_lcaba).max() < LCABA_VS_CONSTRAINT_DYNAMICS * max(1.0, np.abs(a).max())
@@ -243,7 +247,7 @@ def test_generalized_inertia_equals_the_papers_eq25(mech, paper_samples, mode):
     from rrc_rrs_pin import lagrange
 
     J_pin = dynamics.generalized_inertia(mech, paper_samples.pose, mode)
-    J_paper = lagrange.generalized_inertia(mech.params, paper_samples.pose, mode)
+    J_paper = lagrange.lagrangian_inertia(mech.params, paper_samples.pose, mode)
     assert np.abs(J_pin - J_paper).max() < LAGRANGE_INERTIA_TOLERANCE
 
 
@@ -253,7 +257,7 @@ def test_torques_equal_the_papers_lagrangian_on_the_example(mech, paper_samples)
 
     inverse = dynamics.driving_torques(mech, paper_samples)
     legs = inverse.motion.legs
-    tau_paper = lagrange.driving_torques(mech.params, paper_samples.pose, legs.theta_dot, legs.theta_ddot)
+    tau_paper = lagrange.lagrangian_torques(mech.params, paper_samples.pose, legs.theta_dot, legs.theta_ddot)
     assert np.abs(inverse.tau - tau_paper).max() < LAGRANGE_TORQUE_TOLERANCE * np.abs(tau_paper).max()
 
 
@@ -269,7 +273,7 @@ def test_torques_equal_the_papers_lagrangian_at_fast_random_states(mech, rng, mo
     pose_dot = kinematics.platform_rates(mech.params, poses, theta_dot, mode)
     pose_ddot = kinematics.platform_accelerations(mech.params, poses, pose_dot, theta_ddot, mode)
     inverse = dynamics.driving_torques(mech, PoseSamples(np.zeros(n), poses, pose_dot, pose_ddot), mode)
-    tau_paper = lagrange.driving_torques(mech.params, poses, theta_dot, theta_ddot, mode)
+    tau_paper = lagrange.lagrangian_torques(mech.params, poses, theta_dot, theta_ddot, mode)
     velocity_part = lagrange.velocity_torques(mech.params, poses, theta_dot, mode)
     assert np.abs(velocity_part).max() > 0.1 * np.abs(tau_paper).max()  # the Coriolis terms matter here
     assert np.abs(inverse.tau - tau_paper).max() < LAGRANGE_TORQUE_TOLERANCE * np.abs(tau_paper).max()
@@ -281,7 +285,7 @@ def test_pinocchio_energy_equals_the_papers_t_plus_v(mech, rng):
 
     poses = random_poses(rng, 5)
     theta_dot = rng.normal(0, 2.0, (5, 3))
-    G = kinematics.velocity_basis(mech, poses)
+    G = kinematics.closed_form_velocity_basis(mech, poses)
     q = kinematics.inverse_kinematics(mech, poses).q
     energy_pin = dynamics.mechanical_energy(mech, q, np.einsum("nvj,nj->nv", G, theta_dot))
     energy_paper = lagrange.kinetic_energy(mech.params, poses, theta_dot) + lagrange.potential_energy(mech.params, poses)
@@ -295,7 +299,7 @@ def test_baumgarte_stabilisation_bounds_the_drift(mech):
     law = dynamics.computed_torque(mech, trajectory, dt, duration=1.0)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
     runs = {
-        name: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0, stabilisation=name)
+        name: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=1.0, stabilisation=name, projection_tolerance=1e-12)
         for name in ("none", "baumgarte", "both")
     }
     print({name: f"{run.closure_drift:.3g}" for name, run in runs.items()})
@@ -316,3 +320,32 @@ def test_tabulated_torque_law_is_exact_on_its_grid_and_linear_between(mech):
     q_act = [mech.joint_index_q(n) for n in mech.actuated]
     q[q_act], v[mech.actuated_v] = 0.1, 0.2
     assert np.allclose(pd(t[5], q, v), tau[5] + 2.0 * (tau[5] - 0.1) + 3.0 * (0 - 0.2), rtol=0, atol=1e-15)
+
+
+def test_generic_trajectory_route_from_theta_equals_the_closed_form(mech):
+    """From theta(t) alone, the generic layer (warm-started assembly, G from the closure Jacobian) gives the closed form's torques."""
+    samples = PeriodicScreening().sample(np.linspace(1.0, 1.2, 21))
+    fast = dynamics.driving_torques(mech, samples)
+    legs = fast.motion.legs
+    generic = closedloop.trajectory_inverse_dynamics(mech, legs.theta, legs.theta_dot, legs.theta_ddot, fast.motion.q[0] + 0.01)
+    assert generic.residual < 1e-10
+    assert np.abs(generic.q - fast.motion.q).max() < 1e-9  # the same assembly branch, sample after sample
+    assert np.abs(generic.tau - fast.tau).max() < 1e-9 * np.abs(fast.tau).max()
+
+
+def test_closed_form_routes_refuse_another_mechanism_in_one_line(tmp_path):
+    """driving_torques, generalized_inertia and computed_torque on a generic mechanism name the generic routes."""
+    from rrc_rrs_pin.errors import ParameterError
+
+    from .models.mechanisms import five_bar
+
+    other = closedloop.load_mechanism(*five_bar().write(tmp_path), visuals=False)
+    samples = CycloidTrajectory().sample([0.0])
+    calls = {
+        "driving_torques": lambda: dynamics.driving_torques(other, samples),
+        "generalized_inertia": lambda: dynamics.generalized_inertia(other, samples.pose),
+        "computed_torque": lambda: dynamics.computed_torque(other, CycloidTrajectory(), 1e-3, duration=0.01),
+    }
+    for name, call in calls.items():
+        with pytest.raises(ParameterError, match=f"{name} is the 2-RRC/1-RRS's closed-form route.*closedloop"):
+            call()
