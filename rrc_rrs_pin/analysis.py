@@ -20,13 +20,13 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from .errors import ParameterError
 
 __all__ = [
     "J_HAT_NAMES",
     "AbsStats",
+    "MotionStatistics",
     "MotorReport",
     "abs_statistics",
     "as_samples",
@@ -38,6 +38,7 @@ __all__ = [
     "peak_torque",
     "rms",
     "summarize",
+    "summary_of",
 ]
 
 N_MOTORS = 3
@@ -227,7 +228,7 @@ def motor_energy(t: Any, tau: Any, omega: Any) -> np.ndarray:
     # undershoot or go negative at the kinks |.| puts where the power changes
     # sign, where Simpson's smooth-parabola assumption breaks. It also takes
     # any (non-uniform) grid and any N, and is second-order accurate.
-    return trapezoid(power, x=t, axis=0)
+    return np.trapezoid(power, x=t, axis=0)
 
 
 # --------------------------------------------------------------------------- the report
@@ -293,6 +294,99 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+class MotionStatistics:
+    """The figures of merit of a motion given chunk by chunk, in memory independent of its length.
+
+    Each :meth:`update` takes the next samples; :meth:`report` gives the same
+    MotorReport as :func:`motor_report` of the whole series, up to rounding
+    (sums are accumulated per chunk; the trapezoid of Eq. 29 carries the last
+    sample of a chunk into the next).
+    """
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._last: tuple[float, np.ndarray] | None = None  # (t, |power|) of the last sample
+        self._energy = np.zeros(N_MOTORS)
+        self._tau = _AbsAccumulator(N_MOTORS)
+        self._inertia = _AbsAccumulator(len(J_HAT_NAMES))
+        self._theta_min = np.full(N_MOTORS, np.inf)
+        self._theta_max = np.full(N_MOTORS, -np.inf)
+        self._omega_max = np.zeros(N_MOTORS)
+        self._power_max = np.zeros(N_MOTORS)
+        self._tau_squares = np.zeros(N_MOTORS)
+
+    def update(self, t: Any, theta: Any, omega: Any, tau: Any, J_hat_entries: Any) -> None:
+        """Add the next samples: t (n,) [s], after the previous chunk's; the others as in :func:`motor_report`.
+
+        Raises:
+            ParameterError: an array of the wrong shape or not finite, or
+                times that do not increase from the previous chunk on.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self._last is not None:
+            as_time(np.concatenate([[self._last[0]], t]))
+        elif t.size > 1:
+            as_time(t)
+        n = t.size
+        theta = as_samples(theta, "theta", n, N_MOTORS)
+        omega = as_samples(omega, "omega", n, N_MOTORS)
+        tau = as_samples(tau, "tau", n, N_MOTORS)
+        J_hat_entries = as_samples(J_hat_entries, "J_hat_entries", n, len(J_HAT_NAMES))
+        power = np.abs(tau * omega)
+        if self._last is not None:
+            self._energy += np.trapezoid(np.vstack([self._last[1], power]), x=np.concatenate([[self._last[0]], t]), axis=0)
+        elif n > 1:
+            self._energy += np.trapezoid(power, x=t, axis=0)
+        self._last = (float(t[-1]), power[-1])
+        self._n += n
+        self._tau.update(tau)
+        self._inertia.update(J_hat_entries)
+        self._theta_min = np.minimum(self._theta_min, theta.min(axis=0))
+        self._theta_max = np.maximum(self._theta_max, theta.max(axis=0))
+        self._omega_max = np.maximum(self._omega_max, np.abs(omega).max(axis=0))
+        self._power_max = np.maximum(self._power_max, power.max(axis=0))
+        self._tau_squares += np.sum(tau * tau, axis=0)
+
+    def report(self) -> MotorReport:
+        """The MotorReport of every sample so far.
+
+        Raises:
+            ParameterError: with fewer than 2 samples.
+        """
+        if self._n < 2:
+            raise ParameterError(f"a motion report needs at least 2 samples, got {self._n}")
+        return MotorReport(
+            samples=self._n,
+            torque=self._tau.stats(self._n),
+            energy=_frozen(self._energy),
+            energy_total=float(self._energy.sum()),
+            inertia=self._inertia.stats(self._n),
+            theta_min=_frozen(self._theta_min),
+            theta_max=_frozen(self._theta_max),
+            omega_max=_frozen(self._omega_max),
+            peak_power=_frozen(self._power_max),
+            rms_torque=_frozen(np.sqrt(self._tau_squares / self._n)),
+        )
+
+
+class _AbsAccumulator:
+    """Running max, min and sum of |x| per column."""
+
+    def __init__(self, columns: int) -> None:
+        self.max = np.zeros(columns)
+        self.min = np.full(columns, np.inf)
+        self.sum = np.zeros(columns)
+
+    def update(self, x: np.ndarray) -> None:
+        a = np.abs(x)
+        self.max = np.maximum(self.max, a.max(axis=0))
+        self.min = np.minimum(self.min, a.min(axis=0))
+        self.sum += a.sum(axis=0)
+
+    def stats(self, n: int) -> AbsStats:
+        return AbsStats(_frozen(self.max), _frozen(self.min), _frozen(self.sum / n))
+
+
 def motor_report(t: Any, theta: Any, omega: Any, tau: Any, J_hat_entries: Any) -> MotorReport:
     """Compute the figures of merit of one sampled motion.
 
@@ -310,27 +404,9 @@ def motor_report(t: Any, theta: Any, omega: Any, tau: Any, J_hat_entries: Any) -
     Raises:
         ParameterError: when an array has the wrong shape or is not finite.
     """
-    t = as_time(t)
-    n = t.size
-    theta = as_samples(theta, "theta", n, N_MOTORS)
-    omega = as_samples(omega, "omega", n, N_MOTORS)
-    tau = as_samples(tau, "tau", n, N_MOTORS)
-    J_hat_entries = as_samples(J_hat_entries, "J_hat_entries", n, len(J_HAT_NAMES))
-    energy = motor_energy(t, tau, omega)
-    torque = abs_statistics(tau)
-    inertia = abs_statistics(J_hat_entries)
-    return MotorReport(
-        samples=n,
-        torque=AbsStats(*(_frozen(a) for a in torque)),
-        energy=_frozen(energy),
-        energy_total=float(energy.sum()),
-        inertia=AbsStats(*(_frozen(a) for a in inertia)),
-        theta_min=_frozen(theta.min(axis=0)),
-        theta_max=_frozen(theta.max(axis=0)),
-        omega_max=_frozen(np.abs(omega).max(axis=0)),
-        peak_power=_frozen(peak_power(tau, omega)),
-        rms_torque=_frozen(rms(tau)),
-    )
+    statistics = MotionStatistics()
+    statistics.update(as_time(t), theta, omega, tau, J_hat_entries)
+    return statistics.report()
 
 
 def _parameters_dict(parameters: Any) -> dict[str, Any]:
@@ -392,7 +468,11 @@ def summarize(
     """
     t = as_time(t)
     as_samples(pose, "pose", t.size, 3)
-    report = motor_report(t, theta, omega, tau, J_hat_entries)
+    return summary_of(motor_report(t, theta, omega, tau, J_hat_entries), parameters=parameters, working_mode=working_mode)
+
+
+def summary_of(report: MotorReport, *, parameters: Any | None = None, working_mode: Any | None = None) -> dict[str, Any]:
+    """The summary dict of :func:`summarize` from a report, e.g. one of :class:`MotionStatistics`."""
     summary: dict[str, Any] = {}
     if parameters is not None:
         summary["parameters"] = _parameters_dict(parameters)

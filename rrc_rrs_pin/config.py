@@ -10,6 +10,15 @@ The file has up to three tables, each optional:
     [run]
     working_mode = "RRR"  # three letters R/L, leg 1 first
     samples = 2001        # or dt = 0.01 [s]; not both
+
+Sampling rules (checked by :class:`RunConfig`, so the API and the CLI agree):
+
+- at least :data:`MIN_SAMPLES` samples, so that the statistics and the
+  energy of Eq. 29 describe the motion rather than its two end points;
+- at least :data:`MIN_SAMPLES_PER_PERIOD` samples per shortest period of the
+  motion (the cycloid's T1, a periodic motion's 1 / frequency): a vibration
+  sampled more coarsely aliases, and its torques are nonsense;
+- at most :data:`MAX_SAMPLES` samples, the bounded work of one run.
 """
 
 from __future__ import annotations
@@ -17,17 +26,53 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from .tomlfile import read_toml
+from ._checks import whole_number
 from .errors import ParameterError, unknown_name_message
 from .parameters import Parameters
+from .tomlfile import dataclass_from_table, read_toml
 from .trajectory import CycloidTrajectory, PeriodicScreening, trajectory_from_mapping
 from .working_modes import PAPER_MODE, WorkingMode
 
 DEFAULT_SAMPLES = 2001
 """The paper's example sampled at dt = 0.01 s over its 20 s."""
 
+MIN_SAMPLES = 51
+"""Fewest samples of a motion: 50 intervals. With 2 samples the paper's cycloid
+is at rest at both, and the energy and max |omega| come out as 0."""
+
+MIN_SAMPLES_PER_PERIOD = 50
+"""Fewest samples per shortest period: the trapezoid of Eq. 29 then errs by
+about (2 pi / 50)^2 / 12 = 0.13 % on a sinusoidal power, and a peak between
+two samples is missed by at most 1 - cos(pi / 50) = 0.2 %."""
+
+MAX_SAMPLES = 2_000_000
+"""Most samples of one run. The run streams in chunks, so memory does not
+grow with the sample count (measured in scripts/bench_cli.py); what grows
+is the time, about 25 us per sample here (50 s at the limit), and the CSV,
+about 360 bytes per sample on disk (0.7 GB at the limit)."""
+
 _TABLES = ("parameters", "trajectory", "run")
-_RUN_KEYS = ("working_mode", "samples", "dt")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunTable:
+    """The [run] table as written in a config file.
+
+    Attributes:
+        working_mode: three letters R/L, leg 1 first.
+        samples: number of samples over the motion, or None.
+        dt: sampling interval [s], or None; not together with ``samples``.
+    """
+
+    working_mode: str = PAPER_MODE.name
+    samples: int | None = None
+    dt: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.samples is not None and self.dt is not None:
+            raise ParameterError("give 'samples' or 'dt', not both")
+        if self.dt is not None and not self.dt > 0:
+            raise ParameterError(f"'dt' must be > 0 s, got {self.dt!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +83,12 @@ class RunConfig:
         params: the mechanism's parameters.
         trajectory: the platform's motion.
         mode: the working mode.
-        samples: the number of equally spaced samples over the motion.
+        samples: the number of equally spaced samples over the motion, in
+            [MIN_SAMPLES, MAX_SAMPLES] and at least MIN_SAMPLES_PER_PERIOD per
+            shortest period of the trajectory.
+
+    Raises:
+        ParameterError: on a sample count that breaks one of those rules.
     """
 
     params: Parameters = Parameters()
@@ -46,10 +96,46 @@ class RunConfig:
     mode: WorkingMode = PAPER_MODE
     samples: int = DEFAULT_SAMPLES
 
+    def __post_init__(self) -> None:
+        samples = whole_number(self.samples, "'samples'")
+        object.__setattr__(self, "samples", samples)
+        if samples < MIN_SAMPLES:
+            raise ParameterError(
+                f"'samples' = {samples} is below the minimum of {MIN_SAMPLES}: fewer samples do not resolve the "
+                "motion's statistics and energy"
+            )
+        if samples > MAX_SAMPLES:
+            raise ParameterError(f"'samples' = {samples} exceeds the limit of {MAX_SAMPLES} samples per run")
+        period = self.trajectory.shortest_period
+        per_period = (samples - 1) * period / self.trajectory.duration
+        if per_period < MIN_SAMPLES_PER_PERIOD:
+            raise ParameterError(
+                f"'samples' = {samples} gives {per_period:.3g} samples per period of {period:.3g} s; "
+                f"at least {MIN_SAMPLES_PER_PERIOD} are needed (dt <= {period / MIN_SAMPLES_PER_PERIOD:.3g} s)"
+            )
+
     @property
     def dt(self) -> float:
         """Sampling interval [s]."""
         return self.trajectory.duration / (self.samples - 1)
+
+
+def samples_for_dt(duration: float, dt: float) -> int:
+    """The sample count of a grid of step ``dt`` [s] over ``duration`` [s], refused past MAX_SAMPLES.
+
+    Raises:
+        ParameterError: dt > duration / 2 or a grid beyond MAX_SAMPLES; checked
+            before any integer is formed, so dt = 1e-300 is one line too.
+    """
+    intervals = duration / dt
+    if intervals < 2:
+        raise ParameterError(f"'dt' = {dt!r} s must be at most half the duration, {duration / 2:g} s")
+    if not intervals + 1 <= MAX_SAMPLES:
+        raise ParameterError(
+            f"'dt' = {dt!r} s gives {intervals + 1:.3g} samples over {duration:g} s; the limit is {MAX_SAMPLES} "
+            f"(dt >= {duration / (MAX_SAMPLES - 1):.3g} s)"
+        )
+    return int(round(intervals)) + 1
 
 
 def load_config(path: str | Path | None) -> RunConfig:
@@ -70,23 +156,26 @@ def load_config(path: str | Path | None) -> RunConfig:
             raise ParameterError(f"{path}: '{table}' must be a table, like [{table}]")
     params = Parameters.from_mapping(data.get("parameters", {}), source=f"{path} [parameters]")
     trajectory = trajectory_from_mapping(data.get("trajectory", {}), source=f"{path} [trajectory]")
-    run = data.get("run", {})
-    for key in run:
-        if key not in _RUN_KEYS:
-            raise ParameterError(f"{path} [run]: " + unknown_name_message("key", key, _RUN_KEYS))
-    mode = WorkingMode.from_name(run["working_mode"]) if "working_mode" in run else PAPER_MODE
-    if "samples" in run and "dt" in run:
-        raise ParameterError(f"{path} [run]: give 'samples' or 'dt', not both")
-    samples = DEFAULT_SAMPLES
-    if "samples" in run:
-        samples = run["samples"]
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 2:
-            raise ParameterError(f"{path} [run]: 'samples' must be an integer >= 2, got {samples!r}")
-    elif "dt" in run:
-        dt = run["dt"]
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt <= trajectory.duration / 2:
-            raise ParameterError(
-                f"{path} [run]: 'dt' must be a number in (0, {trajectory.duration / 2:g}] s, got {dt!r}"
-            )
-        samples = int(round(trajectory.duration / dt)) + 1
-    return RunConfig(params, trajectory, mode, samples)
+    source = f"{path} [run]"
+    run = dataclass_from_table(RunTable, data.get("run", {}), source)
+    try:
+        mode = WorkingMode.from_name(run.working_mode)
+        if run.dt is not None:
+            samples = samples_for_dt(trajectory.duration, run.dt)
+        else:
+            samples = DEFAULT_SAMPLES if run.samples is None else run.samples
+        return RunConfig(params, trajectory, mode, samples)
+    except ParameterError as error:
+        raise ParameterError(f"{source}: {error}") from None
+
+
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "MAX_SAMPLES",
+    "MIN_SAMPLES",
+    "MIN_SAMPLES_PER_PERIOD",
+    "RunConfig",
+    "RunTable",
+    "load_config",
+    "samples_for_dt",
+]

@@ -60,3 +60,54 @@ def unknown_name_message(kind: str, name: str, valid: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
     hint = f"; did you mean '{close[0]}'?" if close else ""
     return f"unknown {kind} '{name}'{hint} (valid: {', '.join(valid)})"
+
+
+class SingularMotionError(SingularConfigurationError):
+    """A sampled motion meets a singularity at a sample or crosses one between samples.
+
+    Attributes:
+        kind: "inverse" (a leg stretched or folded) or "direct" (det Jx = 0).
+        interval: the times (start, end) that bracket the singularity [s];
+            start == end when a sample lies on it.
+        leg: the leg 1 to 3 of an inverse singularity; None for a direct one.
+    """
+
+    kind: str
+    interval: tuple[float, float]
+    leg: int | None
+
+    def __init__(self, message: str, *, kind: str, interval: tuple[float, float], leg: int | None = None):
+        super().__init__(message)
+        self.kind = kind
+        self.interval = (float(interval[0]), float(interval[1]))
+        self.leg = leg
+
+
+class OutputError(RrcRrsError, OSError):
+    """An output file or folder could not be written, or is locked by another run.
+
+    Attributes:
+        path: the file or folder concerned.
+    """
+
+    path: Path
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str]):
+        from pathlib import Path  # here, so that this appended class leaves the module's imports alone
+
+        super().__init__(message)
+        self.path = Path(path)
+
+
+class ViewerError(RrcRrsError, RuntimeError):
+    """The meshcat server could not start, answer, or bind the requested address.
+
+    Attributes:
+        port: the HTTP port that was asked for and is taken, else None.
+    """
+
+    port: int | None
+
+    def __init__(self, message: str, *, port: int | None = None):
+        super().__init__(message)
+        self.port = port

@@ -1,4 +1,13 @@
-"""The paper's example end to end: trajectory -> kinematics -> torques -> inertia -> summary."""
+"""The paper's example end to end: trajectory -> kinematics -> torques -> inertia -> summary.
+
+The run streams: it takes the motion :data:`CHUNK` samples at a time, checks
+each chunk for singularities (:class:`~rrc_rrs_pin.singularity.MotionTracker`),
+solves the inverse kinematics once per chunk (:func:`kinematics.tree_motion`)
+and feeds that one motion to both the driving torques and J-hat, appends the
+chunk to the CSV, and keeps only running statistics and at most
+:data:`KEPT_SAMPLES` samples for the figures and the animation. Memory
+therefore does not grow with the number of samples.
+"""
 
 from __future__ import annotations
 
@@ -6,15 +15,21 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
+import pinocchio as pin
 
-from . import analysis, closures, dynamics, kinematics
+from . import analysis, closures, kinematics
 from .config import RunConfig
-from .errors import SingularConfigurationError, UnreachablePoseError
+from .dynamics import default_threads
 from .model import Mechanism
-from .trajectory import PoseSamples, sample_times
+from .outputs import CsvStream
+from .singularity import MotionTracker
+from .trajectory import sample_times
 
-CHUNK = 500
-"""Samples per inverse-dynamics batch: the progress bar's step."""
+CHUNK = 2000
+"""Samples per batch: the progress bar's step, and the bound on the run's working memory."""
+
+KEPT_SAMPLES = 4001
+"""Most samples kept for the figures and the animation; a longer run keeps every k-th and the last."""
 
 CSV_COLUMNS = (
     "t", "x_p", "z_p", "gamma", "theta1", "theta2", "theta3", "omega1", "omega2", "omega3",
@@ -22,77 +37,125 @@ CSV_COLUMNS = (
 )  # fmt: skip
 """Columns of trajectory.csv, in SI units [s, m, m, rad, rad, rad/s, N m, kg m^2]."""
 
+CSV_BYTES_PER_SAMPLE = len(CSV_COLUMNS) * 25
+"""Upper bound of one CSV row [bytes]: a float's repr takes at most 24 characters, plus its comma."""
+
 
 @dataclasses.dataclass(frozen=True)
 class ExampleResult:
-    """The computed example.
+    """The computed example: its summary and the samples kept for figures and animation.
+
+    The kept samples are every ``stride``-th sample and the last one; all of
+    them when the run has at most :data:`KEPT_SAMPLES` (the paper's 2001 do).
 
     Attributes:
         config: what was run.
-        samples: the platform's motion at N instants.
-        theta, omega, tau: actuator angles [rad], rates [rad/s], torques [N m], (N, 3).
-        inertia: the signed entries J11, J22, J33, J12, J13, J23 of J-hat, (N, 6) [kg m^2].
-        q: the tree configurations, closures satisfied, (N, nq).
+        summary: the summary.json contents, over every sample.
         closure_rank: rank of the closure Jacobian at the first sample.
-        summary: the summary.json contents.
+        stride: the spacing of the kept samples, in samples.
+        t: kept times (n,) [s].
+        pose: kept platform poses (n, 3) [m, m, rad].
+        theta, omega, tau: kept actuator angles [rad], rates [rad/s], torques [N m], (n, 3).
+        inertia: kept signed entries J11, J22, J33, J12, J13, J23 of J-hat, (n, 6) [kg m^2].
+        q: kept tree configurations, closures satisfied, (n, nq).
     """
 
     config: RunConfig
-    samples: PoseSamples
+    summary: dict
+    closure_rank: int
+    stride: int
+    t: np.ndarray
+    pose: np.ndarray
     theta: np.ndarray
     omega: np.ndarray
     tau: np.ndarray
     inertia: np.ndarray
     q: np.ndarray
-    closure_rank: int
-    summary: dict
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """The trajectory.csv columns by name."""
-        values = np.column_stack([self.samples.t, self.samples.pose, self.theta, self.omega, self.tau, self.inertia])
-        return dict(zip(CSV_COLUMNS, values.T))
 
 
-def run_example(mech: Mechanism, config: RunConfig, progress: Callable[[int], None] | None = None) -> ExampleResult:
-    """Compute the example's kinematics, torques, inertia and statistics.
+class _InverseDynamics:
+    """tau = G^T rnea(q, v, a) and J-hat = G^T M G from one tree motion, batched in C++.
+
+    M G is rnea(q, 0, G e_j) on a gravity-free copy of the model, as in
+    :func:`rrc_rrs_pin.dynamics.generalized_inertia`, but on the motion the
+    caller already has, so that the inverse kinematics runs once per sample.
+    """
+
+    def __init__(self, mech: Mechanism):
+        self.threads = default_threads()
+        self.model = mech.model
+        self.weightless = pin.Model(mech.model)
+        self.weightless.gravity = pin.Motion.Zero()
+        self.pools = {id(m): pin.ModelPool(m, self.threads) for m in (self.model, self.weightless)}
+
+    def _rnea(self, model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        out = np.zeros((model.nv, len(q)), order="F")
+        arrays = (np.asfortranarray(x.T) for x in (q, v, a))
+        pin.rneaInParallel(self.threads, self.pools[id(model)], *arrays, out)
+        return out.T
+
+    def __call__(self, motion: kinematics.TreeMotion) -> tuple[np.ndarray, np.ndarray]:
+        """Return tau (n, 3) [N m] and the J-hat entries (n, 6) [kg m^2] along the motion."""
+        tau = np.einsum("nvj,nv->nj", motion.G, self._rnea(self.model, motion.q, motion.v, motion.a))
+        zero = np.zeros_like(motion.v)
+        MG = np.stack([self._rnea(self.weightless, motion.q, zero, motion.G[:, :, j]) for j in range(3)], axis=-1)
+        J_hat = np.einsum("nvi,nvj->nij", motion.G, MG)
+        J_hat = 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # symmetric in theory; drop the rounding asymmetry
+        return tau, np.stack([J_hat[:, i, j] for i, j in _J_HAT_INDICES], axis=-1)
+
+
+_J_HAT_INDICES = tuple((int(n[1]) - 1, int(n[2]) - 1) for n in analysis.J_HAT_NAMES)
+"""Row and column of each of analysis.J_HAT_NAMES ("J12" -> (0, 1))."""
+
+
+def run_example(
+    mech: Mechanism,
+    config: RunConfig,
+    progress: Callable[[int], None] | None = None,
+    *,
+    csv: CsvStream | None = None,
+) -> ExampleResult:
+    """Compute the example's kinematics, torques, inertia and statistics, chunk by chunk.
 
     Args:
         mech: the mechanism built from ``config.params``.
         config: trajectory, working mode and sampling.
-        progress: called with the number of samples done after each batch.
+        progress: called with the number of samples done after each chunk.
+        csv: a stream with :data:`CSV_COLUMNS` that receives every sample, or None.
 
     Raises:
         UnreachablePoseError: a sample is out of reach; the message gives its time.
-        SingularConfigurationError: a sample is singular; the message gives its time.
+        SingularMotionError: the motion meets or crosses a singularity; the
+            message gives its kind, the time interval and the leg or Jx.
     """
-    t = sample_times(config.trajectory.duration, config.samples)
-    samples = config.trajectory.sample(t)
-    try:
-        kinematics.inverse_kinematics(mech, samples.pose, config.mode)  # fail fast, before any batch
-    except UnreachablePoseError as error:
-        k = getattr(error, "index", 0)
-        raise UnreachablePoseError(
-            f"the trajectory leaves the workspace at t = {t[k]:.4g} s: {error}",
-            leg=error.leg, pose=error.pose, excess=error.excess, time=float(t[k]),
-        ) from None
-    taus, motions = [], []
-    for start in range(0, len(t), CHUNK):
-        chunk = PoseSamples(*(getattr(samples, f)[start : start + CHUNK] for f in ("t", "pose", "pose_dot", "pose_ddot")))
-        try:
-            inverse = dynamics.driving_torques(mech, chunk, config.mode)
-        except SingularConfigurationError as error:
-            raise SingularConfigurationError(f"between t = {chunk.t[0]:.4g} s and {chunk.t[-1]:.4g} s: {error}") from None
-        taus.append(inverse.tau)
-        motions.append(inverse.motion)
+    n = config.samples
+    stride = max(1, -(-(n - 1) // (KEPT_SAMPLES - 1)))
+    tracker = MotionTracker(config.params, config.mode)
+    statistics = analysis.MotionStatistics()
+    inverse = _InverseDynamics(mech)
+    kept: list[np.ndarray] = []
+    rank = None
+    for start in range(0, n, CHUNK):
+        t = sample_times(config.trajectory.duration, n, start, min(n, start + CHUNK))
+        samples = config.trajectory.sample(t)
+        tracker.update(t, samples.pose)
+        motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, config.mode)
+        tau, inertia = inverse(motion)
+        legs = motion.legs
+        statistics.update(t, legs.theta, legs.theta_dot, tau, inertia)
+        table = np.column_stack([t, samples.pose, legs.theta, legs.theta_dot, tau, inertia])
+        if csv is not None:
+            csv.write(table)
+        index = np.arange(start, start + len(t))
+        keep = (index % stride == 0) | (index == n - 1)
+        kept.append(np.column_stack([table[keep], motion.q[keep]]))
+        if rank is None:
+            rank = closures.mobility_report(mech, motion.q[0]).rank
         if progress is not None:
-            progress(len(chunk))
-    tau = np.concatenate(taus)
-    theta = np.concatenate([m.legs.theta for m in motions])
-    omega = np.concatenate([m.legs.theta_dot for m in motions])
-    q = np.concatenate([m.q for m in motions])
-    inertia = dynamics.inertia_entries(dynamics.generalized_inertia(mech, samples.pose, config.mode))
-    rank = closures.mobility_report(mech, q[0]).rank
-    summary = analysis.summarize(
-        t, samples.pose, theta, omega, tau, inertia, parameters=config.params, working_mode=config.mode.name
-    )
-    return ExampleResult(config, samples, theta, omega, tau, inertia, q, rank, summary)
+            progress(len(t))
+    summary = analysis.summary_of(statistics.report(), parameters=config.params, working_mode=config.mode.name)
+    summary["conditioning"] = tracker.conditioning_minimum.to_dict()
+    rows = np.concatenate(kept)
+    columns = np.split(rows, np.cumsum([1, 3, 3, 3, 3, 6]), axis=1)
+    t, pose, theta, omega, tau, inertia, q = columns
+    return ExampleResult(config, summary, rank, stride, t[:, 0], pose, theta, omega, tau, inertia, q)

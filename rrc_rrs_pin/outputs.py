@@ -12,6 +12,15 @@ A file that cannot be written (missing or read-only folder, a path through a
 regular file, a full disk) raises :class:`OutputError`, which is both an
 :class:`~rrc_rrs_pin.errors.RrcRrsError` and an :class:`OSError`, with a
 one-line message that names the path.
+
+A set of files that belong together (one run's CSV, JSON and figures) is
+written through :class:`OutputSet`: every destination is checked first, the
+files are written into a staging folder beside them, on the same file
+system, and only when all are complete are they moved into place, one
+``os.replace`` each. A failure, an exception or an interrupt before that
+leaves the previous set byte-identical and no temporary file behind. The
+folder is locked (``flock``) for the whole time, so a second run into it
+fails at once with one line instead of interleaving its files.
 """
 
 from __future__ import annotations
@@ -21,18 +30,22 @@ import json
 import logging
 import os
 import secrets
+import shutil
+import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from .errors import ParameterError, RrcRrsError
+from .errors import OutputError, ParameterError
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "CsvStream",
     "OutputError",
+    "OutputSet",
     "atomic_open",
     "atomic_write",
     "ensure_directory",
@@ -40,18 +53,6 @@ __all__ = [
     "write_csv",
     "write_json",
 ]
-
-
-class OutputError(RrcRrsError, OSError):
-    """An output file or folder could not be written.
-
-    Attributes:
-        path: the file or folder that could not be written.
-    """
-
-    def __init__(self, message: str, *, path: str | os.PathLike[str]):
-        super().__init__(message)
-        self.path = Path(path)
 
 
 def _reason(error: OSError) -> str:
@@ -274,6 +275,16 @@ def _csv_table(columns: Mapping[str, Any] | Sequence[str], data: Any | None) -> 
     return names, table
 
 
+def _check_finite(path, names: list[str], table: np.ndarray, first_row: int = 0) -> None:
+    bad = np.argwhere(~np.isfinite(table))
+    if bad.size:
+        row, col = bad[0]
+        raise ParameterError(
+            f"cannot write {path}: column '{names[col]}' holds {table[row, col]!r} at row {first_row + row} "
+            f"({len(bad)} non-finite value(s) in all); the data must be finite"
+        )
+
+
 def write_csv(
     path: str | os.PathLike[str],
     columns: Mapping[str, Any] | Sequence[str],
@@ -309,20 +320,44 @@ def write_csv(
     """
     path = Path(path)
     names, table = _csv_table(columns, data)
-    bad = np.argwhere(~np.isfinite(table))
-    if bad.size:
-        row, col = bad[0]
-        raise ParameterError(
-            f"cannot write {path}: column '{names[col]}' holds {table[row, col]!r} at row {row} "
-            f"({len(bad)} non-finite value(s) in all); the data must be finite"
-        )
+    _check_finite(path, names, table)
 
     def write(handle: IO[str]) -> None:
         handle.write(",".join(names) + "\n")
-        for row in table.tolist():
-            handle.write(",".join(map(repr, row)) + "\n")
+        handle.write(_csv_rows(table))
 
     return atomic_write(path, write)
+
+
+def _csv_rows(table: np.ndarray) -> str:
+    """Rows of a finite (n, k) table as CSV text, each value its float repr (exact round trip)."""
+    return "".join(",".join(map(repr, row)) + "\n" for row in table.tolist())
+
+
+class CsvStream:
+    """A CSV written chunk by chunk into an open text file, in the format of :func:`write_csv`.
+
+    Args:
+        handle: the open text file, e.g. in an :class:`OutputSet`'s staging folder.
+        names: the column names, checked as by :func:`write_csv`.
+    """
+
+    def __init__(self, handle: IO[str], names: Sequence[str]):
+        self._handle = handle
+        self.names = _check_header(names)
+        self.rows = 0
+        handle.write(",".join(self.names) + "\n")
+
+    def write(self, table: Any) -> None:
+        """Append rows (n, k) of finite floats.
+
+        Raises:
+            ParameterError: a wrong shape or a non-finite value (naming column and row).
+        """
+        names, table = _csv_table(self.names, table)
+        _check_finite(self._handle.name, names, table, self.rows)
+        self._handle.write(_csv_rows(table))
+        self.rows += len(table)
 
 
 def read_csv(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
@@ -397,3 +432,212 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int = 2) -> Pa
         raise ParameterError(f"cannot write {path} as JSON: {error}") from None
     return atomic_write(path, lambda handle: handle.write(text + "\n"))
 
+
+
+class OutputSet:
+    """Write a set of files into one folder all or nothing (see the module docstring).
+
+    Example:
+        >>> with OutputSet("out", ["a.csv", "b.json"]) as staged:   # doctest: +SKIP
+        ...     write_csv(staged.path("a.csv"), {"t": t})
+        ...     write_json(staged.path("b.json"), summary)
+
+    Entering checks every destination, creates the folder if needed, locks
+    it and makes the staging folder; leaving normally moves every staged file
+    into place (each must have been written); leaving by an exception,
+    KeyboardInterrupt included, removes the staged files and any folder the
+    set created, and re-raises.
+
+    Args:
+        folder: the destination folder.
+        names: the file names the set writes into ``folder``.
+        extra: further destination files outside ``folder`` (e.g. an HTML
+            export), each staged beside itself.
+        needed_bytes: the space the set needs in ``folder`` [bytes]; refused
+            up front when the file system reports less free.
+
+    Raises:
+        OutputError: on entering, when a destination cannot be written (a
+            file in the folder's place, a folder in a file's place, no write
+            permission, too little free space) or another run holds the
+            lock; on leaving, when a staged file is missing or cannot be moved.
+    """
+
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        names: Sequence[str],
+        *,
+        extra: Sequence[str | os.PathLike[str]] = (),
+        needed_bytes: int = 0,
+    ):
+        self.folder = Path(folder)
+        self.names = list(names)
+        self.extra = [Path(p) for p in extra]
+        self.needed_bytes = int(needed_bytes)
+        self._created: list[Path] = []
+        self._lock_fd: int | None = None
+        self._staging: Path | None = None
+        self._extra_staged: dict[Path, Path] = {}
+
+    # ------------------------------------------------------------- interface
+
+    @property
+    def staging(self) -> Path:
+        """The staging folder, inside the destination folder; it exists only within the ``with`` block."""
+        if self._staging is None:
+            raise ParameterError("the output set is not open; use it in a with block")
+        return self._staging
+
+    def path(self, name: str) -> Path:
+        """The staging path of one of ``names``; write the file there."""
+        if self._staging is None or name not in self.names:
+            raise ParameterError(f"'{name}' is not a file of this output set (files: {', '.join(self.names)})")
+        return self._staging / name
+
+    def extra_path(self, destination: str | os.PathLike[str]) -> Path:
+        """The staging path of one of the ``extra`` destinations."""
+        try:
+            return self._extra_staged[Path(destination)]
+        except KeyError:
+            raise ParameterError(f"{destination} is not an extra file of this output set") from None
+
+    def destinations(self) -> list[Path]:
+        """Every final path, folder files first."""
+        return [self.folder / n for n in self.names] + self.extra
+
+    def __enter__(self) -> OutputSet:
+        try:
+            _check_folder_destination(self.folder, self.names, self.needed_bytes)
+            for path in self.extra:
+                _check_folder_destination(path.parent, [path.name], 0)
+            self._created = _make_folders(self.folder)
+            self._lock_fd = _lock(self.folder)
+            self._staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=self.folder))
+            for path in self.extra:
+                self._created += _make_folders(path.parent)
+                fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+                os.close(fd)
+                self._extra_staged[path] = Path(name)
+        except OSError as error:
+            self._discard()
+            if isinstance(error, OutputError):
+                raise
+            raise _output_error(self.folder, error) from None
+        except BaseException:
+            self._discard()
+            raise
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        if kind is not None:
+            self._discard()
+            return
+        try:
+            self._commit()
+        except BaseException:
+            self._discard()
+            raise
+
+    # ------------------------------------------------------------- internals
+
+    def _commit(self) -> None:
+        missing = [n for n in self.names if not (self._staging / n).is_file()]
+        if missing:
+            raise OutputError(f"the output set in {self.folder} misses {', '.join(missing)}; nothing was replaced", path=self.folder)
+        # Everything is written; what is left are renames within each file system.
+        for name in self.names:
+            try:
+                os.replace(self._staging / name, self.folder / name)
+            except OSError as error:
+                raise _output_error(self.folder / name, error) from None
+        for path, staged in self._extra_staged.items():
+            try:
+                os.replace(staged, path)
+            except OSError as error:
+                raise _output_error(path, error) from None
+        self._extra_staged = {}
+        _fsync_directory(self.folder)
+        self._created = []  # they now hold the set
+        self._discard()
+
+    def _discard(self) -> None:
+        """Remove staged files and folders this set created; release the lock. Never raises."""
+        if self._staging is not None:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            self._staging = None
+        for staged in self._extra_staged.values():
+            _remove_quietly(staged)
+        self._extra_staged = {}
+        for folder in reversed(self._created):
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only if still empty: never a folder another run has filled
+        self._created = []
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing releases the flock
+            self._lock_fd = None
+
+
+def _nearest_existing(folder: Path) -> Path:
+    """The folder itself or its nearest existing ancestor."""
+    path = folder.absolute()
+    while not os.path.lexists(path) and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _check_folder_destination(folder: Path, names: Sequence[str], needed_bytes: int) -> None:
+    """Raise an OutputError now for anything that would make writing ``names`` into ``folder`` fail later."""
+    existing = _nearest_existing(folder)
+    if not existing.is_dir():
+        where = "" if existing == folder.absolute() else f" (for {folder})"
+        raise OutputError(f"cannot write into {folder}: {existing} is not a folder{where}", path=folder)
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write into {folder}: no write permission on {existing}", path=folder)
+    for name in names:
+        target = folder / name
+        if target.is_dir():
+            raise OutputError(f"cannot write {target}: a folder of that name is in the way", path=target)
+    if needed_bytes > 0:
+        info = os.statvfs(existing)
+        free = info.f_bavail * info.f_frsize
+        if free < needed_bytes:
+            raise OutputError(
+                f"cannot write into {folder}: the outputs need about {needed_bytes / 1e6:.3g} MB and only "
+                f"{free / 1e6:.3g} MB are free",
+                path=folder,
+            )
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """Create ``folder`` and missing parents; return the ones created, outermost first."""
+    missing = []
+    path = folder.absolute()
+    while not path.exists():
+        missing.append(path)
+        path = path.parent
+    created = []
+    for path in reversed(missing):
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue  # another process made it meanwhile: not ours to remove
+        except OSError as error:
+            raise OutputError(f"cannot create folder {path}: {_reason(error)}", path=path) from None
+        created.append(path)
+    return created
+
+
+def _lock(folder: Path) -> int:
+    """Hold an exclusive flock on the folder itself; return its descriptor."""
+    import fcntl
+
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise OutputError(
+            f"another run is writing into {folder}; wait for it to finish or pick another output folder", path=folder
+        ) from None
+    return fd

@@ -8,13 +8,13 @@ gravity [m/s^2].
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .tomlfile import read_toml
-from .errors import ParameterError, unknown_name_message
+from ._checks import real_number
+from .errors import ParameterError
+from .tomlfile import dataclass_from_table, read_toml
 
 LENGTHS = ("b1", "b2", "b3", "b4", "l11", "l12", "l21", "l22", "l31", "l32")
 MASSES = ("m0", "m11", "m12", "m21", "m22", "m31", "m32")
@@ -74,14 +74,8 @@ class Parameters:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(
-                    f"parameter '{field.name}' must be a number, got {value!r} ({type(value).__name__})"
-                )
-            if not math.isfinite(value):
-                raise ParameterError(f"parameter '{field.name}' must be finite, got {value!r}")
-            object.__setattr__(self, field.name, float(value))
+            value = real_number(getattr(self, field.name), f"parameter '{field.name}'")
+            object.__setattr__(self, field.name, value)
         for name in (*LENGTHS, *MASSES, *INERTIAS, "link_width", "link_depth"):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"parameter '{name}' must be > 0, got {getattr(self, name)!r}")
@@ -135,14 +129,7 @@ class Parameters:
         Raises:
             ParameterError: on an unknown key, a wrong type or a broken rule.
         """
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ParameterError(f"{source}: " + unknown_name_message("parameter", key, known))
-        try:
-            return cls(**values)
-        except ParameterError as error:
-            raise ParameterError(f"{source}: {error}") from None
+        return dataclass_from_table(cls, values, source, kind="parameter")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Parameters:

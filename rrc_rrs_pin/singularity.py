@@ -18,6 +18,21 @@ every column of J is in rad/m. It lies in [0, 1] and is 0 at either kind.
 
 Unlike :func:`rrc_rrs_pin.kinematics.solve_legs`, nothing here raises for an
 unreachable or singular pose: maps and motion checks need the values there.
+
+Along a sampled motion, :class:`MotionTracker` follows the signed indicators
+(the three knee sines and det Jx) chunk by chunk and raises
+:class:`~rrc_rrs_pin.errors.SingularMotionError` where one of them
+
+- changes sign between two samples (the motion crosses a singularity that
+  no sample lands on: a torque spike whose size depends on the sampling),
+- is zero at a sample, within the kinematics' tolerances, or
+- touches zero between samples without changing sign: at a local minimum of
+  |f| over three samples, the parabola through them reaches 0 between the
+  outer two. This is a second-order test; a touch shallower than the
+  parabola's error, O(dt^3 |d3f/dt3|), can pass.
+
+It also keeps the minimum of the conditioning index and its time, which the
+run reports in summary.json.
 """
 
 from __future__ import annotations
@@ -26,7 +41,8 @@ import dataclasses
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, SingularMotionError, UnreachablePoseError
+from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, solve_legs
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, WorkingMode
 
@@ -121,4 +137,140 @@ def indicators(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> Sing
     return SingularityIndicators(reachable, reach_margin, stretched, knee_sine, direct_det, conditioning)
 
 
-__all__ = ["SingularityIndicators", "indicators"]
+_TRACKED = ("knee sine of leg 1", "knee sine of leg 2", "knee sine of leg 3", "det Jx / b4")
+"""The columns :class:`MotionTracker` follows, in messages."""
+
+_TRACKED_TOLERANCE = np.array([LEG_SINGULARITY_TOLERANCE] * 3 + [DIRECT_SINGULARITY_TOLERANCE])
+"""|value| below these counts as zero at a sample: the kinematics' own singularity tolerances."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ConditioningMinimum:
+    """The least conditioning index along a motion, and where it occurs.
+
+    Attributes:
+        value: min of 1 / cond(J) over the samples, in [0, 1].
+        time: the sample time of that minimum [s].
+        pose: the pose there (x_p, z_p, gamma) [m, m, rad].
+    """
+
+    value: float
+    time: float
+    pose: tuple[float, float, float]
+
+    def to_dict(self) -> dict:
+        """{"min", "t", "pose"} as plain floats, as written to summary.json."""
+        return {"min": self.value, "t": self.time, "pose": list(self.pose)}
+
+
+class MotionTracker:
+    """Follows the singularity indicators along a motion given chunk by chunk (see the module docstring).
+
+    Example:
+        >>> tracker = MotionTracker(params, mode)               # doctest: +SKIP
+        >>> for t, pose in chunks: tracker.update(t, pose)      # doctest: +SKIP
+        >>> tracker.conditioning_minimum.value                  # doctest: +SKIP
+    """
+
+    def __init__(self, params: Parameters, mode: WorkingMode = PAPER_MODE):
+        self.params = params
+        self.mode = mode
+        self._t = np.empty(0)  # the last two samples seen, for checks across chunk boundaries
+        self._f = np.empty((0, len(_TRACKED)))
+        self._minimum: ConditioningMinimum | None = None
+
+    @property
+    def conditioning_minimum(self) -> ConditioningMinimum:
+        """The least conditioning index so far and its time.
+
+        Raises:
+            ParameterError: before the first update.
+        """
+        if self._minimum is None:
+            raise ParameterError("the tracker has seen no samples yet; call update() first")
+        return self._minimum
+
+    def update(self, t, pose) -> SingularityIndicators:
+        """Check the next chunk of the motion; its samples follow the previous chunk's in time.
+
+        Args:
+            t: the chunk's sample times (n,) [s], increasing.
+            pose: the poses there (n, 3) [m, m, rad].
+
+        Returns:
+            The chunk's indicators.
+
+        Raises:
+            UnreachablePoseError: a sample is out of reach; the message gives its time.
+            SingularMotionError: a singularity at or between samples, before
+                any unreachable one; the message names its kind, the time
+                interval and the leg or Jx.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        ind = indicators(self.params, pose, self.mode)
+        pose = np.atleast_2d(np.asarray(pose, dtype=float))
+        unreachable = np.flatnonzero(~ind.reachable)
+        stop = int(unreachable[0]) if unreachable.size else len(t)
+        times = np.concatenate([self._t, t[:stop]])
+        values = np.concatenate([self._f, np.column_stack([ind.knee_sine, ind.direct_det])[:stop]])
+        _check(times, values, first_new=len(self._t))
+        if unreachable.size:
+            try:
+                solve_legs(self.params, pose[stop], self.mode)
+            except UnreachablePoseError as error:
+                raise UnreachablePoseError(
+                    f"the trajectory leaves the workspace at t = {t[stop]:.4g} s: {error}",
+                    leg=error.leg, pose=error.pose, excess=error.excess, time=float(t[stop]),
+                ) from None
+        self._t, self._f = times[-2:], values[-2:]
+        k = int(np.argmin(ind.conditioning))
+        if self._minimum is None or ind.conditioning[k] < self._minimum.value:
+            self._minimum = ConditioningMinimum(float(ind.conditioning[k]), float(t[k]), tuple(pose[k].tolist()))
+        return ind
+
+
+def _check(t: np.ndarray, f: np.ndarray, first_new: int) -> None:
+    """Raise at the earliest zero, sign change or touch of a column of f (n, 4) that involves a new sample."""
+    events = []  # (time, column, interval start, interval end, what happens)
+    for k, col in (np.argwhere(np.abs(f[first_new:]) < _TRACKED_TOLERANCE) + [first_new, 0])[:1]:
+        events.append((t[k], col, t[k], t[k], f"is {f[k, col]:.2g} at a sample, below {_TRACKED_TOLERANCE[col]:g}"))
+    k0 = max(first_new - 1, 0)
+    for k, col in (np.argwhere(f[k0:-1] * f[k0 + 1 :] < 0) + [k0, 0])[:1]:
+        events.append((t[k], col, t[k], t[k + 1], f"changes sign, from {f[k, col]:.2g} to {f[k + 1, col]:.2g}"))
+    k0 = max(first_new - 1, 1)  # centre of the first triple with a new sample
+    if len(t) - k0 >= 2:
+        # Each triple (k-1, k, k+1) with f made positive at its centre; the
+        # parabola through it in Newton form: g0 + d01 (t - t0) + c (t - t0)(t - t1).
+        sign = np.sign(f[k0:-1])
+        g0, g1, g2 = f[k0 - 1 : -2] * sign, f[k0:-1] * sign, f[k0 + 1 :] * sign
+        t0, t1, t2 = t[k0 - 1 : -2, None], t[k0:-1, None], t[k0 + 1 :, None]
+        d01, d12 = (g1 - g0) / (t1 - t0), (g2 - g1) / (t2 - t1)
+        c = (d12 - d01) / (t2 - t0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tv = 0.5 * (t0 + t1) - d01 / (2 * c)
+            vertex = g0 + d01 * (tv - t0) + c * (tv - t0) * (tv - t1)
+        touch = (g1 < g0) & (g1 <= g2) & (g0 > 0) & (g2 > 0) & (c > 0) & (vertex <= 0) & (tv > t0) & (tv < t2)
+        for k, col in (np.argwhere(touch) + [k0, 0])[:1]:
+            events.append((t[k - 1], col, t[k - 1], t[k + 1], "touches zero between samples without changing sign"))
+    if events:
+        _, col, start, end, what = min(events, key=lambda e: e[0])
+        raise _singular_motion_error(int(col), float(start), float(end), what)
+
+
+def _singular_motion_error(col: int, start: float, end: float, what: str) -> SingularMotionError:
+    when = f"at t = {start:.6g} s" if start == end else f"between t = {start:.6g} s and {end:.6g} s"
+    if col < 3:
+        leg = col + 1
+        message = (
+            f"inverse singularity of leg {leg} {when}: sin(alpha{leg} - theta{leg}) {what}, so the leg is "
+            "stretched or folded and its joint rates are unbounded; change the trajectory or the working mode"
+        )
+        return SingularMotionError(message, kind="inverse", interval=(start, end), leg=leg)
+    message = (
+        f"direct singularity of Jx {when}: det Jx / b4 {what}, so the actuators cannot hold the platform "
+        "and the torques are unbounded; change the trajectory or the working mode"
+    )
+    return SingularMotionError(message, kind="direct", interval=(start, end), leg=None)
+
+
+__all__ = ["ConditioningMinimum", "MotionTracker", "SingularityIndicators", "indicators"]

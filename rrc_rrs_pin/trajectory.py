@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import positive_number, real_number, whole_number
 from .errors import ParameterError, unknown_name_message
+from .tomlfile import dataclass_from_table
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,29 +38,23 @@ class PoseSamples:
         return len(self.t)
 
 
-def _check_positive(source: str, **values: float) -> None:
-    for name, value in values.items():
-        if not value > 0:
-            raise ParameterError(f"{source}: '{name}' must be > 0, got {value!r}")
+def _checked_fields(instance, positive: tuple[str, ...]) -> None:
+    """Make every field of a frozen trajectory a finite float (or a tuple of them); ``positive`` ones > 0.
 
-
-def _from_mapping(cls, data: Mapping[str, Any], source: str):
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    values = {}
-    for key, value in data.items():
-        if key not in fields:
-            raise ParameterError(f"{source}: " + unknown_name_message("trajectory key", key, fields))
-        default = getattr(cls(), key)
-        if isinstance(default, tuple):
-            if not isinstance(value, list) or len(value) != 3 or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-            ):
-                raise ParameterError(f"{source}: '{key}' must be a list of 3 numbers (x_p, z_p, gamma), got {value!r}")
-            value = tuple(float(v) for v in value)
-        elif isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
-        values[key] = value
-    return cls(**values)
+    Numpy scalars become plain floats, so ``CycloidTrajectory(T1=np.float32(8))`` works.
+    """
+    kind = type(instance).__name__
+    for field in dataclasses.fields(instance):
+        value, what = getattr(instance, field.name), f"{kind} '{field.name}'"
+        if isinstance(field.default, tuple):
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != len(field.default):
+                raise ParameterError(f"{what} must be {len(field.default)} numbers (x_p, z_p, gamma), got {value!r}")
+            value = tuple(real_number(v, f"{what}[{k}]") for k, v in enumerate(value))
+        elif field.name in positive:
+            value = positive_number(value, what)
+        else:
+            value = real_number(value, what)
+        object.__setattr__(instance, field.name, value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +80,7 @@ class CycloidTrajectory:
     gamma_travel: float = math.pi / 9
 
     def __post_init__(self) -> None:
-        _check_positive("cycloid trajectory", T1=self.T1)
+        _checked_fields(self, positive=("T1",))
 
     @property
     def duration(self) -> float:
@@ -102,10 +98,15 @@ class CycloidTrajectory:
         start = np.array([self.x_start, self.z_start, -0.5 * self.gamma_travel])
         return PoseSamples(t, start + s[:, None] * travel, s_dot[:, None] * travel, s_ddot[:, None] * travel)
 
+    @property
+    def shortest_period(self) -> float:
+        """The shortest time scale of the motion [s]: the whole cycloid, T1."""
+        return self.T1
+
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "trajectory") -> CycloidTrajectory:
         """Build from a TOML table keyed by the field names."""
-        return _from_mapping(cls, data, source)
+        return dataclass_from_table(cls, data, source, kind="trajectory key")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +135,7 @@ class PeriodicScreening:
     duration: float = 2.0
 
     def __post_init__(self) -> None:
-        _check_positive("periodic trajectory", frequency=self.frequency, ramp=self.ramp, duration=self.duration)
+        _checked_fields(self, positive=("frequency", "ramp", "duration"))
 
     def _envelope(self, t: np.ndarray):
         u = np.clip(t / self.ramp, 0.0, 1.0)
@@ -157,10 +158,15 @@ class PeriodicScreening:
         pose_ddot = w_ddot * sin + 2 * w_dot * omega * cos - w * omega**2 * sin
         return PoseSamples(t, pose, pose_dot, pose_ddot)
 
+    @property
+    def shortest_period(self) -> float:
+        """The shortest time scale of the motion [s]: the vibration's period 1 / frequency."""
+        return 1.0 / self.frequency
+
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "trajectory") -> PeriodicScreening:
         """Build from a TOML table keyed by the field names."""
-        return _from_mapping(cls, data, source)
+        return dataclass_from_table(cls, data, source, kind="trajectory key")
 
 
 TRAJECTORIES = {"cycloid": CycloidTrajectory, "periodic": PeriodicScreening}
@@ -176,8 +182,26 @@ def trajectory_from_mapping(data: Mapping[str, Any], source: str = "trajectory")
     return TRAJECTORIES[kind].from_mapping(data, source)
 
 
-def sample_times(duration: float, samples: int) -> np.ndarray:
-    """``samples`` equally spaced times over [0, duration] [s]."""
+def sample_times(duration: float, samples: int, start: int = 0, stop: int | None = None) -> np.ndarray:
+    """Times k * duration / (samples - 1) [s] of ``samples`` equally spaced instants over [0, duration].
+
+    ``start`` and ``stop`` pick the indices k in [start, stop) of one chunk of
+    the grid; every chunk holds the very values ``np.linspace(0, duration,
+    samples)`` would, so a motion computed chunk by chunk equals one computed whole.
+
+    Raises:
+        ParameterError: duration not finite and > 0, samples not an integer >= 2,
+            or a chunk outside [0, samples).
+    """
+    duration = positive_number(duration, "duration")
+    samples = whole_number(samples, "samples")
     if samples < 2:
         raise ParameterError(f"samples must be >= 2, got {samples}")
-    return np.linspace(0.0, duration, samples)
+    stop = samples if stop is None else whole_number(stop, "stop")
+    start = whole_number(start, "start")
+    if not 0 <= start <= stop <= samples:
+        raise ParameterError(f"chunk [{start}, {stop}) must lie within the {samples} samples")
+    t = np.arange(start, stop) * (duration / (samples - 1))
+    if stop == samples and stop > start:
+        t[-1] = duration  # as np.linspace: the last instant is the duration exactly
+    return t

@@ -1,0 +1,60 @@
+"""Checks of scalar inputs shared by the dataclasses and the TOML reader.
+
+Each returns the value as a plain Python float or int, so numpy scalars
+(``np.float32(8)``, ``np.int64(3)``) are accepted wherever a number is, and
+each raises a one-line :class:`~rrc_rrs_pin.errors.ParameterError` naming the
+value and the rule it breaks.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import sys
+
+from .errors import ParameterError
+
+LARGEST_FLOAT = sys.float_info.max
+"""The largest finite double, ~1.8e308: the limit an integer such as 10**400 breaks."""
+
+
+def real_number(value, what: str) -> float:
+    """Return ``value`` as a finite float.
+
+    Args:
+        value: a real number: int, float or numpy scalar; not a bool.
+        what: how the message names it, e.g. "'T1'".
+
+    Raises:
+        ParameterError: a non-number, an integer beyond the float range, or NaN/inf.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"{what} must be a number, got {value!r} ({type(value).__name__})")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ParameterError(f"{what} = {_short(value)} is too large: the limit is {LARGEST_FLOAT:.4g}") from None
+    if not math.isfinite(number):
+        raise ParameterError(f"{what} must be finite, got {number!r}")
+    return number
+
+
+def positive_number(value, what: str) -> float:
+    """Return ``value`` as a finite float > 0 (see :func:`real_number`)."""
+    number = real_number(value, what)
+    if not number > 0.0:
+        raise ParameterError(f"{what} must be > 0, got {number!r}")
+    return number
+
+
+def whole_number(value, what: str) -> int:
+    """Return ``value`` as an int: a Python or numpy integer, not a bool or a float."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(f"{what} must be an integer, got {value!r} ({type(value).__name__})")
+    return int(value)
+
+
+def _short(value) -> str:
+    """A huge integer's text cut to its magnitude, so that a message stays one readable line."""
+    text = str(value)
+    return text if len(text) <= 24 else f"{text[:6]}...({len(text)} digits)"
