@@ -34,12 +34,14 @@ Quirks of pin 4.1 with meshcat 0.3.2 that this module works around:
   the ``/Cameras/default`` transform and the camera's position directly.
   The page's orbit controls always aim at the world origin, however
   ``/Cameras/default`` is moved, so the target is centred by a lens shift.
-* ``meshcat.Visualizer.close()`` raises: :meth:`MechanismViewer.close` kills
+* ``meshcat.Visualizer.close()`` raises: :meth:`MechanismViewer.close` stops
   the server process.
-* meshcat's own server launcher cannot take an HTTP port, and its client
-  prints to stdout and leaks a zmq socket: the viewer launches
-  ``meshcat.servers.zmqserver.ZMQWebSocketBridge`` itself and sets the client
-  window up directly.
+* meshcat's own server launcher cannot take an HTTP port, listens on every
+  interface, and its client prints to stdout and leaks a zmq socket: the
+  viewer runs its own server process (:mod:`rrc_rrs_pin.viz._server`, bound
+  to 127.0.0.1 unless asked otherwise, and dying with its parent) and sets
+  the client window up directly. The camera maths lives in
+  :mod:`rrc_rrs_pin.viz._camera`.
 * ``SetProperty`` lowercases property names, so camelCase three.js fields
   (``filmOffset``) cannot be set from Python.
 """
@@ -47,14 +49,9 @@ Quirks of pin 4.1 with meshcat 0.3.2 that this module works around:
 from __future__ import annotations
 
 import contextlib
-import errno
 import logging
 import os
-import select
-import socket
 import subprocess
-import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -78,15 +75,16 @@ with warnings.catch_warnings():
     import meshcat.visualizer
     from pinocchio.visualize import MeshcatVisualizer
 
-from rrc_rrs_pin.errors import ParameterError, RrcRrsError, unknown_name_message
-from rrc_rrs_pin.outputs import atomic_write, ensure_directory
+from ..errors import ParameterError, ViewerError, unknown_name_message
+from ..outputs import atomic_write, ensure_directory
+from . import _camera
+from ._server import start_server, stop_server
 
 __all__ = [
     "DEFAULT_ROOT_NODE",
     "READY_NODE",
     "MechanismViewer",
     "PlaybackResult",
-    "ViewerError",
     "frame_due",
 ]
 
@@ -98,55 +96,11 @@ DEFAULT_ROOT_NODE = "rrc_rrs"
 READY_NODE = "/rrc_rrs_pin_ready"
 """Path of the empty marker node that is always the last node of the scene."""
 
-SERVER_START_TIMEOUT = 20.0
-"""How long to wait for the meshcat server to announce its URLs [s]."""
-
 SERVER_REPLY_TIMEOUT = 30.0
 """How long to wait for the meshcat server to acknowledge one command [s]."""
 
 DEFAULT_PATH_COLOR = (1.0, 0.55, 0.0)
 """Default RGB colour of :meth:`MechanismViewer.draw_path` lines, in [0, 1]."""
-
-# A view from the front (-y), a little to the right and above: the
-# mechanism's motion plane is x-z, so this shows it nearly face-on while the
-# depth of the legs stays readable.
-_DEFAULT_VIEW_DIRECTION = np.array([0.55, -1.0, 0.45])
-# Vertical field of view of meshcat 0.3.2's default perspective camera [deg].
-_CAMERA_FOV_DEG = 75.0
-# Page width/height assumed by the lens shift and the default fit (a
-# landscape browser window); other aspects shift the target sideways a bit.
-_DESIGN_ASPECT = 16.0 / 10.0
-# The default view fills at most this fraction of the page's half-width and
-# half-height with the visuals' bounding box.
-_CAMERA_FILL = 0.8
-# Floor on the fitted bounding-sphere radius, for a model with tiny visuals [m].
-_MIN_VIEW_RADIUS = 0.05
-
-# Launched with `python -c`: meshcat's own launcher takes no HTTP port. It
-# announces the two URLs on stdout like meshcat does, then points stdout at
-# stderr so that later chatter cannot fill a pipe nobody reads.
-_SERVER_LAUNCHER = r"""
-import os, sys
-from meshcat.servers.zmqserver import ZMQWebSocketBridge
-zmq_url = sys.argv[1] or None
-port = int(sys.argv[2]) if sys.argv[2] else None
-bridge = ZMQWebSocketBridge(zmq_url=zmq_url, port=port)
-print("zmq_url=" + bridge.zmq_url, flush=True)
-print("web_url=" + bridge.web_url, flush=True)
-os.dup2(2, 1)
-try:
-    bridge.run()
-except KeyboardInterrupt:
-    pass
-"""
-
-# meshcat's three.js scene is Y-up: p_three = _WORLD_TO_THREE @ p_world.
-_WORLD_TO_THREE = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-
-
-class ViewerError(RrcRrsError, RuntimeError):
-    """The meshcat server could not start, answer, or bind the requested port."""
-
 
 @dataclass(frozen=True)
 class PlaybackResult:
@@ -223,6 +177,7 @@ class MechanismViewer:
         root_node_name: str = DEFAULT_ROOT_NODE,
         port: int | None = None,
         zmq_url: str | None = None,
+        host: str = "127.0.0.1",
         q: np.ndarray | None = None,
     ):
         """Start a meshcat server, load the model and show it at ``q``.
@@ -235,11 +190,15 @@ class MechanismViewer:
             port: HTTP port for the page; None picks the first free port from
                 7000 upwards.
             zmq_url: zmq URL the server binds, such as "tcp://127.0.0.1:6001";
-                None picks the first free port from 6000 upwards.
+                None picks the first free loopback port from 6000 upwards.
+            host: the IP address the page listens on. The default,
+                127.0.0.1, keeps it to this machine; "0.0.0.0" exposes it to
+                the network, deliberately. The zmq commands stay on loopback
+                (unless ``zmq_url`` says otherwise).
             q: initial configuration (nq,); default ``pin.neutral(model)``.
 
         Raises:
-            ParameterError: a bad root node name, port, zmq URL or q.
+            ParameterError: a bad root node name, port, zmq URL, host or q.
             ViewerError: the requested port is in use, or the server did not
                 start.
         """
@@ -249,8 +208,9 @@ class MechanismViewer:
         self.visual_model = visual_model
         self.root_node_name = root_node_name
         self._closed = False
-        self._proc, self._server_log, self._zmq_url, self._url = _start_server(port, zmq_url)
-        self._finalizer = weakref.finalize(self, _stop_server, self._proc, self._server_log)
+        self._server = start_server(port, zmq_url, host)
+        self._proc, self._zmq_url, self._url = self._server.process, self._server.zmq_url, self._server.web_url
+        self._finalizer = weakref.finalize(self, stop_server, self._server)
         try:
             self._viewer = meshcat.Visualizer(window=_connect_window(self._proc, self._zmq_url, self._url))
             self._set_reply_timeout()
@@ -397,7 +357,7 @@ class MechanismViewer:
         center, radius, corners = self._visual_bounds()
         tgt = center if target is None else _checked_vector3(target, "camera target")
         if position is None:
-            eye = _fitted_eye(tgt, corners, radius)
+            eye = _camera.fitted_eye(tgt, corners, radius)
         else:
             eye = _checked_vector3(position, "camera position")
         if np.linalg.norm(eye) < 1e-6:
@@ -406,25 +366,16 @@ class MechanismViewer:
             )
         if np.linalg.norm(eye - tgt) < 1e-6:
             raise ParameterError(f"camera position {eye.tolist()} coincides with its target {tgt.tolist()}")
-        (tx, ty), depth = _tangent_coords(tgt[None, :], eye)
-        if depth[0] <= 0.0:
+        try:
+            view = _camera.lens_shift(tgt, eye)
+        except ValueError:
             raise ParameterError(
                 f"camera target {tgt.tolist()} is behind a camera at {eye.tolist()} aiming at the world origin"
-            )
-        tan_half = np.tan(np.radians(_CAMERA_FOV_DEG) / 2.0)
-        view = {
-            "enabled": True,
-            "fullWidth": 1.0,
-            "fullHeight": 1.0,
-            "offsetX": float(tx[0] / (2.0 * tan_half * _DESIGN_ASPECT)),
-            "offsetY": float(-ty[0] / (2.0 * tan_half)),
-            "width": 1.0,
-            "height": 1.0,
-        }
+            ) from None
         camera = "/Cameras/default/rotated/<object>"
         with self._talking():
             self._viewer["/Cameras/default"].set_transform(np.eye(4))
-            self._viewer[camera].set_property("position", (_WORLD_TO_THREE @ eye).tolist())
+            self._viewer[camera].set_property("position", (_camera.WORLD_TO_THREE @ eye).tolist())
             self._viewer[camera].set_property("view", view)
             self._mark_ready()
         self._camera_target = tgt
@@ -533,7 +484,7 @@ class MechanismViewer:
                     break
                 i = frame_due(time.monotonic() - start, dt, len(qs), speed, loop)
                 if i is None:
-                    break
+                    i = len(qs) - 1  # past the end: a late caller still ends on the last frame
                 if i != shown:
                     self.display(qs[i])
                     frames += 1
@@ -670,9 +621,7 @@ class MechanismViewer:
         if not corners:
             corners = [np.zeros(3)]
         corners = np.array(corners)
-        lo, hi = corners.min(axis=0), corners.max(axis=0)
-        center = 0.5 * (lo + hi)
-        radius = max(0.5 * float(np.linalg.norm(hi - lo)), _MIN_VIEW_RADIUS)
+        center, radius = _camera.bounding_sphere(corners)
         return center, radius, corners
 
     def _mark_ready(self) -> None:
@@ -711,46 +660,6 @@ class MechanismViewer:
 
 
 # ------------------------------------------------------------------ helpers
-
-
-def _tangent_coords(points: np.ndarray, eye: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
-    """Image-plane tangent coordinates of world points for a camera at ``eye`` aiming at the origin.
-
-    Uses three.js's look-at basis with world +z up: z_c = eye/|eye|,
-    x_c = z x z_c normalised, y_c = z_c x x_c; the camera looks along -z_c.
-
-    Returns:
-        ((x_c . v / depth, y_c . v / depth), depth) for v = p - eye, with depth = -z_c . v [m].
-    """
-    z_c = eye / np.linalg.norm(eye)
-    x_c = np.cross([0.0, 0.0, 1.0], z_c)
-    if np.linalg.norm(x_c) < 1e-9:  # looking straight down or up
-        x_c = np.array([1.0, 0.0, 0.0])
-    x_c /= np.linalg.norm(x_c)
-    y_c = np.cross(z_c, x_c)
-    v = points - eye
-    depth = -(v @ z_c)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return ((v @ x_c) / depth, (v @ y_c) / depth), depth
-
-
-def _fitted_eye(target: np.ndarray, corners: np.ndarray, radius: float) -> np.ndarray:
-    """Nearest camera position along the default view direction that frames every corner."""
-    direction = _DEFAULT_VIEW_DIRECTION / np.linalg.norm(_DEFAULT_VIEW_DIRECTION)
-    tan_v = np.tan(np.radians(_CAMERA_FOV_DEG) / 2.0)
-    tan_h = tan_v * _DESIGN_ASPECT
-    distance = 0.5 * radius
-    for _ in range(200):
-        eye = target + distance * direction
-        (x, y), depth = _tangent_coords(np.vstack([target, corners]), eye)
-        if np.linalg.norm(eye) > 1e-3 and np.all(depth > 0.02):
-            # The lens shift moves the target to the centre: measure from it.
-            if np.all(np.abs(x[1:] - x[0]) <= _CAMERA_FILL * tan_h) and np.all(
-                np.abs(y[1:] - y[0]) <= _CAMERA_FILL * tan_v
-            ):
-                return eye
-        distance *= 1.05
-    return eye
 
 
 def _checked_dt(dt) -> float:
@@ -792,101 +701,3 @@ def _connect_window(proc: subprocess.Popen, zmq_url: str, web_url: str) -> meshc
     window.web_url = web_url
     window.connect_zmq()
     return window
-
-
-def _port_in_use(host: str, port: int) -> bool:
-    """Whether binding (host, port) fails with EADDRINUSE, as the server's bind would."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        # Tornado and zmq set SO_REUSEADDR too; without it a socket in
-        # TIME_WAIT would look busy here but not to the server.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            if exc.errno == errno.EADDRINUSE:
-                return True
-            raise ViewerError(f"cannot bind {host or '*'}:{port}: {exc.strerror}") from exc
-    return False
-
-
-def _zmq_tcp_host_port(zmq_url: str) -> tuple[str, int] | None:
-    parsed = urlparse(zmq_url)
-    if parsed.scheme != "tcp":
-        return None
-    if parsed.port is None:
-        raise ParameterError(f"zmq_url {zmq_url!r} has no port; expected e.g. 'tcp://127.0.0.1:6001'")
-    return parsed.hostname or "127.0.0.1", parsed.port
-
-
-def _start_server(port: int | None, zmq_url: str | None):
-    """Launch the meshcat server; return (process, stderr log file, zmq url, web url)."""
-    if port is not None:
-        if isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not 1 <= int(port) <= 65535:
-            raise ParameterError(f"HTTP port {port!r} must be an integer in 1..65535")
-        port = int(port)
-        # The page server listens on every interface (tornado's default).
-        if _port_in_use("", port):
-            raise ViewerError(f"HTTP port {port} is already in use; pass another port, or port=None to pick a free one")
-    if zmq_url is not None:
-        host_port = _zmq_tcp_host_port(zmq_url)
-        if host_port is not None and _port_in_use(*host_port):
-            raise ViewerError(f"zmq port {host_port[1]} of {zmq_url} is already in use; pass another zmq_url or None")
-
-    log = tempfile.TemporaryFile()
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _SERVER_LAUNCHER, zmq_url or "", "" if port is None else str(port)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=log,
-        # Own session: Ctrl-C in the terminal reaches the caller, not the server.
-        start_new_session=True,
-    )
-    announced: dict[str, str] = {}
-    buffer = b""
-    deadline = time.monotonic() + SERVER_START_TIMEOUT
-    try:
-        fd = proc.stdout.fileno()
-        while len(announced) < 2:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise ViewerError(f"the meshcat server did not start within {SERVER_START_TIMEOUT:g} s")
-            ready, _, _ = select.select([fd], [], [], min(remaining, 0.2))
-            chunk = os.read(fd, 4096) if ready else b""
-            if ready and not chunk:
-                proc.wait(timeout=5)
-                raise ViewerError(_server_failure_message(proc.returncode, log, port, zmq_url))
-            buffer += chunk
-            *lines, buffer = buffer.split(b"\n")
-            for line in lines:
-                key, _, value = line.decode("utf-8", "replace").strip().partition("=")
-                if key in ("zmq_url", "web_url"):
-                    announced[key] = value
-    except BaseException:
-        _stop_server(proc, log)
-        raise
-    proc.stdout.close()
-    logger.debug("meshcat server pid %d: zmq %s, web %s", proc.pid, announced["zmq_url"], announced["web_url"])
-    return proc, log, announced["zmq_url"], announced["web_url"]
-
-
-def _server_failure_message(code: int | None, log, port: int | None, zmq_url: str | None) -> str:
-    log.seek(0)
-    lines = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
-    last = lines[-1] if lines else "no output"
-    if "Address already in use" in last or "EADDRINUSE" in last:
-        if port is not None:
-            return f"HTTP port {port} is already in use; pass another port, or port=None to pick a free one"
-        return f"zmq address {zmq_url} is already in use; pass another zmq_url or None"
-    return f"the meshcat server exited with code {code}: {last}"
-
-
-def _stop_server(proc: subprocess.Popen, log) -> None:
-    """Kill the server process and reap it (meshcat's Visualizer.close() raises)."""
-    if proc.poll() is None:
-        proc.kill()
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout=5)
-    if proc.stdout is not None and not proc.stdout.closed:
-        proc.stdout.close()
-    with contextlib.suppress(Exception):
-        log.close()
