@@ -532,6 +532,13 @@ class OutputSet:
     def __exit__(self, kind, error, traceback) -> None:
         if kind is not None:
             self._discard()
+            if isinstance(error, OSError) and not isinstance(error, OutputError):
+                # A write into the staging folder failed (full disk, file size limit, ...).
+                raise OutputError(
+                    f"cannot write the outputs into {self.folder}: {_reason(error)}; the files already there are "
+                    "unchanged",
+                    path=self.folder,
+                ) from error
             return
         try:
             self._commit()

@@ -11,6 +11,11 @@ Figures are built on a bare :class:`~matplotlib.figure.Figure` with its own
 ``pyplot``: nothing here selects a global backend, opens a window, or keeps
 figures alive in pyplot's registry, so importing this module changes nothing
 for a user's own plotting.
+
+They are drawn cheaply: fixed margins instead of the constrained layout
+(which measures every text several times and cost half the run), and
+symbols in plain Unicode (θ₁, τ₂, Ĵ₁₂) rather than mathtext, which matplotlib
+would parse and lay out for each label.
 """
 
 from __future__ import annotations
@@ -19,15 +24,16 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from .analysis import J_HAT_NAMES, as_samples, as_time
 from .outputs import atomic_open, ensure_directory
+
+if TYPE_CHECKING:  # matplotlib is imported when the first figure is made, not with this module
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 logger = logging.getLogger(__name__)
 
@@ -68,12 +74,24 @@ _MOTOR_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 _MOTOR_STYLES = ("-", "--", "-.")
 
 
+_MARGINS = {"left": 0.115, "right": 0.85, "bottom": 0.11, "top": 0.9, "hspace": 0.1}
+"""Axes box as fractions of the figure: room for two-line y labels on the left, the legend on the right."""
+
+_SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def _sub(symbol: str, index: int | str) -> str:
+    """A symbol with a Unicode subscript, e.g. _sub("θ", 1) = "θ₁"."""
+    return symbol + str(index).translate(_SUBSCRIPTS)
+
+
 def _new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
     """Return a figure with its own Agg canvas and ``nrows`` stacked axes sharing the time axis."""
-    figure = Figure(figsize=FIGURE_SIZE, dpi=DPI, layout="constrained")
-    # The last time tick label overhangs the axes' right end, which the
-    # constrained layout does not count; a wider pad keeps it on the canvas.
-    figure.get_layout_engine().set(w_pad=0.12, h_pad=0.08)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=FIGURE_SIZE, dpi=DPI)
+    figure.subplots_adjust(**_MARGINS)
     FigureCanvasAgg(figure)
     axes = figure.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
     for ax in axes:
@@ -86,7 +104,7 @@ def _finish(ax: Axes, t: np.ndarray, *, legend: bool = True) -> None:
     """Fit the time axis to the samples and place the legend outside, right of the axes.
 
     Outside, the legend can never hide a curve, whatever the data; the
-    constrained layout makes room for it.
+    right margin of :data:`_MARGINS` leaves room for it.
     """
     ax.set_xlim(t[0], t[-1])
     if legend:
@@ -94,9 +112,9 @@ def _finish(ax: Axes, t: np.ndarray, *, legend: bool = True) -> None:
 
 
 def _plot_motors(ax: Axes, t: np.ndarray, x: np.ndarray, symbol: str) -> None:
-    """Plot the three motor columns of x with symbol_1..3 in the legend, e.g. symbol = r"\\theta"."""
+    """Plot the three motor columns of x with symbol₁..₃ in the legend, e.g. symbol = "θ"."""
     for i in range(x.shape[1]):
-        ax.plot(t, x[:, i], _MOTOR_STYLES[i], color=_MOTOR_COLOURS[i], lw=1.6, label=rf"${symbol}_{i + 1}$")
+        ax.plot(t, x[:, i], _MOTOR_STYLES[i], color=_MOTOR_COLOURS[i], lw=1.6, label=_sub(symbol, i + 1))
 
 
 def _series(t: Any, x: Any, name: str, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -124,14 +142,14 @@ def pose_figure(t: Any, pose: Any) -> Figure:
     t, pose = _series(t, pose, "pose", 3)
     figure, (top, bottom) = _new_figure(2)
     figure.suptitle("Fig. 2  Platform pose against time")
-    top.plot(t, 1e3 * pose[:, 0], "-", color="tab:blue", lw=1.6, label=r"$x_p$")
-    top.plot(t, 1e3 * pose[:, 1], "--", color="tab:red", lw=1.6, label=r"$z_p$")
+    top.plot(t, 1e3 * pose[:, 0], "-", color="tab:blue", lw=1.6, label="xₚ")
+    top.plot(t, 1e3 * pose[:, 1], "--", color="tab:red", lw=1.6, label="zₚ")
     top.set_ylabel("position [mm]")
     _finish(top, t)
-    bottom.plot(t, pose[:, 2], "-", color="tab:purple", lw=1.6, label=r"$\gamma$")
-    bottom.set_ylabel(r"rotation about X, $\gamma$ [rad]")
+    bottom.plot(t, pose[:, 2], "-", color="tab:purple", lw=1.6, label="γ")
+    bottom.set_ylabel("rotation about X, γ [rad]")
     degrees = bottom.secondary_yaxis("right", functions=(np.rad2deg, np.deg2rad))
-    degrees.set_ylabel(r"$\gamma$ [deg]")
+    degrees.set_ylabel("γ [deg]")
     # One curve, named by its axis labels: a legend would only collide with
     # the degree axis on the right.
     _finish(bottom, t, legend=False)
@@ -153,9 +171,9 @@ def theta_figure(t: Any, theta: Any) -> Figure:
     """
     t, theta = _series(t, theta, "theta", 3)
     figure, (ax,) = _new_figure()
-    ax.set_title(r"Fig. 3  Actuated joint angles $\theta_i$")
-    _plot_motors(ax, t, theta, r"\theta")
-    ax.set_ylabel(r"joint angle $\theta_i$ [rad]")
+    ax.set_title("Fig. 3  Actuated joint angles θᵢ")
+    _plot_motors(ax, t, theta, "θ")
+    ax.set_ylabel("joint angle θᵢ [rad]")
     _finish(ax, t)
     return figure
 
@@ -175,9 +193,9 @@ def omega_figure(t: Any, omega: Any) -> Figure:
     """
     t, omega = _series(t, omega, "omega", 3)
     figure, (ax,) = _new_figure()
-    ax.set_title(r"Fig. 4  Actuated joint rates $\omega_i$")
-    _plot_motors(ax, t, omega, r"\omega")
-    ax.set_ylabel(r"joint rate $\omega_i$ [rad/s]")
+    ax.set_title("Fig. 4  Actuated joint rates ωᵢ")
+    _plot_motors(ax, t, omega, "ω")
+    ax.set_ylabel("joint rate ωᵢ [rad/s]")
     _finish(ax, t)
     return figure
 
@@ -197,10 +215,10 @@ def torque_figure(t: Any, tau: Any) -> Figure:
     """
     t, tau = _series(t, tau, "tau", 3)
     figure, (ax,) = _new_figure()
-    ax.set_title(r"Fig. 5  Driving torques $\tau_i$")
-    _plot_motors(ax, t, tau, r"\tau")
+    ax.set_title("Fig. 5  Driving torques τᵢ")
+    _plot_motors(ax, t, tau, "τ")
     ax.axhline(0.0, color="0.3", lw=0.8)
-    ax.set_ylabel(r"driving torque $\tau_i$ [N m]")
+    ax.set_ylabel("driving torque τᵢ [N m]")
     _finish(ax, t)
     return figure
 
@@ -225,12 +243,12 @@ def inertia_figure(t: Any, J_hat_entries: Any) -> Figure:
     """
     t, J = _series(t, J_hat_entries, "J_hat_entries", len(J_HAT_NAMES))
     figure, (top, bottom) = _new_figure(2)
-    figure.suptitle(r"Fig. 6  Generalized inertia $\hat{J}_{ij}$ in $\theta$ coordinates (signed)")
+    figure.suptitle("Fig. 6  Generalized inertia Ĵᵢⱼ in θ coordinates (signed)")
     for panel, columns, label in ((top, (0, 1, 2), "diagonal"), (bottom, (3, 4, 5), "coupling")):
         for style, colour, k in zip(_MOTOR_STYLES, _MOTOR_COLOURS, columns):
             name = J_HAT_NAMES[k]
-            panel.plot(t, J[:, k], style, color=colour, lw=1.6, label=rf"$\hat{{J}}_{{{name[1:]}}}$")
-        panel.set_ylabel(f"{label}\n" + r"$\hat{J}_{ij}$ [kg m$^2$]")
+            panel.plot(t, J[:, k], style, color=colour, lw=1.6, label=_sub("Ĵ", name[1:]))
+        panel.set_ylabel(f"{label}\nĴᵢⱼ [kg m²]")
         _finish(panel, t)
     bottom.axhline(0.0, color="0.3", lw=0.8)
     return figure
@@ -254,7 +272,9 @@ def save_figure(figure: Figure, path: str | os.PathLike[str], *, dpi: float = DP
     with atomic_open(path, "wb") as handle:
         # No "Software" stamp: it carries the matplotlib version, which would
         # make otherwise identical runs give different bytes.
-        figure.savefig(handle, format="png", dpi=dpi, metadata={"Software": None})
+        # zlib level 1: encoding at the default level took a third of the render
+        # time, for files only about 15 % smaller.
+        figure.savefig(handle, format="png", dpi=dpi, metadata={"Software": None}, pil_kwargs={"compress_level": 1})
     logger.info("wrote figure %s", path)
     return path
 

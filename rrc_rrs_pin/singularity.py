@@ -23,13 +23,20 @@ Along a sampled motion, :class:`MotionTracker` follows the signed indicators
 (the three knee sines and det Jx) chunk by chunk and raises
 :class:`~rrc_rrs_pin.errors.SingularMotionError` where one of them
 
-- changes sign between two samples (the motion crosses a singularity that
-  no sample lands on: a torque spike whose size depends on the sampling),
-- is zero at a sample, within the kinematics' tolerances, or
+- is zero at a sample, within the kinematics' tolerances;
+- changes sign between two samples: det Jx does where the motion crosses a
+  direct singularity that no sample lands on (a torque spike whose size
+  depends on the sampling); a knee sine cannot within one working mode,
+  since the leg would have to leave its reach, which the reachability check
+  catches;
 - touches zero between samples without changing sign: at a local minimum of
   |f| over three samples, the parabola through them reaches 0 between the
-  outer two. This is a second-order test; a touch shallower than the
-  parabola's error, O(dt^3 |d3f/dt3|), can pass.
+  outer two. For the inverse kind this test runs on the leg's reach margin,
+  which is smooth (quadratic) where the leg touches its stretched or folded
+  limit, rather than on the knee sine, which goes like the square root of
+  the margin there (a V in time that a parabola does not follow). It is a
+  second-order test: a touch shallower than the parabola's error,
+  O(dt^3 |d3f/dt3|), can pass.
 
 It also keeps the minimum of the conditioning index and its time, which the
 run reports in summary.json.
@@ -137,11 +144,11 @@ def indicators(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> Sing
     return SingularityIndicators(reachable, reach_margin, stretched, knee_sine, direct_det, conditioning)
 
 
-_TRACKED = ("knee sine of leg 1", "knee sine of leg 2", "knee sine of leg 3", "det Jx / b4")
-"""The columns :class:`MotionTracker` follows, in messages."""
+_TRACKED = 4
+"""Columns :class:`MotionTracker` follows: legs 1 to 3, then Jx."""
 
-_TRACKED_TOLERANCE = np.array([LEG_SINGULARITY_TOLERANCE] * 3 + [DIRECT_SINGULARITY_TOLERANCE])
-"""|value| below these counts as zero at a sample: the kinematics' own singularity tolerances."""
+_AT_SAMPLE_TOLERANCE = np.array([LEG_SINGULARITY_TOLERANCE] * 3 + [DIRECT_SINGULARITY_TOLERANCE])
+"""|knee sine| and |det Jx / b4| below these are zero at a sample: the kinematics' own tolerances."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,7 +183,7 @@ class MotionTracker:
         self.params = params
         self.mode = mode
         self._t = np.empty(0)  # the last two samples seen, for checks across chunk boundaries
-        self._f = np.empty((0, len(_TRACKED)))
+        self._f = np.empty((0, 2 * _TRACKED))  # [reach margins, det | knee sines, det]
         self._minimum: ConditioningMinimum | None = None
 
     @property
@@ -212,8 +219,9 @@ class MotionTracker:
         unreachable = np.flatnonzero(~ind.reachable)
         stop = int(unreachable[0]) if unreachable.size else len(t)
         times = np.concatenate([self._t, t[:stop]])
-        values = np.concatenate([self._f, np.column_stack([ind.knee_sine, ind.direct_det])[:stop]])
-        _check(times, values, first_new=len(self._t))
+        chunk = np.column_stack([ind.reach_margin, ind.direct_det, ind.knee_sine, ind.direct_det])[:stop]
+        values = np.concatenate([self._f, chunk])
+        _check(times, values[:, :_TRACKED], values[:, _TRACKED:], first_new=len(self._t))
         if unreachable.size:
             try:
                 solve_legs(self.params, pose[stop], self.mode)
@@ -229,14 +237,24 @@ class MotionTracker:
         return ind
 
 
-def _check(t: np.ndarray, f: np.ndarray, first_new: int) -> None:
-    """Raise at the earliest zero, sign change or touch of a column of f (n, 4) that involves a new sample."""
+def _check(t: np.ndarray, f: np.ndarray, at_sample: np.ndarray, first_new: int) -> None:
+    """Raise at the earliest singularity that involves a new sample.
+
+    Args:
+        t: times (n,) [s].
+        f: smooth signed indicators (n, 4): the legs' reach margins [m] and det Jx / b4.
+        at_sample: the knee sines and det Jx / b4 (n, 4), tested against the tolerances.
+        first_new: index of the first sample not checked before.
+    """
     events = []  # (time, column, interval start, interval end, what happens)
-    for k, col in (np.argwhere(np.abs(f[first_new:]) < _TRACKED_TOLERANCE) + [first_new, 0])[:1]:
-        events.append((t[k], col, t[k], t[k], f"is {f[k, col]:.2g} at a sample, below {_TRACKED_TOLERANCE[col]:g}"))
+    small = np.abs(at_sample[first_new:]) < _AT_SAMPLE_TOLERANCE
+    for k, col in (np.argwhere(small) + [first_new, 0])[:1]:
+        name = "its knee sine" if col < 3 else "det Jx / b4"
+        value = f"{name} is {at_sample[k, col]:.2g}, below {_AT_SAMPLE_TOLERANCE[col]:g}, at a sample"
+        events.append((t[k], col, t[k], t[k], value))
     k0 = max(first_new - 1, 0)
     for k, col in (np.argwhere(f[k0:-1] * f[k0 + 1 :] < 0) + [k0, 0])[:1]:
-        events.append((t[k], col, t[k], t[k + 1], f"changes sign, from {f[k, col]:.2g} to {f[k + 1, col]:.2g}"))
+        events.append((t[k], col, t[k], t[k + 1], f"det Jx / b4 changes sign, from {f[k, col]:.2g} to {f[k + 1, col]:.2g}"))
     k0 = max(first_new - 1, 1)  # centre of the first triple with a new sample
     if len(t) - k0 >= 2:
         # Each triple (k-1, k, k+1) with f made positive at its centre; the
@@ -251,7 +269,8 @@ def _check(t: np.ndarray, f: np.ndarray, first_new: int) -> None:
             vertex = g0 + d01 * (tv - t0) + c * (tv - t0) * (tv - t1)
         touch = (g1 < g0) & (g1 <= g2) & (g0 > 0) & (g2 > 0) & (c > 0) & (vertex <= 0) & (tv > t0) & (tv < t2)
         for k, col in (np.argwhere(touch) + [k0, 0])[:1]:
-            events.append((t[k - 1], col, t[k - 1], t[k + 1], "touches zero between samples without changing sign"))
+            name = "its reach margin" if col < 3 else "det Jx / b4"
+            events.append((t[k - 1], col, t[k - 1], t[k + 1], f"{name} touches zero between samples without changing sign"))
     if events:
         _, col, start, end, what = min(events, key=lambda e: e[0])
         raise _singular_motion_error(int(col), float(start), float(end), what)
@@ -262,12 +281,12 @@ def _singular_motion_error(col: int, start: float, end: float, what: str) -> Sin
     if col < 3:
         leg = col + 1
         message = (
-            f"inverse singularity of leg {leg} {when}: sin(alpha{leg} - theta{leg}) {what}, so the leg is "
-            "stretched or folded and its joint rates are unbounded; change the trajectory or the working mode"
+            f"inverse singularity of leg {leg} {when}: {what}, so the leg is stretched or folded "
+            f"(sin(alpha{leg} - theta{leg}) = 0) and its joint rates are unbounded; change the trajectory or the working mode"
         )
         return SingularMotionError(message, kind="inverse", interval=(start, end), leg=leg)
     message = (
-        f"direct singularity of Jx {when}: det Jx / b4 {what}, so the actuators cannot hold the platform "
+        f"direct singularity of Jx {when}: {what}, so the actuators cannot hold the platform "
         "and the torques are unbounded; change the trajectory or the working mode"
     )
     return SingularMotionError(message, kind="direct", interval=(start, end), leg=None)

@@ -51,11 +51,6 @@ def png_size(path: Path) -> tuple[int, int]:
     return width, height
 
 
-def test_figure_constants_give_the_expected_pixel_size():
-    """FIGURE_SIZE and DPI give 1200 x 675 px."""
-    assert tuple(round(inches * plots.DPI) for inches in plots.FIGURE_SIZE) == EXPECTED_PIXELS
-
-
 def test_write_all_figures_writes_five_valid_pngs_under_fixed_names(tmp_path):
     """All five figures are written, in order, as complete PNGs of 1200 x 675 px, and nothing else."""
     out = tmp_path / "new" / "figures"  # missing folders are created
@@ -119,12 +114,13 @@ def test_inertia_figure_draws_signed_entries_in_two_panels():
     assert figure.get_suptitle().startswith("Fig. 6")
     top, bottom = figure.axes
     for panel, columns in ((top, (0, 1, 2)), (bottom, (3, 4, 5))):
-        assert "kg m$^2$" in panel.get_ylabel()
+        assert "kg m²" in panel.get_ylabel()
         lines = panel.get_lines()
         for line, k in zip(lines, columns):
             np.testing.assert_array_equal(line.get_ydata(), J_hat[:, k])
         labels = [text.get_text() for text in panel.get_legend().get_texts()]
-        assert labels == [rf"$\hat{{J}}_{{{plots.J_HAT_NAMES[k][1:]}}}$" for k in columns]
+        subscripts = {"11": "₁₁", "22": "₂₂", "33": "₃₃", "12": "₁₂", "13": "₁₃", "23": "₂₃"}
+        assert labels == ["Ĵ" + subscripts[plots.J_HAT_NAMES[k][1:]] for k in columns]
     assert np.all(bottom.get_lines()[0].get_ydata() < 0.0), "J12 must be drawn with its sign"
 
 
