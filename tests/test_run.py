@@ -70,7 +70,7 @@ def test_summary_json_has_the_documented_shape(paper_run):
     _, out = paper_run
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary) == ["parameters", "working_mode", "samples", "torque", "energy", "inertia",
-                             "theta_range", "omega_max", "peak_power", "rms_torque"]  # fmt: skip
+                             "theta_range", "omega_max", "peak_power", "rms_torque", "conditioning"]  # fmt: skip
     assert summary["working_mode"] == "RRR" and summary["samples"] == 2001
     assert summary["parameters"]["m0"] == 8.5 and summary["parameters"]["g"] == 9.8
     assert set(summary["torque"]) == {"tau1", "tau2", "tau3"} and set(summary["energy"]) == {"E1", "E2", "E3", "total"}
@@ -101,7 +101,7 @@ def test_periodic_config_runs(tmp_path):
 
 
 def run_example_static(config_path):
-    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.model import rrc_rrs_mechanism as load_mechanism
     from rrc_rrs_pin.trajectory import PoseSamples
 
     config = load_config(config_path)
@@ -125,11 +125,34 @@ def test_help_is_helpful():
         ("[parameters]\nm1 = 1\n", ["unknown parameter 'm1'"]),
         ("[trajectori]\n", ["unknown table 'trajectori'", "trajectory"]),
         ("[run]\nworking_mode = 'RRQ'\n", ["working mode", "three letters"]),
-        ("[run]\nsamples = 1\n", ["'samples'", ">= 2"]),
+        ("[run]\nsamples = 1\n", ["'samples' = 1", "minimum of 51"]),
         ("[trajectory]\nkind = 'square'\n", ["unknown trajectory kind 'square'"]),
         ("not toml at all =", ["not valid TOML"]),
         ("[trajectory]\nz_start = 0.45\n", ["leaves the workspace at t = 0 s", "leg"]),
         ("[trajectory]\nz_travel = 0.3\n", ["leaves the workspace at t = ", "cannot reach"]),
+        # Overflow, inf and nan name the file, the table, the key and the value or the limit.
+        (f"[parameters]\nm0 = {10**400}\n", ["[parameters]", "'m0'", "too large", "1.798e+308"]),
+        (f"[trajectory]\nT1 = {10**400}\n", ["[trajectory]", "'T1'", "too large"]),
+        ("[trajectory]\nT1 = inf\n", ["[trajectory]", "'T1'", "finite", "inf"]),
+        ("[trajectory]\nkind = 'periodic'\nfrequency = inf\n", ["'frequency'", "finite", "inf"]),
+        ("[trajectory]\nkind = 'periodic'\nduration = inf\n", ["'duration'", "finite", "inf"]),
+        ("[trajectory]\nx_start = nan\n", ["[trajectory]", "'x_start'", "finite", "nan"]),
+        ("[trajectory]\nkind = 'periodic'\ncentre = [0.0, nan, 0.0]\n", ["'centre'[1]", "finite"]),
+        ("x = " + "[" * 5000 + "]" * 5000 + "\n", ["nests", "too deeply"]),
+        # Bounded work: the sample limit, checked before anything is allocated.
+        ("[run]\ndt = 1e-6\n", ["[run]", "'dt' = 1e-06 s", "2e+07 samples", "limit is 2000000"]),
+        ("[run]\ndt = 1e-9\n", ["'dt' = 1e-09 s", "limit is 2000000"]),
+        ("[run]\ndt = 1e-300\n", ["'dt' = 1e-300 s", "limit is 2000000"]),
+        (f"[run]\nsamples = {10**18}\n", ["'samples' = 1000000000000000000", "limit of 2000000"]),
+        # Sampling sanity: enough samples per motion and per period.
+        ("[run]\nsamples = 2\n", ["'samples' = 2", "minimum of 51"]),
+        ("[trajectory]\nkind = 'periodic'\nfrequency = 1e6\n[run]\ndt = 0.002\n",
+         ["'samples' = 1001", "samples per period", "at least 50"]),
+        ("[run]\nsamples = 2001\ndt = 0.01\n", ["'samples' or 'dt', not both"]),
+        ("[run]\nsamples = 2001.0\n", ["'samples'", "integer"]),
+        # The issue's silent wrong answer: the motion crosses det Jx = 0 between two samples.
+        ("[trajectory]\nx_start = 0.2\nx_travel = 0.1\nz_start = 0.24\nz_travel = 0.0\ngamma_travel = 0.0\n",
+         ["direct singularity of Jx between t = 11.63 s and 11.64 s", "changes sign"]),
     ],
 )
 def test_bad_input_gives_one_line_exit_2_and_no_files(tmp_path, config_text, words):
@@ -177,10 +200,83 @@ def test_missing_config_file_is_one_line(tmp_path):
     assert result.returncode == 2 and "nope.toml" in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
 
-def test_library_summary_equals_analysis_of_its_arrays(mech):
-    """run_example's summary is analysis.summarize of its own arrays (no hidden post-processing)."""
-    config = load_config(None)
-    result = run_example(mech, config)
-    again = analysis.summarize(result.samples.t, result.samples.pose, result.theta, result.omega, result.tau,
-                               result.inertia, parameters=config.params, working_mode="RRR")  # fmt: skip
-    assert again == result.summary
+def test_chunked_run_equals_a_run_in_one_chunk(mech, monkeypatch, tmp_path):
+    """Streaming the run in chunks of 7 samples gives the same CSV, statistics and kept samples as one chunk."""
+    from rrc_rrs_pin import example
+    from rrc_rrs_pin.config import RunConfig
+    from rrc_rrs_pin.outputs import CsvStream
+
+    config = RunConfig(trajectory=CycloidTrajectory(T1=2.0), samples=301)
+    results = {}
+    for chunk in (301, 7):
+        monkeypatch.setattr(example, "CHUNK", chunk)
+        with open(tmp_path / f"{chunk}.csv", "w") as handle:
+            results[chunk] = run_example(mech, config, csv=CsvStream(handle, CSV_COLUMNS))
+    whole, chunked = results[301], results[7]
+    assert (tmp_path / "301.csv").read_bytes() == (tmp_path / "7.csv").read_bytes()
+    assert np.array_equal(whole.tau, chunked.tau) and np.array_equal(whole.q, chunked.q)
+    assert chunked.summary["energy"]["total"] == pytest.approx(whole.summary["energy"]["total"], rel=1e-13)
+    for motor, stats in whole.summary["torque"].items():
+        assert chunked.summary["torque"][motor] == pytest.approx(stats, rel=1e-13)
+    assert chunked.summary["conditioning"] == whole.summary["conditioning"]
+
+
+def test_conditioning_minimum_matches_the_kinematics_pose_jacobian(paper_run):
+    """summary.json's conditioning minimum and its time equal the least 1/cond of
+    dtheta/d(x_p, z_p, b4 gamma) over the CSV's poses, from kinematics.pose_jacobian (another route)."""
+    _, out = paper_run
+    summary = json.loads((out / "summary.json").read_text())["conditioning"]
+    table = read_csv(out / "trajectory.csv")
+    pose = np.column_stack([table["x_p"], table["z_p"], table["gamma"]])
+    params = load_config(None).params
+    K = kinematics.pose_jacobian(params, pose)  # dx/dtheta
+    J = np.linalg.inv(K) @ np.diag([1.0, 1.0, 1.0 / params.b4])  # gamma as an arc of radius b4
+    index = 1.0 / np.linalg.cond(J)
+    k = int(np.argmin(index))
+    assert summary["min"] == pytest.approx(index[k], rel=1e-9)
+    assert summary["t"] == table["t"][k] and summary["pose"] == pytest.approx(pose[k].tolist())
+
+
+def test_the_singular_config_crosses_where_the_message_says(tmp_path):
+    """The direct singularity the CLI reports lies between the two times it prints (closed-form bisection)."""
+    config = tmp_path / "singular.toml"
+    config.write_text("[trajectory]\nx_start = 0.2\nx_travel = 0.1\nz_start = 0.24\nz_travel = 0.0\ngamma_travel = 0.0\n")
+    result = run_cli("--no-viz", "--config", config, "--out", tmp_path / "out")
+    assert result.returncode == 2
+    start, end = (float(v) for v in result.stderr.split("between t = ")[1].split(":")[0].replace(" s", "").split(" and "))
+    trajectory = load_config(config).trajectory
+    det = lambda t: np.linalg.det(np.linalg.inv(kinematics.pose_jacobian(load_config(None).params, trajectory.sample([t]).pose[0])))  # noqa: E731
+    assert det(start) * det(end) < 0 and end - start == pytest.approx(0.01)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "flags, words",
+    [
+        (["--port", "70000", "--no-viz"], ["--port must be in 1..65535", "70000"]),
+        (["--out", ""], ["--out must name a folder"]),
+        (["--speed", "1e-300"], ["--speed must be in [0.001, 1000]", "1e-300"]),
+        (["--speed", "nan"], ["--speed must be in", "nan"]),
+        (["--host", "example.org"], ["--host must be an IP address", "example.org"]),
+        (["--config", "/dev/zero"], ["/dev/zero is not a regular file"]),
+        (["--config", "."], ["cannot read config", "Is a directory"]),
+    ],
+)
+def test_bad_flags_give_one_line_exit_2_and_no_files(tmp_path, flags, words):
+    """Bad option values and non-file configs: exit 2, one line naming the value and the limit, nothing written."""
+    result = run_cli(*flags, "--out", tmp_path / "out") if "--out" not in flags else run_cli(*flags, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for word in words:
+        assert word in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    """A config saved with a UTF-8 byte-order mark reads as the same config without it."""
+    text = "[parameters]\nm0 = 9.0\n[run]\nsamples = 301\n"
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    (tmp_path / "plain.toml").write_text(text)
+    assert load_config(tmp_path / "bom.toml") == load_config(tmp_path / "plain.toml")
+    assert load_config(tmp_path / "bom.toml").params.m0 == 9.0
