@@ -46,10 +46,12 @@ about (2 pi / 50)^2 / 12 = 0.13 % on a sinusoidal power, and a peak between
 two samples is missed by at most 1 - cos(pi / 50) = 0.2 %."""
 
 MAX_SAMPLES = 2_000_000
-"""Most samples of one run. The run streams in chunks, so memory does not
-grow with the sample count (measured in scripts/bench_cli.py); what grows
-is the time, about 25 us per sample here (50 s at the limit), and the CSV,
-about 360 bytes per sample on disk (0.7 GB at the limit)."""
+"""Most samples of one run. Memory was the limit when a run kept every
+sample (about 2.1 kB each: 4 GB at this limit); it now streams in chunks, and
+its peak RSS stays at about 144 MiB from 2e4 to 2e5 samples (+5 B per added
+sample, scripts/bench_cli.py). What still grows is the time, 30 to 60 us per
+sample on the 2-core reference machine (1 to 2 min at the limit), and the
+CSV, about 360 bytes per sample (0.7 GB at the limit)."""
 
 _TABLES = ("parameters", "trajectory", "run")
 
