@@ -321,3 +321,42 @@ def test_tables_reject_an_incomplete_summary():
     del summary["torque"]
     with pytest.raises(ParameterError, match="'torque'"):
         format_tables(summary)
+
+
+# --------------------------------------------------------------------------- streaming
+
+
+def test_streamed_statistics_equal_those_of_the_whole_motion():
+    """MotionStatistics fed in uneven chunks (one of a single sample) gives motor_report's numbers:
+    the trapezoid carries across chunk boundaries, and max/min/mean/RMS combine exactly up to rounding."""
+    from rrc_rrs_pin.analysis import MotionStatistics
+
+    t, _, theta, omega, tau, J_hat = cycloid_motion()
+    t = t + 0.01 * np.sin(t)  # a non-uniform grid, still increasing
+    whole = motor_report(t, theta, omega, tau, J_hat)
+    streamed = MotionStatistics()
+    for a, b in ((0, 1), (1, 150), (150, 151), (151, 401)):
+        streamed.update(t[a:b], theta[a:b], omega[a:b], tau[a:b], J_hat[a:b])
+    report = streamed.report()
+    assert report.samples == whole.samples == 401
+    for name in ("energy", "theta_min", "theta_max", "omega_max", "peak_power", "rms_torque"):
+        np.testing.assert_allclose(getattr(report, name), getattr(whole, name), rtol=1e-13)
+    for stats, reference in ((report.torque, whole.torque), (report.inertia, whole.inertia)):
+        for got, expected in zip(stats, reference):
+            np.testing.assert_allclose(got, expected, rtol=1e-13)
+    # Eq. 29 independently: a plain trapezoid sum over the whole grid.
+    power = np.abs(tau * omega)
+    np.testing.assert_allclose(report.energy, np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t)[:, None], axis=0), rtol=1e-12)
+
+
+def test_streamed_statistics_refuse_time_going_back():
+    """A chunk that starts before the previous one ended is a ParameterError naming the times."""
+    from rrc_rrs_pin.analysis import MotionStatistics
+
+    t, _, theta, omega, tau, J_hat = cycloid_motion()
+    streamed = MotionStatistics()
+    streamed.update(t[:10], theta[:10], omega[:10], tau[:10], J_hat[:10])
+    with pytest.raises(ParameterError, match="strictly increase"):
+        streamed.update(t[5:15], theta[5:15], omega[5:15], tau[5:15], J_hat[5:15])
+    with pytest.raises(ParameterError, match="at least 2 samples"):
+        MotionStatistics().report()

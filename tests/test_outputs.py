@@ -229,3 +229,97 @@ def test_atomic_open_rejects_other_modes(tmp_path):
         with atomic_open(tmp_path / "x", "a"):
             pass
     assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- output sets
+
+from rrc_rrs_pin.outputs import CsvStream, OutputSet  # noqa: E402
+
+
+def _write_set(folder, text: str, names=("a.txt", "b.txt")) -> None:
+    with OutputSet(folder, list(names)) as staged:
+        for name in names:
+            staged.path(name).write_text(f"{name}: {text}")
+
+
+def test_output_set_moves_complete_files_into_place_and_leaves_nothing_else(tmp_path):
+    """On success every file is in the folder with its content, and no staging folder remains."""
+    _write_set(tmp_path / "new" / "out", "one")
+    assert sorted(p.name for p in (tmp_path / "new" / "out").iterdir()) == ["a.txt", "b.txt"]
+    assert (tmp_path / "new" / "out" / "b.txt").read_text() == "b.txt: one"
+
+
+def test_output_set_failing_midway_keeps_the_previous_set(tmp_path):
+    """An exception after one of two files is written leaves the old set byte-identical and no temporary."""
+    _write_set(tmp_path, "old")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(WriterFailed):
+        with OutputSet(tmp_path, ["a.txt", "b.txt"]) as staged:
+            staged.path("a.txt").write_text("new")
+            raise WriterFailed("halfway")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_output_set_with_a_missing_file_replaces_nothing(tmp_path):
+    """Leaving the block without writing every declared file is an OutputError; the old set stays."""
+    _write_set(tmp_path, "old")
+    with pytest.raises(OutputError, match="misses b.txt"):
+        with OutputSet(tmp_path, ["a.txt", "b.txt"]) as staged:
+            staged.path("a.txt").write_text("new")
+    assert (tmp_path / "a.txt").read_text() == "a.txt: old"
+
+
+def test_output_set_checks_destinations_before_the_block_runs(tmp_path):
+    """A folder in a file's place, or a folder under a regular file, fails on entering: the block never runs."""
+    (tmp_path / "b.txt").mkdir()
+    ran = []
+    with pytest.raises(OutputError, match="b.txt: a folder of that name is in the way"):
+        with OutputSet(tmp_path, ["a.txt", "b.txt"]):
+            ran.append(True)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is not a folder"):
+        with OutputSet(tmp_path / "file" / "out", ["a.txt"]):
+            ran.append(True)
+    with pytest.raises(OutputError, match="MB are free"):
+        with OutputSet(tmp_path / "big", ["a.txt"], needed_bytes=10**18):
+            ran.append(True)
+    assert ran == [] and not (tmp_path / "big").exists()
+
+
+def test_output_set_is_locked_against_a_second_writer(tmp_path):
+    """While one set is open on a folder, a second one on it fails at once; after it closes, it works."""
+    with OutputSet(tmp_path, ["a.txt"]) as staged:
+        staged.path("a.txt").write_text("first")
+        with pytest.raises(OutputError, match="another run is writing into"):
+            OutputSet(tmp_path, ["a.txt"]).__enter__()
+    _write_set(tmp_path, "second", names=("a.txt",))
+    assert (tmp_path / "a.txt").read_text() == "a.txt: second"
+
+
+def test_output_set_stages_extra_files_beside_themselves(tmp_path):
+    """An extra destination in another folder is written with the set and only with it."""
+    html = tmp_path / "elsewhere" / "page.html"
+    with pytest.raises(WriterFailed):
+        with OutputSet(tmp_path / "out", ["a.txt"], extra=[html]) as staged:
+            staged.extra_path(html).write_text("page")
+            raise WriterFailed("before the commit")
+    assert not html.exists() and not (tmp_path / "out").exists() and not (tmp_path / "elsewhere").exists()
+    with OutputSet(tmp_path / "out", ["a.txt"], extra=[html]) as staged:
+        staged.path("a.txt").write_text("a")
+        staged.extra_path(html).write_text("page")
+    assert html.read_text() == "page" and [p.name for p in html.parent.iterdir()] == ["page.html"]
+
+
+def test_csv_stream_equals_write_csv(tmp_path):
+    """A CSV streamed in three chunks is byte-identical to write_csv of the whole table, and reads back exactly."""
+    rng = np.random.default_rng(8)
+    table = rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-20, 20, size=(50, 3))
+    write_csv(tmp_path / "whole.csv", ["a", "b", "c"], table)
+    with open(tmp_path / "streamed.csv", "w") as handle:
+        stream = CsvStream(handle, ["a", "b", "c"])
+        for part in np.array_split(table, 3):
+            stream.write(part)
+    assert (tmp_path / "streamed.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    assert np.array_equal(np.column_stack(list(read_csv(tmp_path / "streamed.csv").values())), table)
+    with pytest.raises(ParameterError, match="row 51"):
+        stream.write(np.array([[0.0, 1.0, 2.0], [np.nan, 0.0, 0.0]]))

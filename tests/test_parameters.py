@@ -1,5 +1,6 @@
 """Parameters: the paper's defaults, TOML loading and validation."""
 
+import numpy as np
 import pytest
 
 from rrc_rrs_pin.errors import ParameterError
@@ -42,6 +43,10 @@ def test_toml_round_trip(tmp_path):
         ("m0 = true", ["'m0'", "number"]),
         ("b4 = 0.01\nl21 = 0.05\nl22 = 0.05", ["leg 2 cannot assemble", "0.1", "0.11"]),
         ("b1 = ", ["not valid TOML"]),
+        (f"m0 = {10**400}", ["'m0'", "too large", "1.798e+308"]),
+        ("m0 = inf", ["'m0'", "finite", "inf"]),
+        ("Jx = nan", ["'Jx'", "finite", "nan"]),
+        ("m0 = [1, 2]", ["'m0'", "number"]),
     ],
 )
 def test_bad_parameters_name_the_key_and_rule(tmp_path, text, words):
@@ -66,3 +71,19 @@ def test_parameters_are_frozen():
     """The dataclass cannot be changed in place."""
     with pytest.raises(AttributeError):
         Parameters().b1 = 1.0
+
+
+def test_numpy_scalars_are_accepted_and_stored_as_floats():
+    """Parameters(m0=np.float32(8)) works, as the TOML reader's floats do."""
+    p = Parameters(m0=np.float32(8), b1=np.float64(0.25))
+    assert p.m0 == 8.0 and type(p.m0) is float and p.b1 == 0.25
+
+
+def test_a_byte_order_mark_and_a_folder(tmp_path):
+    """A UTF-8 BOM is accepted; a folder or /dev/zero in place of the file is a one-line error."""
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbfm0 = 9\n")
+    assert Parameters.from_toml(tmp_path / "bom.toml").m0 == 9.0
+    with pytest.raises(ParameterError, match="Is a directory"):
+        Parameters.from_toml(tmp_path)
+    with pytest.raises(ParameterError, match="not a regular file"):
+        Parameters.from_toml("/dev/zero")
