@@ -70,8 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "A config file has optional [parameters] (the paper's symbols), [trajectory] "
             "(kind = \"cycloid\" or \"periodic\" and their fields) and [run] (working_mode = \"RRR\", "
-            "samples or dt) tables; see rrc_rrs_pin/configs/ for examples. Exit codes: 0 done, "
-            "2 bad input or a failed output, 130 interrupted while computing (nothing written)."
+            "samples or dt) tables; see rrc_rrs_pin/configs/ for examples. A run takes 51 to 2,000,000 "
+            "samples, at least 50 per period of its motion. Exit codes: 0 done (Ctrl-C while animating too), "
+            "2 bad input, a singular or unreachable motion, or a failed output (the previous outputs stay), "
+            "130 Ctrl-C while computing (nothing written), 128 + N after signal N (SIGTERM, SIGHUP)."
         ),
     )
     parser.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters, trajectory, working mode and sampling (default: the paper's example)")

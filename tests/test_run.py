@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import analysis, dynamics, kinematics
+from rrc_rrs_pin import dynamics, kinematics
 from rrc_rrs_pin.config import load_config
 from rrc_rrs_pin.example import CSV_COLUMNS, run_example
 from rrc_rrs_pin.outputs import read_csv

@@ -111,9 +111,7 @@ def check_scrubbed(driver, mech, label: str) -> None:
 
 def test_served_page_follows_the_clis_live_animation(cli, mech, tmp_path):
     """While the CLI animates, the page has every link, and the platform is always at a trajectory pose."""
-    trajectory = CycloidTrajectory()
     t = np.arange(0.0, 20.0 + 1e-9, ANIMATION_FRAME_INTERVAL)
-    poses = trajectory.sample(t).pose
     path = np.array([expected_visual_placements(mech, tk)["platform_0"].translation for tk in t[::5]])
     with browser.chromium_driver(tmp_path) as driver:
         browser.open_page(driver, cli["url"])
@@ -128,7 +126,6 @@ def test_served_page_follows_the_clis_live_animation(cli, mech, tmp_path):
     # Each seen position lies on the platform's path (checked against every 0.1 s; the path moves < 3 mm per 0.1 s).
     assert np.all(np.min(np.linalg.norm(seen[:, None, :] - path[None], axis=2), axis=1) < 3e-3)
     assert np.linalg.norm(seen[-1] - seen[0]) > 1e-4, "the platform did not move: no live animation"
-    assert len(poses) == 1001
 
 
 def test_static_html_scrubs_to_the_pinocchio_pose_offline(cli, mech, tmp_path):

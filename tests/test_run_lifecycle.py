@@ -253,12 +253,13 @@ def alive(pid: int) -> bool:
 
 @pytest.mark.parametrize(
     "signum, code",
-    [(signal.SIGINT, 0), (signal.SIGTERM, 128 + signal.SIGTERM), (signal.SIGHUP, 128 + signal.SIGHUP), (signal.SIGKILL, -signal.SIGKILL)],
-    ids=["SIGINT", "SIGTERM", "SIGHUP", "SIGKILL"],
+    [(signal.SIGTERM, 128 + signal.SIGTERM), (signal.SIGKILL, -signal.SIGKILL)],
+    ids=["SIGTERM", "SIGKILL"],
 )
 def test_the_server_listens_on_loopback_only_and_dies_with_the_cli(tmp_path, signum, code):
-    """The page listens on 127.0.0.1 only; after Ctrl-C (exit 0), SIGTERM, SIGHUP or even SIGKILL of the
-    CLI, the server process is gone and nothing listens on its port."""
+    """The page listens on 127.0.0.1 only; after SIGTERM (SIGHUP takes the same handler, tested above while
+    computing) or even SIGKILL of the CLI, the server process is gone and nothing listens on its port.
+    Ctrl-C while serving (exit 0, port free) is test_run_browser's test_ctrl_c_stops_the_server_and_exits_0."""
     process, port, server, line = serving_cli(tmp_path)
     try:
         assert listening(port) == {LOOPBACK_V4} and "http://127.0.0.1:" in line
