@@ -214,6 +214,13 @@ class MotionTracker:
                 interval and the leg or Jx.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        finite = np.all(np.isfinite(np.atleast_2d(pose)), axis=1)
+        if not np.all(finite):
+            k = int(np.argmin(finite))
+            raise ParameterError(
+                f"the trajectory's pose {np.atleast_2d(pose)[k].tolist()} at t = {t[k]:.4g} s is not finite; "
+                "the trajectory's fields overflow the float range there"
+            )
         ind = indicators(self.params, pose, self.mode)
         pose = np.atleast_2d(np.asarray(pose, dtype=float))
         unreachable = np.flatnonzero(~ind.reachable)

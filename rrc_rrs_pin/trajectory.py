@@ -96,7 +96,8 @@ class CycloidTrajectory:
         s_ddot = w * np.sin(w * t) / self.T1
         travel = np.array([self.x_travel, self.z_travel, self.gamma_travel])
         start = np.array([self.x_start, self.z_start, -0.5 * self.gamma_travel])
-        return PoseSamples(t, start + s[:, None] * travel, s_dot[:, None] * travel, s_ddot[:, None] * travel)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge fields give inf, which the run reports with its time
+            return PoseSamples(t, start + s[:, None] * travel, s_dot[:, None] * travel, s_ddot[:, None] * travel)
 
     @property
     def shortest_period(self) -> float:
@@ -152,10 +153,11 @@ class PeriodicScreening:
         omega = 2 * math.pi * self.frequency
         A = np.array(self.amplitude)
         arg = omega * t[:, None] + np.array(self.phase)
-        sin, cos = A * np.sin(arg), A * np.cos(arg)
-        pose = np.array(self.centre) + w * sin
-        pose_dot = w_dot * sin + w * omega * cos
-        pose_ddot = w_ddot * sin + 2 * w_dot * omega * cos - w * omega**2 * sin
+        with np.errstate(over="ignore", invalid="ignore"):  # as in CycloidTrajectory.sample
+            sin, cos = A * np.sin(arg), A * np.cos(arg)
+            pose = np.array(self.centre) + w * sin
+            pose_dot = w_dot * sin + w * omega * cos
+            pose_ddot = w_ddot * sin + 2 * w_dot * omega * cos - w * omega**2 * sin
         return PoseSamples(t, pose, pose_dot, pose_ddot)
 
     @property

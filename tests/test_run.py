@@ -139,6 +139,7 @@ def test_help_is_helpful():
         ("[trajectory]\nx_start = nan\n", ["[trajectory]", "'x_start'", "finite", "nan"]),
         ("[trajectory]\nkind = 'periodic'\ncentre = [0.0, nan, 0.0]\n", ["'centre'[1]", "finite"]),
         ("x = " + "[" * 5000 + "]" * 5000 + "\n", ["nests", "too deeply"]),
+        ("[trajectory]\nx_start = 1e308\nx_travel = 1e308\n", ["pose [inf,", "at t = 13.25 s", "not finite"]),
         # Bounded work: the sample limit, checked before anything is allocated.
         ("[run]\ndt = 1e-6\n", ["[run]", "'dt' = 1e-06 s", "2e+07 samples", "limit is 2000000"]),
         ("[run]\ndt = 1e-9\n", ["'dt' = 1e-09 s", "limit is 2000000"]),
