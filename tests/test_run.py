@@ -281,3 +281,25 @@ def test_a_byte_order_mark_is_accepted(tmp_path):
     (tmp_path / "plain.toml").write_text(text)
     assert load_config(tmp_path / "bom.toml") == load_config(tmp_path / "plain.toml")
     assert load_config(tmp_path / "bom.toml").params.m0 == 9.0
+
+
+def test_the_run_solves_the_inverse_kinematics_once_per_sample(mech, monkeypatch):
+    """run_example solves the legs once per chunk, inside tree_motion, and calls no other IK entry point:
+    one motion feeds both tau and J-hat (dynamics.driving_torques and generalized_inertia would solve twice more)."""
+    from rrc_rrs_pin import example
+    from rrc_rrs_pin.config import RunConfig
+
+    calls = {"tree_motion": 0, "solve_legs": 0, "inverse_kinematics": 0, "velocity_basis": 0}
+    for name in calls:
+        original = getattr(kinematics, name)
+
+        def counted(*args, _name=name, _original=original, **kwargs):
+            calls[_name] += 1
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(kinematics, name, counted)
+    monkeypatch.setattr(example, "CHUNK", 100)
+    result = run_example(mech, RunConfig(trajectory=CycloidTrajectory(T1=2.0), samples=301))
+    # 301 samples in chunks of 100: four tree motions, each solving the legs once inside it.
+    assert calls == {"tree_motion": 4, "solve_legs": 4, "inverse_kinematics": 0, "velocity_basis": 0}
+    assert result.summary["samples"] == 301
