@@ -170,7 +170,7 @@ def test_ctrl_c_stops_the_server_and_exits_0(cli):
 
 
 def test_port_in_use_is_one_line_and_writes_nothing(tmp_path):
-    """A --port that is taken gives exit 2, one line naming the port, and no output files."""
+    """A --port that is taken gives exit 2, one line naming the option and the port, and no output files."""
     with socket.socket() as blocker:
         blocker.bind(("127.0.0.1", 0))
         blocker.listen()
@@ -182,5 +182,6 @@ def test_port_in_use_is_one_line_and_writes_nothing(tmp_path):
         )  # fmt: skip
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(port) in lines[0] and "in use" in lines[0]
+    assert len(lines) == 1 and f"--port {port} is already in use" in lines[0]
+    assert "port=None" not in lines[0]  # worded for the command line, not for the API
     assert not (tmp_path / "out").exists()
