@@ -20,6 +20,7 @@ would parse and lay out for each label.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from collections.abc import Sequence
@@ -29,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .analysis import J_HAT_NAMES, as_samples, as_time
+from .errors import OutputError
 from .outputs import atomic_open, ensure_directory
 
 if TYPE_CHECKING:  # matplotlib is imported when the first figure is made, not with this module
@@ -312,11 +314,15 @@ def write_all_figures(
     omega: Any,
     tau: Any,
     J_hat_entries: Any,
+    *,
+    parallel: bool = False,
 ) -> list[Path]:
     """Write Fig. 2 to 6 into a folder under the names of :data:`FIGURE_FILES`.
 
     All inputs are checked before any file is written, so bad data leaves
-    the folder as it was.
+    the folder as it was. With ``parallel`` (on a POSIX system with more than
+    one core), Fig. 5 and 6 are rendered in a forked child process at the
+    same time as the others.
 
     Args:
         out_dir: the folder; created with its parents if missing.
@@ -327,6 +333,7 @@ def write_all_figures(
         tau: driving torques (N, 3) [N m].
         J_hat_entries: J-hat entries (N, 6) [kg m^2], columns J11, J22, J33,
             J12, J13, J23.
+        parallel: render in two processes.
 
     Returns:
         The five PNG paths, Fig. 2 first.
@@ -345,10 +352,66 @@ def write_all_figures(
     )
     pose, theta, omega, tau, J_hat_entries = (as_samples(x, name, t.size, k) for name, x, k in checked)
     folder = ensure_directory(out_dir)
-    return [
-        plot_platform_pose(folder / FIGURE_FILES["pose"], t, pose),
-        plot_theta(folder / FIGURE_FILES["theta"], t, theta),
-        plot_omega(folder / FIGURE_FILES["omega"], t, omega),
-        plot_torque(folder / FIGURE_FILES["torque"], t, tau),
-        plot_inertia(folder / FIGURE_FILES["inertia"], t, J_hat_entries),
+    jobs = [
+        (plot_platform_pose, folder / FIGURE_FILES["pose"], pose),
+        (plot_theta, folder / FIGURE_FILES["theta"], theta),
+        (plot_omega, folder / FIGURE_FILES["omega"], omega),
+        (plot_torque, folder / FIGURE_FILES["torque"], tau),
+        (plot_inertia, folder / FIGURE_FILES["inertia"], J_hat_entries),
     ]
+    if parallel and hasattr(os, "fork") and len(os.sched_getaffinity(0)) > 1:
+        return _write_in_two_processes(jobs, t)
+    return [writer(path, t, x) for writer, path, x in jobs]
+
+
+_CHILD_JOBS = 2
+"""Figures the forked child of :func:`_write_in_two_processes` renders: the last two (Fig. 5 and 6)."""
+
+
+def _write_in_two_processes(jobs: list, t: np.ndarray) -> list[Path]:
+    """Render the last figures in a forked child while this process renders the others.
+
+    matplotlib renders in one thread, and the five figures were half of a
+    --no-viz run. The child inherits the imported matplotlib and the arrays
+    (copy on write), writes its PNGs atomically like the parent, sends a
+    failure's message through a pipe, and ends with ``os._exit``, so that
+    none of the parent's cleanups runs twice. If the parent fails or is
+    interrupted, it kills and reaps the child before re-raising.
+    """
+    import signal
+
+    from matplotlib.backends import backend_agg  # noqa: F401  loaded once, before the fork
+
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child
+        code = 1
+        try:
+            os.close(read)
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                signal.signal(signum, signal.SIG_DFL)  # the parent's handlers unwind the parent, not this copy
+            for writer, path, x in jobs[-_CHILD_JOBS:]:
+                writer(path, t, x)
+            code = 0
+        except BaseException as error:  # noqa: BLE001  reported to the parent, which raises it
+            os.write(write, f"{error}".encode("utf-8", "replace")[:4000])
+        finally:
+            os._exit(code)
+    os.close(write)
+    done = False
+    try:
+        paths = [writer(path, t, x) for writer, path, x in jobs[:-_CHILD_JOBS]]
+        with os.fdopen(read, "rb") as pipe:
+            message = pipe.read().decode("utf-8", "replace")
+        _, status = os.waitpid(pid, 0)
+        done = True
+    finally:
+        if not done:
+            with contextlib.suppress(OSError):
+                os.close(read)  # unless fdopen took it over, which closes it itself
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise OutputError(message or f"the figure process failed with status {status}", path=jobs[-1][1])
+    return paths + [path for _, path, _ in jobs[-_CHILD_JOBS:]]

@@ -159,7 +159,8 @@ def _compute_and_write(args, config, mech, staged, viewer):
         with open(staged.path("trajectory.csv"), "w", encoding="utf-8", newline="\n") as handle:
             result = run_example(mech, config, progress=bar.update, csv=CsvStream(handle, CSV_COLUMNS))
     write_json(staged.path("summary.json"), result.summary)
-    plots.write_all_figures(staged.staging, result.t, result.pose, result.theta, result.omega, result.tau, result.inertia)
+    figures = (result.t, result.pose, result.theta, result.omega, result.tau, result.inertia)
+    plots.write_all_figures(staged.staging, *figures, parallel=True)
     if viewer is not None:
         frames, frame_dt = _animation_frames(result)
         viewer.display(frames[0])

@@ -200,3 +200,21 @@ def test_plotting_leaves_matplotlib_global_state_alone(tmp_path):
         [sys.executable, "-W", "error", "-c", script], cwd=root, capture_output=True, text=True, check=False
     )
     assert result.returncode == 0, result.stderr
+
+
+def test_figures_rendered_in_two_processes_are_the_same_files(tmp_path):
+    """parallel=True writes the very bytes of the sequential run, and nothing else."""
+    sequential = plots.write_all_figures(tmp_path / "one", *cycloid_motion())
+    parallel = plots.write_all_figures(tmp_path / "two", *cycloid_motion(), parallel=True)
+    assert [p.name for p in parallel] == [p.name for p in sequential]
+    for a, b in zip(sequential, parallel):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == sorted(p.name for p in sequential)
+
+
+def test_a_failure_in_the_figure_process_is_an_output_error(tmp_path):
+    """When the child cannot write Fig. 6 (a folder in its place), the parent raises its message."""
+    (tmp_path / "fig6_inertia.png").mkdir()
+    with pytest.raises(OutputError, match="fig6_inertia.png"):
+        plots.write_all_figures(tmp_path, *cycloid_motion(), parallel=True)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file may be left"
