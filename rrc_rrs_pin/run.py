@@ -42,9 +42,6 @@ FIGURE_BYTES = 2_000_000
 HTML_BYTES = 20_000_000
 """Room a static HTML export takes at most [bytes], for the free-space check."""
 
-log = logging.getLogger("rrc_rrs_pin")
-
-
 class _Terminated(BaseException):
     """SIGTERM or SIGHUP arrived: unwind, so that every cleanup runs (a BaseException, like Ctrl-C)."""
 
