@@ -423,3 +423,27 @@ def test_static_page_screenshot_is_not_blank(static_page, tmp_path):
     browser.scrub(static_page, SCRUB_FRAMES[0] * DT)
     shot = browser.save_screenshot(static_page, tmp_path / "static.png")
     assert browser.screenshot_is_not_blank(shot)
+
+
+def test_server_host_is_an_ip_address_and_its_url_is_reachable():
+    """Hosts must be IP addresses; a wildcard address prints a loopback URL, IPv6 gets brackets."""
+    from rrc_rrs_pin.viz import _server
+
+    assert _server.checked_host("127.0.0.1") == "127.0.0.1" and _server.checked_host("::1") == "::1"
+    with pytest.raises(ParameterError, match="must be an IP address"):
+        _server.checked_host("localhost")
+    assert _server._display_host("0.0.0.0") == "127.0.0.1"
+    assert _server._display_host("::") == "[::1]" and _server._display_host("::1") == "[::1]"
+    assert _server._display_host("192.168.1.5") == "192.168.1.5"
+
+
+def test_a_bad_host_starts_no_server(models):
+    """MechanismViewer(host="example.org") is a ParameterError raised before any process starts."""
+    model, visual_model, _ = models
+    def children() -> set[str]:
+        return set(Path(f"/proc/self/task/{os.getpid()}/children").read_text().split())
+
+    before = children()
+    with pytest.raises(ParameterError, match="example.org"):
+        MechanismViewer(model, visual_model, host="example.org")
+    assert children() <= before
