@@ -9,9 +9,12 @@ Attributes are declared on each class and set by its constructor.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from .closedloop import _errors as _generic
 from .closedloop._errors import *  # noqa: F403 -- the generic family, listed in _generic.__all__
-from .closedloop._errors import RrcRrsError, unknown_name_message
+from .closedloop._errors import RrcRrsError, SingularConfigurationError, unknown_name_message
 
 
 class UnreachablePoseError(RrcRrsError, ValueError):
@@ -60,4 +63,53 @@ class WorkingModeError(RrcRrsError, ValueError):
         self.reached = tuple(str(r) for r in reached)
 
 
-__all__ = [*_generic.__all__, "UnreachablePoseError", "WorkingModeError", "unknown_name_message"]
+class SingularMotionError(SingularConfigurationError):
+    """A sampled motion meets a singularity at a sample or crosses one between samples.
+
+    Attributes:
+        kind: "inverse" (a leg stretched or folded) or "direct" (det Jx = 0).
+        interval: the times (start, end) that bracket the singularity [s];
+            start == end when a sample lies on it.
+        leg: the leg 1 to 3 of an inverse singularity; None for a direct one.
+    """
+
+    kind: str
+    interval: tuple[float, float]
+    leg: int | None
+
+    def __init__(self, message: str, *, kind: str, interval: tuple[float, float], leg: int | None = None):
+        super().__init__(message)
+        self.kind = kind
+        self.interval = (float(interval[0]), float(interval[1]))
+        self.leg = leg
+
+
+class OutputError(RrcRrsError, OSError):
+    """An output file or folder could not be written, or is locked by another run.
+
+    Attributes:
+        path: the file or folder concerned.
+    """
+
+    path: Path
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str]):
+        super().__init__(message)
+        self.path = Path(path)
+
+
+class ViewerError(RrcRrsError, RuntimeError):
+    """The meshcat server could not start, answer, or bind the requested address.
+
+    Attributes:
+        port: the HTTP port that was asked for and is taken, else None.
+    """
+
+    port: int | None
+
+    def __init__(self, message: str, *, port: int | None = None):
+        super().__init__(message)
+        self.port = port
+
+
+__all__ = [*_generic.__all__, "OutputError", "SingularMotionError", "UnreachablePoseError", "ViewerError", "WorkingModeError", "unknown_name_message"]

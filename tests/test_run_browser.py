@@ -111,9 +111,7 @@ def check_scrubbed(driver, mech, label: str) -> None:
 
 def test_served_page_follows_the_clis_live_animation(cli, mech, tmp_path):
     """While the CLI animates, the page has every link, and the platform is always at a trajectory pose."""
-    trajectory = CycloidTrajectory()
     t = np.arange(0.0, 20.0 + 1e-9, ANIMATION_FRAME_INTERVAL)
-    poses = trajectory.sample(t).pose
     path = np.array([expected_visual_placements(mech, tk)["platform_0"].translation for tk in t[::5]])
     with browser.chromium_driver(tmp_path) as driver:
         browser.open_page(driver, cli["url"])
@@ -128,7 +126,6 @@ def test_served_page_follows_the_clis_live_animation(cli, mech, tmp_path):
     # Each seen position lies on the platform's path (checked against every 0.1 s; the path moves < 3 mm per 0.1 s).
     assert np.all(np.min(np.linalg.norm(seen[:, None, :] - path[None], axis=2), axis=1) < 3e-3)
     assert np.linalg.norm(seen[-1] - seen[0]) > 1e-4, "the platform did not move: no live animation"
-    assert len(poses) == 1001
 
 
 def test_static_html_scrubs_to_the_pinocchio_pose_offline(cli, mech, tmp_path):
@@ -173,7 +170,7 @@ def test_ctrl_c_stops_the_server_and_exits_0(cli):
 
 
 def test_port_in_use_is_one_line_and_writes_nothing(tmp_path):
-    """A --port that is taken gives exit 2, one line naming the port, and no output files."""
+    """A --port that is taken gives exit 2, one line naming the option and the port, and no output files."""
     with socket.socket() as blocker:
         blocker.bind(("127.0.0.1", 0))
         blocker.listen()
@@ -185,5 +182,6 @@ def test_port_in_use_is_one_line_and_writes_nothing(tmp_path):
         )  # fmt: skip
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(port) in lines[0] and "in use" in lines[0]
+    assert len(lines) == 1 and f"--port {port} is already in use" in lines[0]
+    assert "port=None" not in lines[0]  # worded for the command line, not for the API
     assert not (tmp_path / "out").exists()
