@@ -1,0 +1,220 @@
+"""Batched rollouts: B reduced-coordinate simulations of the 2-RRC/1-RRS at once.
+
+The B runs may differ in start states, gains, torque tables (through the law)
+and parameters. Every step is vectorised over B: the closed-form kinematics
+and reduced dynamics of ``_reduced_terms`` run on arrays (B,), the same
+formulas as the single-trajectory loop of ``reduced``, so a batch reproduces
+B single runs to rounding.
+
+``route="pinocchio"`` takes the tree terms from Pinocchio's batched C++
+calls instead, through two ``pin.ModelPool`` built once per rollout: the
+bias H^T rnea(q, v, a0) in one ``rneaInParallel`` of B columns, and
+H^T M H from ``rneaInParallel`` on a gravity-free copy of the model with
+zero velocity (rnea(q, 0, H e_j) = M H e_j), 3B columns in one call.
+
+A run that leaves the workspace, meets a leg singularity or turns
+non-finite is stopped there: ``Rollout.failed_at`` records the time, and its
+later samples are NaN. The others go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from . import _reduced_terms as terms
+from .dynamics import default_threads
+from .errors import ParameterError
+from .model import Mechanism
+from .parameters import Parameters
+from .reduced import INTEGRATORS, ROUTES, tree_map
+from .working_modes import PAPER_MODE, WorkingMode
+
+
+@dataclasses.dataclass(frozen=True)
+class Rollout:
+    """B simulated motions on one time grid.
+
+    Attributes:
+        t: times, shape (N,) [s].
+        pose, pose_dot: platform pose and rate, shape (B, N, 3).
+        theta, theta_dot: actuator angles and rates, shape (B, N, na) [rad, rad/s].
+        tau: the torques applied over each step (at its start), shape (B, N, na) [N m].
+        failed_at: time [s] at which each run stopped (workspace left,
+            singularity or non-finite state), NaN for runs that completed, shape (B,).
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    pose_dot: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    tau: np.ndarray
+    failed_at: np.ndarray
+
+    @property
+    def completed(self) -> np.ndarray:
+        """Which runs reached the end, shape (B,) bool."""
+        return np.isnan(self.failed_at)
+
+
+def _as_batch(name: str, value) -> np.ndarray:
+    value = np.asarray(value, dtype=float)
+    if value.ndim != 2 or value.shape[1] != 3 or not np.all(np.isfinite(value)):
+        raise ParameterError(f"{name} must be finite with shape (B, 3), got shape {value.shape}")
+    return value
+
+
+class _PinocchioTerms:
+    """H^T M H and H^T rnea(q, v, a0) of B states by rneaInParallel, with the pools built once."""
+
+    def __init__(self, mech: Mechanism, batch: int, threads: int):
+        self.threads = threads
+        self.T = tree_map(mech)
+        self.act = mech.actuated_v
+        weightless = pin.Model(mech.model)
+        weightless.gravity = pin.Motion.Zero()
+        self.pool = pin.ModelPool(mech.model, threads)
+        self.pool_weightless = pin.ModelPool(weightless, threads)
+        nv = mech.model.nv
+        self.bias = np.zeros((nv, batch), order="F")
+        self.MH = np.zeros((nv, 3 * batch), order="F")
+        self.zero = np.zeros((nv, 3 * batch), order="F")
+
+    def __call__(self, legs, x, xd):
+        """(Mx, b) as the kernel returns them, from the legs' kinematics."""
+        T = self.T
+        Y = np.stack([legs[i][0] for i in range(3)] + [legs[i][1] for i in range(3)] + list(x))
+        YD = np.stack([legs[i][4] for i in range(3)] + [legs[i][5] for i in range(3)] + list(xd))
+        YDD0 = np.stack([legs[i][6] for i in range(3)] + [legs[i][7] for i in range(3)] + [np.zeros_like(x[0])] * 3)
+        q, v, a0 = T @ Y, T @ YD, T @ YDD0  # (nv, B)
+        B = q.shape[1]
+        dY = np.zeros((9, 3, B))  # dy/dx: rows h_theta, h_alpha, then the identity
+        for i in range(3):
+            for j in range(3):
+                dY[i, j] = legs[i][2][j]
+                dY[3 + i, j] = legs[i][3][j]
+        dY[6:9] = np.eye(3)[:, :, None]
+        H = np.einsum("qy,yjb->qjb", T, dY)  # (nv, 3, B)
+        pin.rneaInParallel(self.threads, self.pool, np.asfortranarray(q), np.asfortranarray(v), np.asfortranarray(a0), self.bias)
+        columns = np.asfortranarray(H.reshape(len(q), 3 * B))  # column j B + b is H e_j of run b
+        pin.rneaInParallel(self.threads, self.pool_weightless, np.asfortranarray(np.tile(q, 3)), self.zero, columns, self.MH)
+        MH = self.MH.reshape(len(q), 3, B)
+        Mx = np.einsum("qib,qjb->ijb", H, MH)
+        b = np.einsum("qib,qb->ib", H, self.bias)
+        m = (Mx[0, 0], 0.5 * (Mx[0, 1] + Mx[1, 0]), 0.5 * (Mx[0, 2] + Mx[2, 0]), Mx[1, 1], 0.5 * (Mx[1, 2] + Mx[2, 1]), Mx[2, 2])
+        return m, (b[0], b[1], b[2])
+
+
+def rollout(
+    mech: Mechanism,
+    x0,
+    xd0,
+    law,
+    *,
+    dt: float,
+    duration: float,
+    integrator: str = "euler",
+    route: str = "closed_form",
+    mode: WorkingMode = PAPER_MODE,
+    params: Sequence[Parameters] | None = None,
+    threads: int | None = None,
+) -> Rollout:
+    """Simulate B reduced-coordinate runs at once.
+
+    Args:
+        mech: the mechanism (its parameters serve every run unless ``params`` is given).
+        x0, xd0: start poses and rates, shape (B, 3) each.
+        law: a batched law with ``actuators(t, theta, theta_dot) -> tau``,
+            all (na, B) arrays, e.g. ``grid_law.BatchedGridLaw``.
+        dt, duration: step and length [s].
+        integrator: "euler" (semi-implicit, MuJoCo's default) or "rk4".
+        route: "closed_form" or "pinocchio" (module docstring).
+        mode: the working mode of every run.
+        params: B parameter sets, one per run (closed-form route only).
+        threads: threads of the Pinocchio route's batched calls (default: all cores).
+
+    Returns:
+        A :class:`Rollout`.
+
+    Raises:
+        ParameterError: on bad shapes, step, duration, integrator or route.
+    """
+    if integrator not in INTEGRATORS:
+        raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
+    if route not in ROUTES:
+        raise ParameterError(f"route {route!r} is not one of {', '.join(ROUTES)}")
+    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
+        raise ParameterError(f"dt and duration must be finite and > 0, got dt={dt!r}, duration={duration!r}")
+    x0, xd0 = _as_batch("x0", x0), _as_batch("xd0", xd0)
+    B = len(x0)
+    if xd0.shape != x0.shape:
+        raise ParameterError(f"x0 and xd0 must have the same shape (B, 3), got {x0.shape} and {xd0.shape}")
+    if getattr(law, "batch", B) not in (1, B):
+        raise ParameterError(f"the law holds {law.batch} runs, the start states {B}")
+    if params is None:
+        kc = terms.ReducedConstants.from_parameters(mech.params, mode)
+    else:
+        if route != "closed_form":
+            raise ParameterError("per-run parameters need route='closed_form' (the Pinocchio route has one model)")
+        if len(params) != B:
+            raise ParameterError(f"params must hold one Parameters per run ({B}), got {len(params)}")
+        kc = terms.ReducedConstants.stack([terms.ReducedConstants.from_parameters(p, mode) for p in params])
+    tree_terms = _PinocchioTerms(mech, B, threads or default_threads()) if route == "pinocchio" else None
+    torques = law.actuators
+
+    def f(t, x, xd):
+        m, b, legs, reach = terms.evaluate(kc, x, xd, terms.VECTOR)
+        theta = np.stack([legs[0][0], legs[1][0], legs[2][0]])
+        theta_dot = np.stack([legs[0][4], legs[1][4], legs[2][4]])
+        tau = torques(t, theta, theta_dot)
+        if tree_terms is not None:
+            m, b = tree_terms(legs, x, xd)
+        # (S H)^T tau: component i is sum over legs of h_theta[i] tau; some entries are scalar zeros.
+        rhs = np.stack([sum(legs[l][2][i] * tau[l] for l in range(3)) - b[i] for i in range(3)])
+        xdd = np.stack(terms.solve_symmetric(m, rhs))
+        sin_knee = np.minimum(np.minimum(np.abs(legs[0][8]), np.abs(legs[1][8])), np.abs(legs[2][8]))
+        ok = (reach > 0.0) & (sin_knee >= terms.SIN_KNEE_TOLERANCE) & np.all(np.isfinite(xdd), axis=0)
+        return xdd, tau, theta, theta_dot, ok
+
+    steps = int(round(duration / dt))
+    N = steps + 1
+    out = {name: np.full((N, 3, B), np.nan) for name in ("pose", "pose_dot", "theta", "theta_dot", "tau")}
+    failed_at = np.full(B, np.nan)
+    alive = np.ones(B, dtype=bool)
+    x, xd = np.ascontiguousarray(x0.T), np.ascontiguousarray(xd0.T)  # (3, B)
+    h2, h6 = 0.5 * dt, dt / 6.0
+    with np.errstate(all="ignore"):  # failed runs make inf/NaN on the way; they are masked below
+        for k in range(N):
+            t = k * dt
+            a1, tau, theta, theta_dot, ok = f(t, x, xd)
+            if not np.all(ok[alive]):
+                newly = alive & ~ok
+                failed_at[newly] = t
+                alive &= ok
+            for name, value in (("pose", x), ("pose_dot", xd), ("theta", theta), ("theta_dot", theta_dot), ("tau", tau)):
+                out[name][k][:, alive] = value[:, alive]
+            if k == steps or not alive.any():
+                break
+            if integrator == "euler":
+                xd = xd + dt * a1
+                x = x + dt * xd
+            else:
+                x2, v2 = x + h2 * xd, xd + h2 * a1
+                a2 = f(t + h2, x2, v2)[0]
+                x3, v3 = x + h2 * v2, xd + h2 * a2
+                a3 = f(t + h2, x3, v3)[0]
+                x4, v4 = x + dt * v3, xd + dt * a3
+                a4 = f(t + dt, x4, v4)[0]
+                x = x + h6 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
+                xd = xd + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            # A failed run's state is frozen at its last good value, so that it cannot poison the batch.
+            x[:, ~alive], xd[:, ~alive] = x0.T[:, ~alive], 0.0
+    fields = {name: np.ascontiguousarray(value.transpose(2, 0, 1)) for name, value in out.items()}
+    return Rollout(t=dt * np.arange(N), failed_at=failed_at, **fields)
+
+
+__all__ = ["Rollout", "rollout"]
