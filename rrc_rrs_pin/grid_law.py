@@ -129,6 +129,11 @@ class BatchedGridLaw:
     Each of tau_ff, theta_d, theta_dot_d is one table shared by every env,
     shape (N, na), or one per env, shape (B, N, na); kp and kd are scalars or
     shape (B,). Calls take and return component-major arrays (na, B).
+
+    Attributes:
+        batch: B (1 when every table and gain is shared).
+        tables: (tau_ff, theta_d, theta_dot_d), each (N, na, B or 1).
+        kp, kd: the gains, each (B,) or (1,).
     """
 
     def __init__(self, mech: Mechanism, t0: float, step: float, tau_ff, theta_d, theta_dot_d, kp, kd):
@@ -163,6 +168,7 @@ class BatchedGridLaw:
         self.kp, self.kd = kp, kd
         self._inv_step = 1.0 / self.step
         self._last = lengths.pop() - 1
+        self.tables = tuple(tables)
         self._tables = [(t, np.diff(t, axis=0, append=t[-1:])) for t in tables]
 
     def _at(self, t: float):

@@ -1,0 +1,313 @@
+"""PD-gain study: B (Kp, Kd) pairs of computed torque on the periodic screening workload, in one batched rollout.
+
+The controller is computed torque on the *nominal* model, tau = tau_ff(t) +
+Kp (theta_d - theta) + Kd (theta_dot_d - theta_dot), with tau_ff from the
+inverse dynamics along the trajectory. The simulated plant differs from the
+model by its payload: the platform mass is m0 * payload_scale. Without that
+mismatch the feed-forward alone would track exactly and every gain pair would
+look alike. Each run starts at rest on the trajectory and is integrated by
+semi-implicit Euler at dt (``rollout.rollout``), so high Kd / inertia ratios
+show the integrator's own stability limit too, as they would on a real
+1 kHz controller.
+
+Each run starts at rest, off the trajectory by ``start_error``, so that the
+gains must also pull it back: high Kp buys tracking with a torque spike.
+Per pair it reports the RMS and the largest actuator tracking error [rad],
+and the peak torque [N m]. The best pair has the smallest RMS error among the
+runs that completed and kept their peak torque within ``torque_limit``.
+
+    python -m rrc_rrs_pin.gains [--config FILE.toml] [--out DIR] [--kp MIN MAX N] [--kd MIN MAX N] ...
+
+writes gains.png (the two maps), gains.csv (one row per pair) and gains.json
+(the best pair and the workload), atomically. Errors are one line on stderr
+with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import kinematics, outputs, reduced
+from .config import load_config
+from .errors import ParameterError, RrcRrsError
+from .grid_law import BatchedGridLaw
+from .model import Mechanism, load_mechanism
+from .rollout import rollout
+from .trajectory import PeriodicScreening
+from .working_modes import PAPER_MODE, WorkingMode
+
+PROG = "python -m rrc_rrs_pin.gains"
+
+DEFAULT_KP = (10.0, 1e5, 16)
+"""Kp grid (min [N m/rad], max, count), log-spaced."""
+
+DEFAULT_KD = (0.3, 3000.0, 16)
+"""Kd grid (min [N m s/rad], max, count), log-spaced: 16 x 16 = 256 pairs, wide enough to reach Euler's stability limit."""
+
+DEFAULT_START_ERROR = (0.002, 0.002, 0.01)
+"""Offset of the start pose from the trajectory's (x_p, z_p, gamma) [m, m, rad]: the error the gains must remove."""
+
+DEFAULT_TORQUE_HEADROOM = 1.5
+"""Default torque limit of the best pair: this many times the feed-forward's peak torque [-]."""
+
+DEFAULT_PAYLOAD_SCALE = 1.2
+"""The plant's platform mass over the model's: a 20 % heavier payload than planned."""
+
+DEFAULT_DT = 1e-3
+"""The controller's and integrator's step [s] (1 kHz)."""
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class GainSweep:
+    """The result of a gain study on a (Kd, Kp) grid.
+
+    Attributes:
+        kp: Kp values, shape (nkp,) [N m/rad].
+        kd: Kd values, shape (nkd,) [N m s/rad].
+        rms_error: RMS over time and actuators of theta - theta_d, shape (nkd, nkp) [rad]; NaN if failed.
+        max_error: largest |theta_i - theta_d,i|, shape (nkd, nkp) [rad]; NaN if failed.
+        peak_torque: largest |tau_i|, shape (nkd, nkp) [N m]; NaN if failed.
+        completed: whether each run reached the end, shape (nkd, nkp).
+        best: (kp, kd) of the best pair, or None when no run qualifies.
+        workload: what was simulated, for the JSON summary.
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    rms_error: np.ndarray
+    max_error: np.ndarray
+    peak_torque: np.ndarray
+    completed: np.ndarray
+    best: tuple[float, float] | None
+    workload: dict
+
+
+def gain_grid(low: float, high: float, count: int, name: str) -> np.ndarray:
+    """``count`` log-spaced gains from ``low`` to ``high``.
+
+    Raises:
+        ParameterError: unless 0 < low <= high and count >= 1.
+    """
+    if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+        raise ParameterError(f"{name} range must satisfy 0 < min <= max, got min={low!r}, max={high!r}")
+    if int(count) != count or count < 1:
+        raise ParameterError(f"{name} count must be an integer >= 1, got {count!r}")
+    return np.geomspace(low, high, int(count))
+
+
+def gain_sweep(
+    mech: Mechanism,
+    trajectory,
+    kp: np.ndarray,
+    kd: np.ndarray,
+    *,
+    dt: float = DEFAULT_DT,
+    mode: WorkingMode = PAPER_MODE,
+    payload_scale: float = DEFAULT_PAYLOAD_SCALE,
+    start_error=DEFAULT_START_ERROR,
+    torque_limit: float | None = None,
+) -> GainSweep:
+    """Simulate every (Kp, Kd) pair of the grid kp x kd at once and score it.
+
+    Args:
+        mech: the nominal mechanism (the controller's model).
+        trajectory: the reference motion, e.g. ``PeriodicScreening()``.
+        kp, kd: the gain values [N m/rad], [N m s/rad], each 1-D.
+        dt: the step [s].
+        mode: the working mode.
+        payload_scale: the plant's platform mass over the model's (> 0).
+        start_error: start pose minus the trajectory's, (x_p, z_p, gamma) [m, m, rad];
+            the start rate is the trajectory's.
+        torque_limit: peak torque a pair may use to be chosen best [N m]
+            (None: :data:`DEFAULT_TORQUE_HEADROOM` times the feed-forward's peak).
+
+    Raises:
+        ParameterError: on bad gains, dt, scale or limit.
+    """
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    if kp.ndim != 1 or kd.ndim != 1 or not kp.size or not kd.size or np.any(~np.isfinite(kp)) or np.any(~np.isfinite(kd)):
+        raise ParameterError("kp and kd must be non-empty 1-D arrays of finite gains")
+    if not (payload_scale > 0 and math.isfinite(payload_scale)):
+        raise ParameterError(f"payload_scale must be a finite number > 0, got {payload_scale!r}")
+    start_error = np.asarray(start_error, dtype=float)
+    if start_error.shape != (3,) or not np.all(np.isfinite(start_error)):
+        raise ParameterError(f"start_error must be 3 finite numbers (x_p [m], z_p [m], gamma [rad]), got {start_error!r}")
+    if torque_limit is not None and not torque_limit > 0:
+        raise ParameterError(f"torque_limit must be > 0 N m, got {torque_limit!r}")
+    KP, KD = np.meshgrid(kp, kd)  # (nkd, nkp)
+    B = KP.size
+    law = BatchedGridLaw.computed_torque(mech, trajectory, dt, KP.ravel(), KD.ravel(), mode)
+    q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0, mode)
+    x0, xd0 = reduced.reduced_state(mech, q0, v0, mode)
+    x0 = x0 + start_error
+    if torque_limit is None:
+        torque_limit = DEFAULT_TORQUE_HEADROOM * float(np.max(np.abs(law.tables[0])))
+    plant = mech.params.replace(m0=mech.params.m0 * payload_scale)
+    run = rollout(
+        mech, np.tile(x0, (B, 1)), np.tile(xd0, (B, 1)), law,
+        dt=dt, duration=trajectory.duration, integrator="euler", mode=mode, params=[plant] * B,
+    )
+    theta_d = kinematics.solve_legs(mech.params, trajectory.sample(run.t).pose, mode)[0]  # (N, na)
+    error = run.theta - theta_d[None]
+    rms = np.sqrt(np.mean(error**2, axis=(1, 2)))
+    max_error = np.max(np.abs(error), axis=(1, 2))
+    peak = np.max(np.abs(run.tau), axis=(1, 2))
+    completed = run.completed
+    rms[~completed] = max_error[~completed] = peak[~completed] = np.nan
+    eligible = completed & (peak <= torque_limit)
+    best = None
+    if eligible.any():
+        k = int(np.nanargmin(np.where(eligible, rms, np.nan)))
+        best = (float(KP.ravel()[k]), float(KD.ravel()[k]))
+    shape = KP.shape
+    workload = {
+        "trajectory": type(trajectory).__name__,
+        "duration_s": trajectory.duration,
+        "dt_s": dt,
+        "integrator": "semi-implicit Euler",
+        "pairs": B,
+        "working_mode": mode.name,
+        "payload_scale": payload_scale,
+        "start_error": start_error.tolist(),
+        "model_m0_kg": mech.params.m0,
+        "plant_m0_kg": plant.m0,
+        "torque_limit_Nm": torque_limit,
+    }
+    return GainSweep(kp, kd, rms.reshape(shape), max_error.reshape(shape), peak.reshape(shape), completed.reshape(shape), best, workload)
+
+
+def summary(sweep: GainSweep) -> dict:
+    """The JSON summary: the workload, the best pair and its scores."""
+    result = {"workload": sweep.workload, "completed_runs": int(sweep.completed.sum()), "best": None}
+    if sweep.best is not None:
+        kp, kd = sweep.best
+        i, j = int(np.argmin(np.abs(sweep.kd - kd))), int(np.argmin(np.abs(sweep.kp - kp)))
+        result["best"] = {
+            "kp_Nm_per_rad": kp,
+            "kd_Nms_per_rad": kd,
+            "rms_error_rad": float(sweep.rms_error[i, j]),
+            "max_error_rad": float(sweep.max_error[i, j]),
+            "peak_torque_Nm": float(sweep.peak_torque[i, j]),
+        }
+    return result
+
+
+def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
+    """Write gains.png, gains.csv and gains.json into ``out``, each atomically; return their paths."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    folder = outputs.ensure_directory(out)
+    KP, KD = np.meshgrid(sweep.kp, sweep.kd)
+    columns = {
+        "kp": KP.ravel(), "kd": KD.ravel(), "completed": sweep.completed.ravel().astype(float),
+        "rms_error": sweep.rms_error.ravel(), "max_error": sweep.max_error.ravel(), "peak_torque": sweep.peak_torque.ravel(),
+    }
+
+    def write_table(handle):
+        # outputs.write_csv refuses NaN; a failed run's scores are NaN by design, with completed = 0.
+        handle.write(",".join(columns) + "\n")
+        for row in zip(*columns.values()):
+            handle.write(",".join(repr(float(value)) for value in row) + "\n")
+
+    csv = outputs.atomic_write(folder / "gains.csv", write_table)
+    js = outputs.write_json(folder / "gains.json", summary(sweep))
+    figure = Figure(figsize=(11.0, 4.6))
+    FigureCanvasAgg(figure)
+    maps = (
+        (sweep.rms_error, "RMS tracking error θ − θ_d [rad]", "viridis"),
+        (sweep.peak_torque, "peak actuator torque [N m]", "magma"),
+    )
+    for k, (values, title, cmap) in enumerate(maps):
+        ax = figure.add_subplot(1, 2, k + 1)
+        finite = values[np.isfinite(values)]
+        norm = LogNorm(vmin=finite.min(), vmax=finite.max()) if finite.size and finite.min() > 0 else None
+        ax.set_facecolor("0.85")  # failed runs (NaN) show as grey
+        mesh = ax.pcolormesh(sweep.kp, sweep.kd, np.ma.masked_invalid(values), cmap=cmap, norm=norm, shading="nearest")
+        figure.colorbar(mesh, ax=ax)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("Kp [N m/rad]")
+        ax.set_ylabel("Kd [N m s/rad]")
+        ax.set_title(title, fontsize=10)
+        if sweep.best is not None:
+            ax.plot(*sweep.best, marker="*", markersize=14, color="red", markeredgecolor="white", linestyle="none", label="best")
+            ax.legend(loc="lower left", fontsize=8)
+    w = sweep.workload
+    figure.suptitle(
+        f"PD gains on {w['trajectory']} ({w['duration_s']:g} s, dt = {w['dt_s'] * 1e3:g} ms, {w['pairs']} pairs, "
+        f"payload x{w['payload_scale']:g}, torque limit {w['torque_limit_Nm']:.3g} N m); grey: run failed",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    png = folder / "gains.png"
+    with outputs.atomic_open(png, "wb") as handle:
+        figure.savefig(handle, format="png", dpi=110, metadata={"Software": None})
+    return [png, csv, js]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=(
+            "PD-gain study of computed torque: simulate a grid of (Kp, Kd) pairs at once on a heavier-than-modelled "
+            "payload, and map the tracking error and peak torque. Writes gains.png, gains.csv and gains.json."
+        ),
+        epilog="Without --config the workload is the periodic screening motion (rrc_rrs_pin/configs/periodic.toml).",
+    )
+    parser.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters, trajectory and working mode (default: the periodic screening)")
+    parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="output folder (default: out/)")
+    parser.add_argument("--kp", type=float, nargs=3, default=DEFAULT_KP, metavar=("MIN", "MAX", "N"), help="log-spaced Kp grid [N m/rad] (default: 10 1e5 16)")
+    parser.add_argument("--kd", type=float, nargs=3, default=DEFAULT_KD, metavar=("MIN", "MAX", "N"), help="log-spaced Kd grid [N m s/rad] (default: 0.3 3000 16)")
+    parser.add_argument("--dt", type=float, default=DEFAULT_DT, help="control and integration step [s] (default: 0.001)")
+    parser.add_argument("--payload-scale", type=float, default=DEFAULT_PAYLOAD_SCALE, help="plant platform mass / model's (default: 1.2)")
+    parser.add_argument("--torque-limit", type=float, metavar="NM", help="peak torque the best pair may use [N m] (default: 1.5 x the feed-forward's peak)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known platform-inertia warning
+    try:
+        if not (args.dt > 0 and math.isfinite(args.dt)):
+            raise ParameterError(f"--dt must be a finite number > 0 s, got {args.dt!r}")
+        if args.config is None:
+            params, trajectory, mode = load_config(None).params, PeriodicScreening(), PAPER_MODE
+        else:
+            config = load_config(args.config)
+            params, trajectory, mode = config.params, config.trajectory, config.mode
+        kp = gain_grid(args.kp[0], args.kp[1], args.kp[2], "--kp")
+        kd = gain_grid(args.kd[0], args.kd[1], args.kd[2], "--kd")
+        sweep = gain_sweep(load_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
+                           payload_scale=args.payload_scale, torque_limit=args.torque_limit)
+        paths = write_outputs(sweep, args.out)
+    except RrcRrsError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    best = summary(sweep)["best"]
+    if best is None:
+        print(f"no pair qualified ({int(sweep.completed.sum())} of {sweep.completed.size} runs completed)")
+    else:
+        print(
+            f"best of {sweep.completed.size} pairs: Kp = {best['kp_Nm_per_rad']:.4g} N m/rad, Kd = {best['kd_Nms_per_rad']:.4g} "
+            f"N m s/rad: RMS error {best['rms_error_rad']:.3g} rad, max {best['max_error_rad']:.3g} rad, "
+            f"peak torque {best['peak_torque_Nm']:.4g} N m"
+        )
+    for path in paths:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
