@@ -72,6 +72,7 @@ class LegConstants(NamedTuple):
         A, C, D: inertia coefficients of the leg's kinetic energy [kg m^2].
         g_theta, g_alpha: gravity moment amplitudes g (m1 l1/2 + m2 l1), g m2 l2/2 [N m].
         l1l1_l2l2: l1^2 - l2^2 [m^2], for the law of cosines.
+        inv_l1, inv_l2, half_inv_l1: 1/l1, 1/l2, 1/(2 l1) [1/m], so that the kernel multiplies.
     """
 
     l1: float
@@ -87,6 +88,9 @@ class LegConstants(NamedTuple):
     g_theta: float
     g_alpha: float
     l1l1_l2l2: float
+    inv_l1: float
+    inv_l2: float
+    half_inv_l1: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +124,7 @@ class ReducedConstants:
                 l1, l2, u0, ex, eu, ew, knee.kappa_sign,
                 A=J1 + m1 * l1**2 / 4 + m2 * l1**2, C=J2 + m2 * l2**2 / 4, D=m2 * l1 * l2 / 2,
                 g_theta=g * (m1 * l1 / 2 + m2 * l1), g_alpha=g * m2 * l2 / 2, l1l1_l2l2=l1 * l1 - l2 * l2,
+                inv_l1=1.0 / l1, inv_l2=1.0 / l2, half_inv_l1=0.5 / l1,
             ))
         return cls(tuple(legs), p.b4, p.m0, p.Jx, p.m0 * g)
 
@@ -185,13 +190,18 @@ def evaluate(kc: ReducedConstants, x, xd, ops):
     gd2 = gd * gd
     legs = []
     reach = None
-    for leg, (l1, l2, u0, ex, eu, ew, sign, A, C, D, g_theta, g_alpha, l1l1_l2l2) in enumerate(kc.legs, start=1):
+    for leg, (l1, l2, u0, ex, eu, ew, sign, A, C, D, g_theta, g_alpha, l1l1_l2l2, inv_l1, inv_l2, half_inv_l1) in enumerate(
+        kc.legs, start=1
+    ):
         slides = leg == SLIDING_LEG
-        u = u0 + ex * x_p + eu * b4c
-        w = z_p + ew * b4s
+        if slides:
+            u, w = u0 + ex * x_p, z_p
+        else:
+            u, w = u0 + eu * b4c, z_p + ew * b4s
         r2 = u * u + w * w
         r = sqrt(r2)
-        cos_kappa = (l1l1_l2l2 + r2) / (2.0 * l1 * r)
+        inv_r = 1.0 / r
+        cos_kappa = (l1l1_l2l2 + r2) * half_inv_l1 * inv_r
         sin2 = 1.0 - cos_kappa * cos_kappa
         if scalar:
             if not sin2 > 0.0:  # also catches NaN
@@ -200,15 +210,15 @@ def evaluate(kc: ReducedConstants, x, xd, ops):
         else:
             reach = sin2 if reach is None else np.minimum(reach, sin2)
             sin_kappa = sign * sqrt(np.maximum(sin2, 0.0))
-        cphi, sphi = u / r, w / r
-        ct = cphi * cos_kappa - sphi * sin_kappa
-        st = sphi * cos_kappa + cphi * sin_kappa
-        ca, sa = (u - l1 * ct) / l2, (w - l1 * st) / l2
+        ct = (u * cos_kappa - w * sin_kappa) * inv_r  # cos(phi + sign kappa)
+        st = (w * cos_kappa + u * sin_kappa) * inv_r
+        ca, sa = (u - l1 * ct) * inv_l2, (w - l1 * st) * inv_l2
         s = sa * ct - ca * st  # sin(alpha - theta)
         c = ca * ct + sa * st
         if scalar and abs(s) < SIN_KNEE_TOLERANCE:
             raise OutOfReach(leg, sin2, abs(s))
-        i1s, i2s = 1.0 / (l1 * s), 1.0 / (l2 * s)
+        inv_s = 1.0 / s
+        i1s, i2s = inv_l1 * inv_s, inv_l2 * inv_s
         Dc, Ds = D * c, D * s
         # Leg 1's target moves with x_p only (eu = ew = 0), legs 2 and 3's with
         # gamma only (ex = 0): each branch drops the H entries that vanish.

@@ -25,10 +25,12 @@ import functools
 
 import numpy as np
 
-from . import closures
+from . import closures, dynamics, kinematics
 from .errors import ParameterError, SingularConfigurationError
 from .kinematics import CENTRE_POSE, TreeMotion, inverse_kinematics
 from .model import Mechanism
+from .trajectory import PoseSamples
+from .working_modes import PAPER_MODE, WorkingMode
 
 _X = np.array([1.0, 0.0, 0.0])
 
@@ -147,4 +149,20 @@ def closure_reactions(mech: Mechanism, motion: TreeMotion, generalized: np.ndarr
     return lam
 
 
-__all__ = ["closure_jacobian", "closure_reactions"]
+def driving_torques_with_reactions(
+    mech: Mechanism, samples: PoseSamples, mode: WorkingMode = PAPER_MODE, *, threads: int = 1
+) -> dynamics.InverseDynamics:
+    """``dynamics.driving_torques(reactions=True)`` with the batched reactions: the route to wire in there.
+
+    The kinematics and the batched rnea are those of ``driving_torques``;
+    only the reactions differ (:func:`closure_reactions` instead of a
+    per-sample Jacobian and lstsq). One thread by default: on this 2-core,
+    shared machine two threads measured slower.
+    """
+    motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode)
+    generalized = dynamics._rnea_samples(mech.model, motion.q, motion.v, motion.a, threads)
+    tau = np.einsum("nvj,nv->nj", motion.G, generalized)
+    return dynamics.InverseDynamics(tau, closure_reactions(mech, motion, generalized, tau), motion)
+
+
+__all__ = ["closure_jacobian", "closure_reactions", "driving_torques_with_reactions"]

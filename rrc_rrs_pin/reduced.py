@@ -132,23 +132,28 @@ def velocity_map(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.nd
 
 
 def _closed_form_evaluator(kc: terms.ReducedConstants, torques):
-    """x_ddot(t, x, x_dot) -> (x_ddot, tau), all floats, by the closed-form kernel.
+    """x_ddot(t, x, x_dot) -> (x_ddot, tau, legs), floats, by the closed-form kernel (legs: the kernel's).
 
     ``torques(t, legs, x, xd)`` gives tau. Names are bound locally: this runs
     once per stage of every step.
     """
     kernel, solve, SCALAR = terms.evaluate, terms.solve_symmetric, terms.SCALAR
+    lean = getattr(torques, "lean", None)
 
     def f(t, x, xd):
         m, b, legs, _ = kernel(kc, x, xd, SCALAR)
-        t1, t2, t3 = tau = torques(t, legs, x, xd)
-        h1, h2, h3 = legs[0][2], legs[1][2], legs[2][2]
+        L1, L2, L3 = legs
+        if lean is not None:  # the common case, called directly: this runs 1 to 4 times a step
+            t1, t2, t3 = tau = lean(t, (L1[0], L2[0], L3[0]), (L1[4], L2[4], L3[4]))
+        else:
+            t1, t2, t3 = tau = torques(t, legs, x, xd)
+        h1, h2, h3 = L1[2], L2[2], L3[2]
         rhs = (
             t1 * h1[0] + t2 * h2[0] + t3 * h3[0] - b[0],
             t1 * h1[1] + t2 * h2[1] + t3 * h3[1] - b[1],
             t1 * h1[2] + t2 * h2[2] + t3 * h3[2] - b[2],
         )
-        return solve(m, rhs), tau
+        return solve(m, rhs), tau, legs
 
     return f
 
@@ -162,7 +167,7 @@ def _leg_vectors(legs, x, xd):
 
 
 def _pinocchio_evaluator(mech: Mechanism, kc: terms.ReducedConstants, torques):
-    """x_ddot(t, x, x_dot) -> (x_ddot, tau) by crba and rnea of the tree: the formulation term by term."""
+    """x_ddot(t, x, x_dot) -> (x_ddot, tau, legs) by crba and rnea of the tree: the formulation term by term."""
     model, data, T, act = mech.model, mech.create_data(), tree_map(mech), mech.actuated_v
 
     def f(t, x, xd):
@@ -173,7 +178,7 @@ def _pinocchio_evaluator(mech: Mechanism, kc: terms.ReducedConstants, torques):
         H = T @ _leg_jacobian(legs)
         M = pin.crba(model, data, q)
         rhs = H[act].T @ np.asarray(tau) - H.T @ pin.rnea(model, data, q, v, a0)
-        return tuple(np.linalg.solve(H.T @ M @ H, rhs).tolist()), tau
+        return tuple(np.linalg.solve(H.T @ M @ H, rhs).tolist()), tau, legs
 
     return f
 
@@ -184,6 +189,7 @@ def _torque_source(mech: Mechanism, law: TorqueLaw):
     if lean is not None:
         def torques(t, legs, x, xd):
             return lean(t, (legs[0][0], legs[1][0], legs[2][0]), (legs[0][4], legs[1][4], legs[2][4]))
+        torques.lean = lean  # lets the closed-form evaluator call it without this wrapper
         return torques
     T = tree_map(mech)
 
@@ -258,16 +264,17 @@ def simulate_reduced(
     f = _closed_form_evaluator(kc, torques) if route == "closed_form" else _pinocchio_evaluator(mech, kc, torques)
     steps = int(round(duration / dt))
     x, xd = tuple(x0.tolist()), tuple(xd0.tolist())
-    X, XD, TAU = [], [], []
+    # One flat list of floats, 21 per stored state (y, y_dot, tau), turned into an array once at the end:
+    # cheaper than a list of tuples per quantity.
+    record = []
+    extend = record.extend
     h, h2, h6 = dt, 0.5 * dt, dt / 6.0
     t = 0.0
     try:
         for k in range(steps + 1):
             t = k * dt
-            a1, tau = f(t, x, xd)
-            X.append(x)
-            XD.append(xd)
-            TAU.append(tau)
+            a1, tau, (L1, L2, L3) = f(t, x, xd)
+            extend((L1[0], L2[0], L3[0], L1[1], L2[1], L3[1], *x, L1[4], L2[4], L3[4], L1[5], L2[5], L3[5], *xd, *tau))
             if k == steps:
                 break
             if integrator == "euler":
@@ -287,8 +294,11 @@ def simulate_reduced(
             xd = tuple(xd[i] + h6 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]) for i in range(3))
     except terms.OutOfReach as failure:
         raise _leg_failure(failure, np.array(x), t) from None
-    q, v, drift = tree_states(mech, np.array(X), np.array(XD), mode)
-    return Simulation(dt * np.arange(steps + 1), q, v, np.array(TAU, dtype=float), drift, drift)
+    table = np.array(record).reshape(steps + 1, 21)
+    Y, YD, TAU = table[:, 0:9], table[:, 9:18], table[:, 18:21]
+    T = tree_map(mech)
+    drift = leg_closure_residual(mech, Y[:, 6:9], Y[:, 0:3], Y[:, 3:6])
+    return Simulation(dt * np.arange(steps + 1), Y @ T.T, YD @ T.T, np.ascontiguousarray(TAU), drift, drift)
 
 
 def tree_states(mech: Mechanism, X: np.ndarray, XD: np.ndarray, mode: WorkingMode = PAPER_MODE):

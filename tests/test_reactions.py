@@ -55,11 +55,9 @@ def test_reactions_along_the_screening_match_driving_torques(mech):
     """Along the periodic screening, the batched reactions equal driving_torques(reactions=True)."""
     samples = PeriodicScreening().sample(sample_times(2.0, 101))
     inverse = dynamics.driving_torques(mech, samples, reactions=True)
-    m = inverse.motion
-    data = mech.create_data()
-    generalized = np.array([pin.rnea(mech.model, data, q, v, a) for q, v, a in zip(m.q, m.v, m.a)])
-    lam = reactions.closure_reactions(mech, m, generalized, inverse.tau)
-    assert np.abs(lam - inverse.reactions).max() <= REACTION_TOLERANCE * np.abs(inverse.reactions).max()
+    batched = reactions.driving_torques_with_reactions(mech, samples)
+    assert np.abs(batched.tau - inverse.tau).max() <= 1e-12 * np.abs(inverse.tau).max()
+    assert np.abs(batched.reactions - inverse.reactions).max() <= REACTION_TOLERANCE * np.abs(inverse.reactions).max()
 
 
 def test_dropped_rows_are_the_welds_moments_about_y_and_z(mech):
