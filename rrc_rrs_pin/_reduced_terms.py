@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from types import SimpleNamespace
+import os
+import types
 from typing import NamedTuple
 
 import numpy as np
@@ -48,10 +49,10 @@ import numpy as np
 from .parameters import Parameters
 from .working_modes import WorkingMode
 
-SCALAR = SimpleNamespace(sin=math.sin, cos=math.cos, atan2=math.atan2, sqrt=math.sqrt)
+SCALAR = "scalar"
 """The maths of Python floats, for one trajectory at a time."""
 
-VECTOR = SimpleNamespace(sin=np.sin, cos=np.cos, atan2=np.arctan2, sqrt=np.sqrt)
+VECTOR = "vector"
 """The same maths on arrays of shape (B,), for batches."""
 
 LEGS = 3
@@ -140,6 +141,14 @@ class ReducedConstants:
         )
         return cls(legs, *(column([getattr(c, name) for c in constants]) for name in ("b4", "m0", "Jx", "weight")))
 
+    def legs_tuple(self) -> tuple[LegConstants, ...]:
+        """The legs' constants as the pure-Python kernel takes them."""
+        return self.legs
+
+    def legs_array(self) -> np.ndarray:
+        """The legs' constants as one (3, 16) array, as the compiled kernel takes them."""
+        return np.array(self.legs, dtype=float)
+
 
 SIN_KNEE_TOLERANCE = 1e-6
 """|sin(alpha - theta)| below this is a stretched or folded leg (as kinematics.LEG_SINGULARITY_TOLERANCE) [-]."""
@@ -152,13 +161,174 @@ class OutOfReach(Exception):
     """
 
 
+# --- The kernel ----------------------------------------------------------------
+# Written once, in plain arithmetic on names it takes from its globals (sqrt,
+# sin, cos, atan2, minimum, maximum), so that the same code runs three ways:
+# on floats with ``math`` (the pure-Python loop), on arrays (B,) with numpy
+# (batches), and compiled by numba when it is installed (see
+# :func:`scalar_kernel`). Its output is one flat tuple, laid out by the OUT_*
+# and LEG_* offsets below, because numba returns flat tuples cheaply.
+
+LEG_VALUES = ("theta", "alpha", "ht0", "ht1", "ht2", "ha0", "ha1", "ha2", "theta_dot", "alpha_dot", "theta_ddot0", "alpha_ddot0")
+"""What the kernel returns per leg: angles, the rows h_theta, h_alpha of H, rates, and accelerations at x_ddot = 0."""
+
+OUT_M, OUT_B, OUT_REACH, OUT_SIN_KNEE, OUT_LEGS = 0, 6, 9, 10, 11
+"""Offsets in the kernel's output: Mx's 6 entries (m00, m01, m02, m11, m12, m22), b's 3, the smallest
+sin(kappa)^2 over the legs (<= 0 or NaN: out of reach), the smallest |sin(alpha - theta)|, then the legs."""
+
+LEG_STRIDE = len(LEG_VALUES)
+THETA, ALPHA, H_THETA, H_ALPHA, THETA_DOT, ALPHA_DOT, THETA_DDOT0, ALPHA_DDOT0 = 0, 1, 2, 5, 8, 9, 10, 11
+
+
+def leg_offset(leg: int, value: int) -> int:
+    """Index in the kernel's output of ``value`` (e.g. THETA) of leg 0, 1 or 2."""
+    return OUT_LEGS + LEG_STRIDE * leg + value
+
+
+def _leg(L, slides, b4c, b4s, x_p, z_p, xpd, zpd, gd, gd2):
+    """One leg: (sin2, |s|, its 12 LEG_VALUES, then its Mx and b contributions (m00, m01, m11, m12, m22, b0, b1, b2)).
+
+    L holds the leg's constants in LegConstants order.
+    """
+    l1, l2, u0, ex, eu, ew, sign = L[0], L[1], L[2], L[3], L[4], L[5], L[6]
+    A, C, D, g_theta, g_alpha, k2, inv_l1, inv_l2, half_inv_l1 = L[7], L[8], L[9], L[10], L[11], L[12], L[13], L[14], L[15]
+    if slides:
+        u = u0 + ex * x_p
+        w = z_p
+    else:
+        u = u0 + eu * b4c
+        w = z_p + ew * b4s
+    r2 = u * u + w * w
+    inv_r = 1.0 / sqrt(r2)
+    cos_kappa = (k2 + r2) * half_inv_l1 * inv_r
+    sin2 = 1.0 - cos_kappa * cos_kappa
+    sin_kappa = sign * sqrt(maximum(sin2, 0.0))
+    ct = (u * cos_kappa - w * sin_kappa) * inv_r  # cos(phi + sign kappa)
+    st = (w * cos_kappa + u * sin_kappa) * inv_r
+    ca = (u - l1 * ct) * inv_l2
+    sa = (w - l1 * st) * inv_l2
+    s = sa * ct - ca * st  # sin(alpha - theta)
+    c = ca * ct + sa * st
+    inv_s = 1.0 / s
+    i1s = inv_l1 * inv_s
+    i2s = inv_l2 * inv_s
+    Dc = D * c
+    Ds = D * s
+    if slides:
+        # dP/dx columns: du/dx = (ex, 0, 0), dw/dx = (0, 1, 0)
+        ht0 = ca * ex * i1s
+        ht1 = sa * i1s
+        ha0 = -ct * ex * i2s
+        ha1 = -st * i2s
+        ht2 = ha2 = 0.0
+        td = ht0 * xpd + ht1 * zpd
+        ad = ha0 * xpd + ha1 * zpd
+        uq = wq = 0.0
+    else:
+        # dP/dx columns: du/dx = (0, 0, -eu b4 sin g), dw/dx = (0, 1, ew b4 cos g)
+        du2 = -eu * b4s
+        dw2 = ew * b4c
+        ht0 = ha0 = 0.0
+        ht1 = sa * i1s
+        ht2 = (ca * du2 + sa * dw2) * i1s
+        ha1 = -st * i2s
+        ha2 = -(ct * du2 + st * dw2) * i2s
+        td = ht1 * zpd + ht2 * gd
+        ad = ha1 * zpd + ha2 * gd
+        uq = -eu * b4c * gd2  # the target's acceleration at x_ddot = 0
+        wq = -ew * b4s * gd2
+    td2 = td * td
+    ad2 = ad * ad
+    tdd = (ca * uq + sa * wq + l1 * c * td2 + l2 * ad2) * i1s
+    add = -(ct * uq + st * wq + l1 * td2 + l2 * c * ad2) * i2s
+    Qt = A * tdd + Dc * add - Ds * ad2 + g_theta * ct
+    Qa = C * add + Dc * tdd + Ds * td2 + g_alpha * ca
+    # A h_t h_t^T + C h_a h_a^T + D c (h_t h_a^T + h_a h_t^T) = h_t P^T + h_a R^T
+    P0 = A * ht0 + Dc * ha0
+    P1 = A * ht1 + Dc * ha1
+    P2 = A * ht2 + Dc * ha2
+    R0 = C * ha0 + Dc * ht0
+    R1 = C * ha1 + Dc * ht1
+    R2 = C * ha2 + Dc * ht2
+    return (
+        sin2, abs(s),
+        atan2(st, ct), atan2(sa, ca), ht0, ht1, ht2, ha0, ha1, ha2, td, ad, tdd, add,
+        ht0 * P0 + ha0 * R0, ht0 * P1 + ha0 * R1, ht1 * P1 + ha1 * R1, ht1 * P2 + ha1 * R2, ht2 * P2 + ha2 * R2,
+        ht0 * Qt + ha0 * Qa, ht1 * Qt + ha1 * Qa, ht2 * Qt + ha2 * Qa,
+    )
+
+
+def _kernel(legs, b4, m0, Jx, weight, x_p, z_p, gamma, xpd, zpd, gd):
+    """The reduced terms at one state (floats) or B states (arrays (B,)): the flat tuple of OUT_* / LEG_*.
+
+    Leg 1 (index SLIDING_LEG - 1) moves with x_p only, legs 2 and 3 with gamma only.
+    """
+    b4c = b4 * cos(gamma)
+    b4s = b4 * sin(gamma)
+    gd2 = gd * gd
+    a = _leg(legs[0], True, b4c, b4s, x_p, z_p, xpd, zpd, gd, gd2)
+    b = _leg(legs[1], False, b4c, b4s, x_p, z_p, xpd, zpd, gd, gd2)
+    c = _leg(legs[2], False, b4c, b4s, x_p, z_p, xpd, zpd, gd, gd2)
+    return (
+        m0 + a[14], a[15], 0.0 * gd, m0 + a[16] + b[16] + c[16], b[17] + c[17], Jx + b[18] + c[18],
+        a[19], weight + a[20] + b[20] + c[20], b[21] + c[21],
+        minimum(minimum(a[0], b[0]), c[0]), minimum(minimum(a[1], b[1]), c[1]),
+        a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12], a[13],
+        b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10], b[11], b[12], b[13],
+        c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13],
+    )
+
+
+def _variant(names: dict):
+    """_kernel and _leg with their maths bound to ``names``: the same code objects, other globals."""
+    scope = dict(globals(), **names)
+    scope["_leg"] = types.FunctionType(_leg.__code__, scope, "_leg")
+    return types.FunctionType(_kernel.__code__, scope, "_kernel"), scope
+
+
+_PYTHON_MATH = {"sqrt": math.sqrt, "sin": math.sin, "cos": math.cos, "atan2": math.atan2, "minimum": min, "maximum": max}
+_NUMPY_MATH = {"sqrt": np.sqrt, "sin": np.sin, "cos": np.cos, "atan2": np.arctan2, "minimum": np.minimum, "maximum": np.maximum}
+
+python_kernel, _ = _variant(_PYTHON_MATH)
+"""The kernel on Python floats; ``legs`` a tuple of three LegConstants."""
+
+numpy_kernel, _ = _variant(_NUMPY_MATH)
+"""The kernel on arrays (B,); ``legs`` LegConstants of arrays, other arguments floats or arrays (B,)."""
+
+_compiled = None
+
+
+def scalar_kernel():
+    """(kernel, legs_argument_of(constants)): numba's compiled kernel when numba is installed, else python_kernel.
+
+    numba compiles the very code of :func:`python_kernel` (about a second,
+    once per process, at the first call here). It takes the legs' constants
+    as one (3, 16) array, which it unboxes far faster than nested tuples.
+    Set RRC_RRS_PIN_PURE_PYTHON=1 to force the pure-Python route.
+    """
+    global _compiled
+    if _compiled is None:
+        _compiled = (python_kernel, ReducedConstants.legs_tuple)
+        if not os.environ.get("RRC_RRS_PIN_PURE_PYTHON"):
+            try:
+                import numba
+            except ImportError:
+                pass
+            else:
+                # error_model="numpy": IEEE inf/NaN on a division by zero, as numpy, never an exception.
+                jit = numba.njit(error_model="numpy")
+                scope = dict(globals(), **_PYTHON_MATH)
+                scope["_leg"] = jit(types.FunctionType(_leg.__code__, scope, "_leg"))
+                _compiled = (jit(types.FunctionType(_kernel.__code__, scope, "_kernel")), ReducedConstants.legs_array)
+    return _compiled
+
+
 def evaluate(kc: ReducedConstants, x, xd, ops):
-    """Reduced terms at (x, x_dot), scalar or batched.
+    """Reduced terms at (x, x_dot) in a structured form, scalar (pure Python) or batched (numpy).
 
     theta_i = phi_i + sign kappa_i is formed through its cosine and sine
-    (phi from (u, w) / r, kappa by the law of cosines), which saves four
-    transcendental calls per leg in the scalar loop; alpha's cosine and sine
-    are (P_i - C_i) / l2, exact on the closure.
+    (phi from (u, w) / r, kappa by the law of cosines); alpha's cosine and
+    sine are (P_i - C_i) / l2, exact on the closure.
 
     Args:
         kc: the constants (floats, or arrays (B,)).
@@ -169,101 +339,48 @@ def evaluate(kc: ReducedConstants, x, xd, ops):
         (Mx, b, legs, reach): Mx = (m00, m01, m02, m11, m12, m22) and
         b = (b0, b1, b2) (module docstring); legs holds per leg (theta,
         alpha, h_theta, h_alpha, theta_dot, alpha_dot, theta_ddot0,
-        alpha_ddot0, sin_knee) with h_theta, h_alpha 3-tuples; reach is the
-        smallest sin(kappa)^2 over the legs, <= 0 or NaN where a leg cannot
-        reach (batched only; scalar: None, it raises instead).
+        alpha_ddot0) with h_theta, h_alpha 3-tuples; reach is the smallest
+        sin(kappa)^2 over the legs, <= 0 or NaN where a leg cannot reach,
+        and sin_knee the smallest |sin(alpha - theta)|.
 
     Raises:
-        OutOfReach: scalar kernel only, when a leg cannot reach its target
-            or is stretched or folded.
+        OutOfReach: scalar only, when a leg cannot reach its target or is stretched or folded.
     """
-    scalar = ops is SCALAR
-    sqrt, atan2 = ops.sqrt, ops.atan2
-    x_p, z_p, gamma = x
-    xpd, zpd, gd = xd
-    cg, sg = ops.cos(gamma), ops.sin(gamma)
-    b4c, b4s = kc.b4 * cg, kc.b4 * sg
-    m00 = m11 = kc.m0
-    m22 = kc.Jx
-    m01 = m02 = m12 = b0 = b2 = 0.0
-    b1 = kc.weight
-    gd2 = gd * gd
+    if ops is SCALAR:
+        try:
+            out = python_kernel(kc.legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
+        except ZeroDivisionError:  # a leg exactly stretched, or out of reach
+            raise diagnose(kc, x, xd) from None
+        if not (out[OUT_REACH] > 0.0 and out[OUT_SIN_KNEE] >= SIN_KNEE_TOLERANCE):
+            raise diagnose(kc, x, xd)
+    else:
+        out = numpy_kernel(kc.legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
     legs = []
-    reach = None
-    for leg, (l1, l2, u0, ex, eu, ew, sign, A, C, D, g_theta, g_alpha, l1l1_l2l2, inv_l1, inv_l2, half_inv_l1) in enumerate(
-        kc.legs, start=1
-    ):
-        slides = leg == SLIDING_LEG
-        if slides:
-            u, w = u0 + ex * x_p, z_p
-        else:
-            u, w = u0 + eu * b4c, z_p + ew * b4s
-        r2 = u * u + w * w
-        r = sqrt(r2)
-        inv_r = 1.0 / r
-        cos_kappa = (l1l1_l2l2 + r2) * half_inv_l1 * inv_r
-        sin2 = 1.0 - cos_kappa * cos_kappa
-        if scalar:
-            if not sin2 > 0.0:  # also catches NaN
-                raise OutOfReach(leg, sin2, float("nan"))
-            sin_kappa = sign * sqrt(sin2)
-        else:
-            reach = sin2 if reach is None else np.minimum(reach, sin2)
-            sin_kappa = sign * sqrt(np.maximum(sin2, 0.0))
-        ct = (u * cos_kappa - w * sin_kappa) * inv_r  # cos(phi + sign kappa)
-        st = (w * cos_kappa + u * sin_kappa) * inv_r
-        ca, sa = (u - l1 * ct) * inv_l2, (w - l1 * st) * inv_l2
-        s = sa * ct - ca * st  # sin(alpha - theta)
-        c = ca * ct + sa * st
-        if scalar and abs(s) < SIN_KNEE_TOLERANCE:
-            raise OutOfReach(leg, sin2, abs(s))
-        inv_s = 1.0 / s
-        i1s, i2s = inv_l1 * inv_s, inv_l2 * inv_s
-        Dc, Ds = D * c, D * s
-        # Leg 1's target moves with x_p only (eu = ew = 0), legs 2 and 3's with
-        # gamma only (ex = 0): each branch drops the H entries that vanish.
-        if slides:
-            # dP/dx columns: du/dx = (ex, 0, 0), dw/dx = (0, 1, 0)
-            ht0, ht1, ht2 = ca * ex * i1s, sa * i1s, 0.0
-            ha0, ha1, ha2 = -ct * ex * i2s, -st * i2s, 0.0
-            td = ht0 * xpd + ht1 * zpd
-            ad = ha0 * xpd + ha1 * zpd
-            td2, ad2 = td * td, ad * ad
-            tdd = (l1 * c * td2 + l2 * ad2) * i1s
-            add = -(l1 * td2 + l2 * c * ad2) * i2s
-            Qt = A * tdd + Dc * add - Ds * ad2 + g_theta * ct
-            Qa = C * add + Dc * tdd + Ds * td2 + g_alpha * ca
-            # A h_t h_t^T + C h_a h_a^T + D c (h_t h_a^T + h_a h_t^T) = h_t P^T + h_a R^T
-            P0, P1 = A * ht0 + Dc * ha0, A * ht1 + Dc * ha1
-            R0, R1 = C * ha0 + Dc * ht0, C * ha1 + Dc * ht1
-            m00 = m00 + ht0 * P0 + ha0 * R0
-            m01 = m01 + ht0 * P1 + ha0 * R1
-            m11 = m11 + ht1 * P1 + ha1 * R1
-            b0 = b0 + ht0 * Qt + ha0 * Qa
-            b1 = b1 + ht1 * Qt + ha1 * Qa
-        else:
-            # dP/dx columns: du/dx = (0, 0, -eu b4 sin g), dw/dx = (0, 1, ew b4 cos g)
-            du2, dw2 = -eu * b4s, ew * b4c
-            ht0, ht1, ht2 = 0.0, sa * i1s, (ca * du2 + sa * dw2) * i1s
-            ha0, ha1, ha2 = 0.0, -st * i2s, -(ct * du2 + st * dw2) * i2s
-            td = ht1 * zpd + ht2 * gd
-            ad = ha1 * zpd + ha2 * gd
-            td2, ad2 = td * td, ad * ad
-            # The target's acceleration at x_ddot = 0, then the legs' (kinematics.py).
-            uq, wq = -eu * b4c * gd2, -ew * b4s * gd2
-            tdd = (ca * uq + sa * wq + l1 * c * td2 + l2 * ad2) * i1s
-            add = -(ct * uq + st * wq + l1 * td2 + l2 * c * ad2) * i2s
-            Qt = A * tdd + Dc * add - Ds * ad2 + g_theta * ct
-            Qa = C * add + Dc * tdd + Ds * td2 + g_alpha * ca
-            P1, P2 = A * ht1 + Dc * ha1, A * ht2 + Dc * ha2
-            R1, R2 = C * ha1 + Dc * ht1, C * ha2 + Dc * ht2
-            m11 = m11 + ht1 * P1 + ha1 * R1
-            m12 = m12 + ht1 * P2 + ha1 * R2
-            m22 = m22 + ht2 * P2 + ha2 * R2
-            b1 = b1 + ht1 * Qt + ha1 * Qa
-            b2 = b2 + ht2 * Qt + ha2 * Qa
-        legs.append((atan2(st, ct), atan2(sa, ca), (ht0, ht1, ht2), (ha0, ha1, ha2), td, ad, tdd, add, s))
-    return (m00, m01, m02, m11, m12, m22), (b0, b1, b2), legs, reach
+    for i in range(LEGS):
+        v = out[leg_offset(i, 0): leg_offset(i, LEG_STRIDE)]
+        legs.append((v[THETA], v[ALPHA], v[H_THETA:H_THETA + 3], v[H_ALPHA:H_ALPHA + 3], v[THETA_DOT], v[ALPHA_DOT],
+                     v[THETA_DDOT0], v[ALPHA_DDOT0]))
+    return out[OUT_M:OUT_M + 6], out[OUT_B:OUT_B + 3], legs, (out[OUT_REACH], out[OUT_SIN_KNEE])
+
+
+def diagnose(kc: ReducedConstants, x, xd) -> OutOfReach:
+    """The OutOfReach naming the first leg that cannot reach, or is stretched or folded, at a scalar state."""
+    b4c, b4s = kc.b4 * math.cos(x[2]), kc.b4 * math.sin(x[2])
+    for i, L in enumerate(kc.legs):
+        try:
+            sin2, sin_knee = python_leg(L, i == SLIDING_LEG - 1, b4c, b4s, x[0], x[1], xd[0], xd[1], xd[2], xd[2] ** 2)[:2]
+        except ZeroDivisionError:  # exactly singular: s == 0, or r == 0
+            sin2, sin_knee = 0.0, float("nan")
+        except ValueError:  # math domain error of a non-finite state
+            sin2, sin_knee = float("nan"), float("nan")
+        if not sin2 > 0.0:  # also NaN
+            return OutOfReach(i + 1, sin2, float("nan"))
+        if not sin_knee >= SIN_KNEE_TOLERANCE:
+            return OutOfReach(i + 1, sin2, sin_knee)
+    return OutOfReach(1, float("nan"), float("nan"))  # non-finite state: no single leg to blame
+
+
+python_leg = types.FunctionType(_leg.__code__, dict(globals(), **_PYTHON_MATH), "_leg")
 
 
 def solve_symmetric(m, r):

@@ -111,13 +111,9 @@ def reduced_state(mech: Mechanism, q, v, mode: WorkingMode = PAPER_MODE) -> tupl
 
 
 def _leg_jacobian(legs) -> np.ndarray:
-    """dy/dx, shape (9, 3) (or (B, 9, 3)), from the kernel's legs: rows h_theta, h_alpha, then I."""
+    """dy/dx, shape (9, 3), from the structured legs of ``terms.evaluate``: rows h_theta, h_alpha, then I."""
     rows = [legs[i][2] for i in range(3)] + [legs[i][3] for i in range(3)]
-    Y = np.array(rows, dtype=float)
-    if Y.ndim == 3:  # batched: (6, 3, B) -> (B, 6, 3)
-        Y = np.moveaxis(Y, -1, 0)
-        return np.concatenate([Y, np.broadcast_to(np.eye(3), (len(Y), 3, 3))], axis=1)
-    return np.vstack([Y, np.eye(3)])
+    return np.vstack([np.array(rows, dtype=float), np.eye(3)])
 
 
 def velocity_map(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.ndarray:
@@ -131,73 +127,102 @@ def velocity_map(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE) -> np.nd
     return tree_map(mech) @ _leg_jacobian(legs)
 
 
-def _closed_form_evaluator(kc: terms.ReducedConstants, torques):
-    """x_ddot(t, x, x_dot) -> (x_ddot, tau, legs), floats, by the closed-form kernel (legs: the kernel's).
-
-    ``torques(t, legs, x, xd)`` gives tau. Names are bound locally: this runs
-    once per stage of every step.
-    """
-    kernel, solve, SCALAR = terms.evaluate, terms.solve_symmetric, terms.SCALAR
-    lean = getattr(torques, "lean", None)
-
-    def f(t, x, xd):
-        m, b, legs, _ = kernel(kc, x, xd, SCALAR)
-        L1, L2, L3 = legs
-        if lean is not None:  # the common case, called directly: this runs 1 to 4 times a step
-            t1, t2, t3 = tau = lean(t, (L1[0], L2[0], L3[0]), (L1[4], L2[4], L3[4]))
-        else:
-            t1, t2, t3 = tau = torques(t, legs, x, xd)
-        h1, h2, h3 = L1[2], L2[2], L3[2]
-        rhs = (
-            t1 * h1[0] + t2 * h2[0] + t3 * h3[0] - b[0],
-            t1 * h1[1] + t2 * h2[1] + t3 * h3[1] - b[1],
-            t1 * h1[2] + t2 * h2[2] + t3 * h3[2] - b[2],
-        )
-        return solve(m, rhs), tau, legs
-
-    return f
+_TH = tuple(terms.leg_offset(i, terms.THETA) for i in range(3))
+_AL = tuple(terms.leg_offset(i, terms.ALPHA) for i in range(3))
+_TD = tuple(terms.leg_offset(i, terms.THETA_DOT) for i in range(3))
+_AD = tuple(terms.leg_offset(i, terms.ALPHA_DOT) for i in range(3))
+_TDD = tuple(terms.leg_offset(i, terms.THETA_DDOT0) for i in range(3))
+_ADD = tuple(terms.leg_offset(i, terms.ALPHA_DDOT0) for i in range(3))
+_HT = tuple(terms.leg_offset(i, terms.H_THETA) for i in range(3))
+_HA = tuple(terms.leg_offset(i, terms.H_ALPHA) for i in range(3))
 
 
-def _leg_vectors(legs, x, xd):
-    """y, y_dot and y_ddot0 (at x_ddot = 0), each (9,), from the kernel's legs."""
-    y = np.array([legs[0][0], legs[1][0], legs[2][0], legs[0][1], legs[1][1], legs[2][1], *x])
-    yd = np.array([legs[0][4], legs[1][4], legs[2][4], legs[0][5], legs[1][5], legs[2][5], *xd])
-    ydd0 = np.array([legs[0][6], legs[1][6], legs[2][6], legs[0][7], legs[1][7], legs[2][7], 0.0, 0.0, 0.0])
+def _leg_vectors(o, x, xd):
+    """y, y_dot and y_ddot0 (at x_ddot = 0), each (9,), from a flat kernel output ``o``."""
+    y = np.array([o[_TH[0]], o[_TH[1]], o[_TH[2]], o[_AL[0]], o[_AL[1]], o[_AL[2]], *x])
+    yd = np.array([o[_TD[0]], o[_TD[1]], o[_TD[2]], o[_AD[0]], o[_AD[1]], o[_AD[2]], *xd])
+    ydd0 = np.array([o[_TDD[0]], o[_TDD[1]], o[_TDD[2]], o[_ADD[0]], o[_ADD[1]], o[_ADD[2]], 0.0, 0.0, 0.0])
     return y, yd, ydd0
 
 
-def _pinocchio_evaluator(mech: Mechanism, kc: terms.ReducedConstants, torques):
-    """x_ddot(t, x, x_dot) -> (x_ddot, tau, legs) by crba and rnea of the tree: the formulation term by term."""
-    model, data, T, act = mech.model, mech.create_data(), tree_map(mech), mech.actuated_v
+def _torque_source(mech: Mechanism, law: TorqueLaw):
+    """torques(t, o, x, xd) -> 3 floats from a flat kernel output; ``.lean`` is the law's own fast method, if any."""
+    lean = getattr(law, "actuators", None)
+    T = tree_map(mech)
+
+    def torques(t, o, x, xd):
+        if lean is not None:
+            return lean(t, (o[_TH[0]], o[_TH[1]], o[_TH[2]]), (o[_TD[0]], o[_TD[1]], o[_TD[2]]))
+        y, yd, _ = _leg_vectors(o, x, xd)
+        return tuple(float(f) for f in law(t, T @ y, T @ yd))
+
+    torques.lean = lean
+    return torques
+
+
+def _closed_form_evaluator(kc: terms.ReducedConstants, torques):
+    """x_ddot(t, x, x_dot) -> (x_ddot, tau, o): floats, by the closed-form kernel (o: its flat output).
+
+    Names are bound locally and the law's lean method is called directly:
+    this runs once per stage of every step.
+    """
+    kernel, legs_of = terms.scalar_kernel()
+    legs = legs_of(kc)
+    b4, m0, Jx, weight = kc.b4, kc.m0, kc.Jx, kc.weight
+    solve, tolerance, lean = terms.solve_symmetric, terms.SIN_KNEE_TOLERANCE, torques.lean
+    REACH, KNEE, M, B = terms.OUT_REACH, terms.OUT_SIN_KNEE, terms.OUT_M, terms.OUT_B
+    (t1_, t2_, t3_), (d1_, d2_, d3_), (h1, h2, h3) = _TH, _TD, _HT
 
     def f(t, x, xd):
-        legs = terms.evaluate(kc, x, xd, terms.SCALAR)[2]  # only the kinematics: q(x), H, a0
-        tau = torques(t, legs, x, xd)
-        y, yd, ydd0 = _leg_vectors(legs, x, xd)
-        q, v, a0 = T @ y, T @ yd, T @ ydd0
-        H = T @ _leg_jacobian(legs)
-        M = pin.crba(model, data, q)
-        rhs = H[act].T @ np.asarray(tau) - H.T @ pin.rnea(model, data, q, v, a0)
-        return tuple(np.linalg.solve(H.T @ M @ H, rhs).tolist()), tau, legs
+        try:
+            o = kernel(legs, b4, m0, Jx, weight, x[0], x[1], x[2], xd[0], xd[1], xd[2])
+        except ZeroDivisionError:  # pure Python only: a leg exactly stretched, or out of reach
+            raise terms.diagnose(kc, x, xd) from None
+        if not (o[REACH] > 0.0 and o[KNEE] >= tolerance):
+            raise terms.diagnose(kc, x, xd)
+        if lean is not None:
+            t1, t2, t3 = tau = lean(t, (o[t1_], o[t2_], o[t3_]), (o[d1_], o[d2_], o[d3_]))
+        else:
+            t1, t2, t3 = tau = torques(t, o, x, xd)
+        rhs = (
+            t1 * o[h1] + t2 * o[h2] + t3 * o[h3] - o[B],
+            t1 * o[h1 + 1] + t2 * o[h2 + 1] + t3 * o[h3 + 1] - o[B + 1],
+            t1 * o[h1 + 2] + t2 * o[h2 + 2] + t3 * o[h3 + 2] - o[B + 2],
+        )
+        return solve(o[M:M + 6], rhs), tau, o
 
     return f
 
 
-def _torque_source(mech: Mechanism, law: TorqueLaw):
-    """torques(t, legs, x, xd) -> 3 floats, through the law's lean ``actuators`` method when it has one."""
-    lean = getattr(law, "actuators", None)
-    if lean is not None:
-        def torques(t, legs, x, xd):
-            return lean(t, (legs[0][0], legs[1][0], legs[2][0]), (legs[0][4], legs[1][4], legs[2][4]))
-        torques.lean = lean  # lets the closed-form evaluator call it without this wrapper
-        return torques
-    T = tree_map(mech)
+def _pinocchio_evaluator(mech: Mechanism, kc: terms.ReducedConstants, torques):
+    """x_ddot(t, x, x_dot) -> (x_ddot, tau, o) by crba and rnea of the tree: the formulation term by term.
 
-    def torques(t, legs, x, xd):
-        y, yd, _ = _leg_vectors(legs, x, xd)
-        return tuple(float(f) for f in law(t, T @ y, T @ yd))
+    Only the kinematics (q(x), H, a0) come from the kernel.
+    """
+    model, data, T, act = mech.model, mech.create_data(), tree_map(mech), mech.actuated_v
+    legs = kc.legs_tuple()
 
-    return torques
+    def f(t, x, xd):
+        try:
+            o = terms.python_kernel(legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
+        except ZeroDivisionError:
+            raise terms.diagnose(kc, x, xd) from None
+        if not (o[terms.OUT_REACH] > 0.0 and o[terms.OUT_SIN_KNEE] >= terms.SIN_KNEE_TOLERANCE):
+            raise terms.diagnose(kc, x, xd)
+        tau = torques(t, o, x, xd)
+        y, yd, ydd0 = _leg_vectors(o, x, xd)
+        q, v, a0 = T @ y, T @ yd, T @ ydd0
+        dy = np.zeros((9, 3))
+        for i in range(3):
+            dy[i] = o[_HT[i]:_HT[i] + 3]
+            dy[3 + i] = o[_HA[i]:_HA[i] + 3]
+        dy[6:9] = np.eye(3)
+        H = T @ dy
+        M = pin.crba(model, data, q)
+        rhs = H[act].T @ np.asarray(tau) - H.T @ pin.rnea(model, data, q, v, a0)
+        return tuple(np.linalg.solve(H.T @ M @ H, rhs).tolist()), tau, o
+
+    return f
 
 
 def leg_closure_residual(mech: Mechanism, pose: np.ndarray, theta: np.ndarray, alpha: np.ndarray) -> float:
@@ -268,13 +293,14 @@ def simulate_reduced(
     # cheaper than a list of tuples per quantity.
     record = []
     extend = record.extend
+    (th1, th2, th3), (al1, al2, al3), (td1, td2, td3), (ad1, ad2, ad3) = _TH, _AL, _TD, _AD
     h, h2, h6 = dt, 0.5 * dt, dt / 6.0
     t = 0.0
     try:
         for k in range(steps + 1):
             t = k * dt
-            a1, tau, (L1, L2, L3) = f(t, x, xd)
-            extend((L1[0], L2[0], L3[0], L1[1], L2[1], L3[1], *x, L1[4], L2[4], L3[4], L1[5], L2[5], L3[5], *xd, *tau))
+            a1, tau, o = f(t, x, xd)
+            extend((o[th1], o[th2], o[th3], o[al1], o[al2], o[al3], *x, o[td1], o[td2], o[td3], o[ad1], o[ad2], o[ad3], *xd, *tau))
             if k == steps:
                 break
             if integrator == "euler":

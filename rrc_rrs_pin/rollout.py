@@ -13,8 +13,8 @@ H^T M H from ``rneaInParallel`` on a gravity-free copy of the model with
 zero velocity (rnea(q, 0, H e_j) = M H e_j), 3B columns in one call.
 
 A run that leaves the workspace, meets a leg singularity or turns
-non-finite is stopped there: ``Rollout.failed_at`` records the time, and its
-later samples are NaN. The others go on.
+non-finite is stopped there: ``Rollout.failed_at`` records the time of its
+first bad state, and its samples from that time on are NaN. The others go on.
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def rollout(
     torques = law.actuators
 
     def f(t, x, xd):
-        m, b, legs, reach = terms.evaluate(kc, x, xd, terms.VECTOR)
+        m, b, legs, (reach, sin_knee) = terms.evaluate(kc, x, xd, terms.VECTOR)
         theta = np.stack([legs[0][0], legs[1][0], legs[2][0]])
         theta_dot = np.stack([legs[0][4], legs[1][4], legs[2][4]])
         tau = torques(t, theta, theta_dot)
@@ -176,7 +176,6 @@ def rollout(
         # (S H)^T tau: component i is sum over legs of h_theta[i] tau; some entries are scalar zeros.
         rhs = np.stack([sum(legs[l][2][i] * tau[l] for l in range(3)) - b[i] for i in range(3)])
         xdd = np.stack(terms.solve_symmetric(m, rhs))
-        sin_knee = np.minimum(np.minimum(np.abs(legs[0][8]), np.abs(legs[1][8])), np.abs(legs[2][8]))
         ok = (reach > 0.0) & (sin_knee >= terms.SIN_KNEE_TOLERANCE) & np.all(np.isfinite(xdd), axis=0)
         return xdd, tau, theta, theta_dot, ok
 

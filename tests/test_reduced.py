@@ -50,8 +50,8 @@ def test_batched_kernel_equals_scalar_kernel(mech, rng):
     """The kernel on arrays (B,) gives the scalar kernel's numbers, sample by sample."""
     kc = terms.ReducedConstants.from_parameters(mech.params, reduced.PAPER_MODE)
     X, XD = random_poses(rng, 6), rng.normal(size=(6, 3))
-    m, b, _, reach = terms.evaluate(kc, X.T, XD.T, terms.VECTOR)
-    assert np.all(reach > 0)
+    m, b, _, (reach, sin_knee) = terms.evaluate(kc, X.T, XD.T, terms.VECTOR)
+    assert np.all(reach > 0) and np.all(sin_knee > terms.SIN_KNEE_TOLERANCE)
     for k in range(len(X)):
         ms, bs, _, _ = terms.evaluate(kc, tuple(X[k]), tuple(XD[k]), terms.SCALAR)
         np.testing.assert_allclose([np.broadcast_to(e, (6,))[k] for e in m], ms, rtol=1e-14, atol=1e-14)
@@ -172,3 +172,13 @@ def test_bad_start_state_is_rejected(mech):
     """A start pose of the wrong shape or with NaN is a ParameterError."""
     with pytest.raises(ParameterError, match="x0 and xd0"):
         reduced.simulate_reduced(mech, [0.0, 0.2], np.zeros(3), lambda t, q, v: np.zeros(3), dt=DT, duration=0.01)
+
+
+def test_the_scalar_kernel_in_use_equals_the_pure_python_kernel(mech, rng):
+    """The kernel simulate_reduced runs (numba's compilation when installed) gives the pure-Python kernel's numbers."""
+    kernel, legs_of = terms.scalar_kernel()
+    kc = terms.ReducedConstants.from_parameters(mech.params, WorkingMode.from_name("RLR"))
+    for x in random_poses(rng, 4):
+        xd = rng.normal(size=3)
+        args = (kc.b4, kc.m0, kc.Jx, kc.weight, *x.tolist(), *xd.tolist())
+        np.testing.assert_allclose(kernel(legs_of(kc), *args), terms.python_kernel(kc.legs, *args), rtol=1e-13, atol=1e-13)
