@@ -20,6 +20,16 @@ from .model import Mechanism
 from .working_modes import PAPER_MODE, WorkingMode
 
 
+def grid_position(s: float, last: int) -> tuple[int, float]:
+    """(k, f): the grid row at or before position s (in grid steps) and the fraction past it, clamped to [0, last]."""
+    if s <= 0.0:
+        return 0, 0.0
+    if s >= last:
+        return last, 0.0
+    k = int(s)
+    return k, s - k
+
+
 class GridTorqueLaw:
     """Feed-forward plus PD on a uniform grid, callable as ``law(t, q, v)`` or ``law.actuators(t, theta, theta_dot)``.
 
@@ -76,14 +86,7 @@ class GridTorqueLaw:
 
     def actuators(self, t: float, theta, theta_dot) -> tuple[float, float, float]:
         """Torques [N m] at time t [s] from the actuator angles and rates (3-sequences of floats)."""
-        s = (t - self.t0) * self._inv_step
-        if s <= 0.0:
-            k, f = 0, 0.0
-        elif s >= self._last:
-            k, f = self._last, 0.0
-        else:
-            k = int(s)
-            f = s - k
+        k, f = grid_position((t - self.t0) * self._inv_step, self._last)
         c0, c1, c2, d0, d1, d2 = self._rows[k]
         kp, kd = self.kp, self.kd
         return (
@@ -100,16 +103,8 @@ class GridTorqueLaw:
         return self.actuators(t, (q[a], q[b], q[c]), (v[i], v[j], v[k]))
 
     @classmethod
-    def computed_torque(
-        cls,
-        mech: Mechanism,
-        trajectory,
-        dt: float,
-        mode: WorkingMode = PAPER_MODE,
-        kp: float = 400.0,
-        kd: float = 20.0,
-        duration: float | None = None,
-    ) -> GridTorqueLaw:
+    def computed_torque(cls, mech: Mechanism, trajectory, dt: float, mode: WorkingMode = PAPER_MODE,
+                        kp: float = 400.0, kd: float = 20.0, duration: float | None = None) -> GridTorqueLaw:
         """Computed torque plus PD along ``trajectory`` on the half-step grid dt/2 (exact at RK4's stages).
 
         The same law as ``dynamics.computed_torque`` with the same defaults.
@@ -172,14 +167,7 @@ class BatchedGridLaw:
         self._tables = [(t, np.diff(t, axis=0, append=t[-1:])) for t in tables]
 
     def _at(self, t: float):
-        s = (t - self.t0) * self._inv_step
-        if s <= 0.0:
-            k, f = 0, 0.0
-        elif s >= self._last:
-            k, f = self._last, 0.0
-        else:
-            k = int(s)
-            f = s - k
+        k, f = grid_position((t - self.t0) * self._inv_step, self._last)
         return [table[k] + f * slope[k] for table, slope in self._tables]
 
     def actuators(self, t: float, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:

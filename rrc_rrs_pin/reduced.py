@@ -239,6 +239,16 @@ def leg_closure_residual(mech: Mechanism, pose: np.ndarray, theta: np.ndarray, a
     return float(np.max(np.hypot(du, dw))) if du.size else 0.0
 
 
+def check_options(integrator: str, route: str, dt: float, duration: float) -> None:
+    """Raise ParameterError unless the integrator and route are known and dt, duration finite and > 0."""
+    if integrator not in INTEGRATORS:
+        raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
+    if route not in ROUTES:
+        raise ParameterError(f"route {route!r} is not one of {', '.join(ROUTES)}")
+    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
+        raise ParameterError(f"dt and duration must be finite and > 0, got dt={dt!r}, duration={duration!r}")
+
+
 def simulate_reduced(
     mech: Mechanism,
     x0,
@@ -275,12 +285,7 @@ def simulate_reduced(
         UnreachablePoseError, SingularConfigurationError: when the motion
             leaves the workspace or meets a leg singularity (with the time).
     """
-    if integrator not in INTEGRATORS:
-        raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
-    if route not in ROUTES:
-        raise ParameterError(f"route {route!r} is not one of {', '.join(ROUTES)}")
-    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
-        raise ParameterError(f"dt and duration must be finite and > 0, got dt={dt!r}, duration={duration!r}")
+    check_options(integrator, route, dt, duration)
     x0, xd0 = np.asarray(x0, dtype=float), np.asarray(xd0, dtype=float)
     if x0.shape != (3,) or xd0.shape != (3,) or not (np.all(np.isfinite(x0)) and np.all(np.isfinite(xd0))):
         raise ParameterError(f"x0 and xd0 must be 3 finite numbers each, got {x0!r}, {xd0!r}")

@@ -30,7 +30,7 @@ from .dynamics import default_threads
 from .errors import ParameterError
 from .model import Mechanism
 from .parameters import Parameters
-from .reduced import INTEGRATORS, ROUTES, tree_map
+from .reduced import check_options, tree_map
 from .working_modes import PAPER_MODE, WorkingMode
 
 
@@ -143,12 +143,7 @@ def rollout(
     Raises:
         ParameterError: on bad shapes, step, duration, integrator or route.
     """
-    if integrator not in INTEGRATORS:
-        raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
-    if route not in ROUTES:
-        raise ParameterError(f"route {route!r} is not one of {', '.join(ROUTES)}")
-    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
-        raise ParameterError(f"dt and duration must be finite and > 0, got dt={dt!r}, duration={duration!r}")
+    check_options(integrator, route, dt, duration)
     x0, xd0 = _as_batch("x0", x0), _as_batch("xd0", xd0)
     B = len(x0)
     if xd0.shape != x0.shape:
