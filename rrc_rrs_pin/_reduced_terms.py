@@ -1,9 +1,10 @@
 """Closed-form reduced dynamics of the 2-RRC/1-RRS in platform coordinates x = (x_p, z_p, gamma).
 
-One kernel serves two callers: the single-trajectory loop, which calls it with
-Python floats and the ``math`` module (a few microseconds per evaluation,
-where numpy's per-call overhead would cost tens), and the batched rollouts,
-which call it with arrays of shape (B,) and numpy. The maths is written once.
+The maths is written once, as one kernel that runs three ways (see "The
+kernel" below): on Python floats with ``math`` for the single-trajectory loop
+(a few microseconds per evaluation, where numpy's per-call overhead would cost
+tens), on arrays of shape (B,) with numpy for the batched rollouts, and
+compiled by numba, when it is installed, for the single loop again.
 
 Kinematics (see kinematics.py). Each leg i is a planar 2R chain reaching its
 target (u_i, w_i), written for all three legs as
@@ -50,10 +51,10 @@ from .parameters import Parameters
 from .working_modes import WorkingMode
 
 SCALAR = "scalar"
-"""The maths of Python floats, for one trajectory at a time."""
+"""``evaluate`` on Python floats, for one state at a time."""
 
 VECTOR = "vector"
-"""The same maths on arrays of shape (B,), for batches."""
+"""``evaluate`` on arrays of shape (B,), for batches."""
 
 LEGS = 3
 
@@ -64,7 +65,8 @@ SLIDING_LEG = 1
 class LegConstants(NamedTuple):
     """The numbers one leg's kernel needs, each a float or an array (B,) for batched parameters.
 
-    A NamedTuple, so that the kernel unpacks all of them in one step.
+    A NamedTuple: the kernel indexes it as it indexes a row of the (3, 16)
+    array that the compiled kernel takes.
 
     Attributes:
         l1, l2: link lengths [m].
@@ -298,8 +300,10 @@ numpy_kernel, _ = _variant(_NUMPY_MATH)
 _compiled = None
 
 
-def scalar_kernel():
+def scalar_kernel(compiled: bool = True):
     """(kernel, legs_argument_of(constants)): numba's compiled kernel when numba is installed, else python_kernel.
+
+    ``compiled=False`` always gives the pure-Python kernel.
 
     numba compiles the very code of :func:`python_kernel` (about a second,
     once per process, at the first call here). It takes the legs' constants
@@ -307,6 +311,8 @@ def scalar_kernel():
     Set RRC_RRS_PIN_PURE_PYTHON=1 to force the pure-Python route.
     """
     global _compiled
+    if not compiled:
+        return python_kernel, ReducedConstants.legs_tuple
     if _compiled is None:
         _compiled = (python_kernel, ReducedConstants.legs_tuple)
         if not os.environ.get("RRC_RRS_PIN_PURE_PYTHON"):

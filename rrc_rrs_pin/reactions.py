@@ -137,10 +137,11 @@ def closure_reactions(mech: Mechanism, motion: TreeMotion, generalized: np.ndarr
         )
     kept = _kept_rows(mech)
     J = closure_jacobian(mech, motion)
-    Jp = J[:, kept][:, :, mech.passive_v]  # (N, 7, 7)
+    # J_p^T, (N, 7, 7), gathered in one contiguous step: element [n, i, j] = J[n, kept[j], passive[i]].
+    Jp_T = J[:, kept[None, :], mech.passive_v[:, None]]
     lam = np.zeros((n, mech.constraint_rows))
     try:
-        lam[:, kept] = np.linalg.solve(np.swapaxes(Jp, 1, 2), generalized[:, mech.passive_v, None])[..., 0]
+        lam[:, kept] = np.linalg.solve(Jp_T, generalized[:, mech.passive_v, None])[..., 0]
     except np.linalg.LinAlgError:
         raise SingularConfigurationError(
             "the passive closure Jacobian is singular at a sample (an actuation singularity): "

@@ -160,13 +160,13 @@ def _torque_source(mech: Mechanism, law: TorqueLaw):
     return torques
 
 
-def _closed_form_evaluator(kc: terms.ReducedConstants, torques):
+def _closed_form_evaluator(kc: terms.ReducedConstants, torques, compiled: bool):
     """x_ddot(t, x, x_dot) -> (x_ddot, tau, o): floats, by the closed-form kernel (o: its flat output).
 
     Names are bound locally and the law's lean method is called directly:
     this runs once per stage of every step.
     """
-    kernel, legs_of = terms.scalar_kernel()
+    kernel, legs_of = terms.scalar_kernel(compiled)
     legs = legs_of(kc)
     b4, m0, Jx, weight = kc.b4, kc.m0, kc.Jx, kc.weight
     solve, tolerance, lean = terms.solve_symmetric, terms.SIN_KNEE_TOLERANCE, torques.lean
@@ -260,6 +260,7 @@ def simulate_reduced(
     integrator: str = "rk4",
     route: str = "closed_form",
     mode: WorkingMode = PAPER_MODE,
+    compiled: bool = True,
 ) -> Simulation:
     """Integrate the reduced dynamics from (x0, x_dot0) under ``law``.
 
@@ -274,6 +275,8 @@ def simulate_reduced(
         integrator: "rk4" or "euler" (semi-implicit, as MuJoCo's default).
         route: "closed_form" or "pinocchio" (module docstring).
         mode: the working mode.
+        compiled: run the closed-form kernel compiled by numba when numba is
+            installed (the ``fast`` extra); False: the pure-Python kernel.
 
     Returns:
         A ``dynamics.Simulation``; its drifts are the legs' closure residual
@@ -291,7 +294,7 @@ def simulate_reduced(
         raise ParameterError(f"x0 and xd0 must be 3 finite numbers each, got {x0!r}, {xd0!r}")
     kc = terms.ReducedConstants.from_parameters(mech.params, mode)
     torques = _torque_source(mech, law)
-    f = _closed_form_evaluator(kc, torques) if route == "closed_form" else _pinocchio_evaluator(mech, kc, torques)
+    f = _closed_form_evaluator(kc, torques, compiled) if route == "closed_form" else _pinocchio_evaluator(mech, kc, torques)
     steps = int(round(duration / dt))
     x, xd = tuple(x0.tolist()), tuple(xd0.tolist())
     # One flat list of floats, 21 per stored state (y, y_dot, tau), turned into an array once at the end:

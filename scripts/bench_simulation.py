@@ -13,6 +13,11 @@ Rows (the issue's acceptance in brackets):
    (1 thread, the PD as MuJoCo actuators, the feed-forward as controls) [<= 0.5];
 3. inverse dynamics with closure reactions per sample over one bare rnea [<= 3].
 
+The head-to-head timings of each row group are interleaved round by round
+(``interleaved``), so that both sides of a ratio meet the same machine load;
+rows timed once (the Pinocchio routes, the constrained simulator, the
+previous reactions route) are context only.
+
     PYTHONPATH=. python scripts/bench_simulation.py [--repeats 3] [--batch 256 1024]
 """
 
@@ -43,6 +48,17 @@ US = 1e6
 def best_of(function, repeats: int, number: int = 1) -> float:
     """Best time of one call of ``function`` [s] over ``repeats`` rounds of ``number`` calls."""
     return min(timeit.repeat(function, repeat=repeats, number=number)) / number
+
+
+def interleaved(functions: dict, repeats: int) -> dict:
+    """Best time [s] of each function, timed in turn within every round, so that all meet the same load."""
+    best = {name: float("inf") for name in functions}
+    for _ in range(repeats):
+        for name, function in functions.items():
+            start = time.perf_counter()
+            function()
+            best[name] = min(best[name], time.perf_counter() - start)
+    return best
 
 
 def machine() -> str:
@@ -90,26 +106,39 @@ def single_trajectory(mech, repeats: int) -> list[tuple[str, float, float, str]]
     x0, xd0 = reduced.reduced_state(mech, q0, v0)
     steps = int(round(trajectory.duration / DT))
     loop = MuJoCoLoop(mech, mjcf.load_model(mech.params, timestep=DT))
-    mj = best_of(lambda: loop.run(q0, v0, law, steps), repeats)
 
     def reduced_run(**options):
-        return best_of(lambda: reduced.simulate_reduced(mech, x0, xd0, law, dt=DT, duration=trajectory.duration, **options), repeats)
+        return lambda: reduced.simulate_reduced(mech, x0, xd0, law, dt=DT, duration=trajectory.duration, **options)
 
-    euler = reduced_run(integrator="euler")
-    rk4 = reduced_run(integrator="rk4")
-    pin_euler = reduced_run(integrator="euler", route="pinocchio")
+    reduced.simulate_reduced(mech, x0, xd0, law, dt=DT, duration=0.01)  # numba compiles here, not in a timing
+    times = interleaved({
+        "mj": lambda: loop.run(q0, v0, law, steps),
+        "euler": reduced_run(integrator="euler"),
+        "euler_python": reduced_run(integrator="euler", compiled=False),
+        "rk4": reduced_run(integrator="rk4"),
+    }, repeats)
+    mj, euler, euler_python, rk4 = times["mj"], times["euler"], times["euler_python"], times["rk4"]
+    pin_euler = best_of(reduced_run(integrator="euler", route="pinocchio"), 1)
     short = 500  # the constrained simulator is slow: time 0.5 s of it, per step
     slaw = dynamics.computed_torque(mech, trajectory, DT, duration=short * DT)
     constrained = best_of(lambda: dynamics.simulate(mech, q0, v0, slaw, dt=DT, duration=short * DT), 1) / short * steps
-    mj_bare = best_of(lambda: [mujoco.mj_step(loop.model, loop.data) for _ in range(2000)], repeats) / 2000
+
+    def bare_steps():
+        loop.set_state(loop.data, q0, v0)
+        loop.data.ctrl[:] = law(0.0, q0, v0)
+        for _ in range(2000):
+            mujoco.mj_step(loop.model, loop.data)
+
+    mj_bare = best_of(bare_steps, repeats) / 2000
     label = "20 s at 1 kHz, computed torque + PD"
     return [
         (f"MuJoCo mj_step loop + Python law ({label})", mj, mj, "mj loop"),
-        ("reduced, semi-implicit Euler, closed form", euler, mj, "mj loop"),
-        ("reduced, RK4, closed form", rk4, mj, "mj loop"),
+        ("reduced, semi-implicit Euler, closed form (numba if installed)", euler, mj, "mj loop"),
+        ("reduced, semi-implicit Euler, closed form, pure Python", euler_python, mj, "mj loop"),
+        ("reduced, RK4, closed form (numba if installed)", rk4, mj, "mj loop"),
         ("reduced, semi-implicit Euler, crba + rnea", pin_euler, mj, "mj loop"),
         ("constrained simulate (RK4 + projection), from 0.5 s", constrained, mj, "mj loop"),
-        ("  mj_step alone, per step", mj_bare, mj / steps, "mj loop step"),
+        ("  mj_step alone (held control), per step", mj_bare, mj / steps, "mj loop step"),
     ]
 
 
@@ -123,8 +152,6 @@ def batched(mech, batch: int, repeats: int, steps: int) -> list[tuple[str, float
     XD0 = np.tile(xd0, (batch, 1))
     duration = steps * DT
     law = BatchedGridLaw.computed_torque(mech, trajectory, DT, np.full(batch, kp), np.full(batch, kd), duration=duration)
-    ours = best_of(lambda: rollout(mech, X0, XD0, law, dt=DT, duration=duration), repeats) / (batch * steps)
-    ours_rk4 = best_of(lambda: rollout(mech, X0, XD0, law, dt=DT, duration=duration, integrator="rk4"), 1) / (batch * steps)
     ours_pin = best_of(lambda: rollout(mech, X0, XD0, law, dt=DT, duration=duration, route="pinocchio", threads=1), 1) / (batch * steps)
 
     # MuJoCo: the same law as actuators, force = ctrl - kp theta - kd theta_dot, ctrl = tau_ff + kp theta_d + kd theta_dot_d.
@@ -142,7 +169,12 @@ def batched(mech, batch: int, repeats: int, steps: int) -> list[tuple[str, float
     control = np.ascontiguousarray(np.broadcast_to(tau_ff + kp * theta_d + kd * theta_dot_d, (batch, steps, 3)))
     datas = [mujoco.MjData(model)]  # one MjData: one thread
     mujoco.rollout.rollout(model, datas, state, control)  # warm-up
-    theirs = best_of(lambda: mujoco.rollout.rollout(model, datas, state, control), repeats) / (batch * steps)
+    times = interleaved({
+        "theirs": lambda: mujoco.rollout.rollout(model, datas, state, control),
+        "ours": lambda: rollout(mech, X0, XD0, law, dt=DT, duration=duration),
+        "ours_rk4": lambda: rollout(mech, X0, XD0, law, dt=DT, duration=duration, integrator="rk4"),
+    }, repeats)
+    theirs, ours, ours_rk4 = (times[name] / (batch * steps) for name in ("theirs", "ours", "ours_rk4"))
     return [
         (f"mujoco.rollout, 1 thread, B = {batch}, per run-step", theirs, theirs, "mujoco.rollout"),
         (f"rollout, Euler, closed form, B = {batch}, per run-step", ours, theirs, "mujoco.rollout"),
@@ -158,9 +190,16 @@ def inverse_dynamics(mech, repeats: int) -> list[tuple[str, float, float, str]]:
     motion = kinematics.tree_motion(mech, samples.pose[:1], samples.pose_dot[:1], samples.pose_ddot[:1])
     data = mech.create_data()
     q, v, a = motion.q[0], motion.v[0], motion.a[0]
-    rnea = best_of(lambda: pin.rnea(mech.model, data, q, v, a), repeats, 2000)
-    with_reactions = best_of(lambda: reactions.driving_torques_with_reactions(mech, samples, threads=1), repeats) / n
-    torques_only = best_of(lambda: dynamics.driving_torques(mech, samples, threads=1), repeats) / n
+    def rneas():
+        for _ in range(2000):
+            pin.rnea(mech.model, data, q, v, a)
+
+    times = interleaved({
+        "rnea": rneas,
+        "with_reactions": lambda: reactions.driving_torques_with_reactions(mech, samples, threads=1),
+        "torques_only": lambda: dynamics.driving_torques(mech, samples, threads=1),
+    }, repeats)
+    rnea, with_reactions, torques_only = times["rnea"] / 2000, times["with_reactions"] / n, times["torques_only"] / n
     short = trajectory.sample(samples.t[:2000])
     old = best_of(lambda: dynamics.driving_torques(mech, short, reactions=True, threads=1), 1) / len(short)
     lean = GridTorqueLaw.computed_torque(mech, trajectory, DT, duration=1.0)
@@ -190,7 +229,12 @@ def main(argv: list[str] | None = None) -> None:
     for batch in args.batch:
         rows += batched(mech, batch, args.repeats, args.batch_steps)
     rows += inverse_dynamics(mech, args.repeats)
-    print(f"machine: {machine()}; MuJoCo {mujoco.__version__}, Pinocchio {pin.__version__}; best of {args.repeats} rounds")
+    try:
+        import numba
+        compiled = f"numba {numba.__version__}"
+    except ImportError:
+        compiled = "no numba (pure Python)"
+    print(f"machine: {machine()}; MuJoCo {mujoco.__version__}, Pinocchio {pin.__version__}, {compiled}; best of {args.repeats} rounds")
     width = max(len(r[0]) for r in rows)
     for label, seconds, reference, name in rows:
         value = f"{seconds:9.3f} s " if seconds > 0.1 else f"{seconds * US:9.3f} us"

@@ -29,20 +29,23 @@ def workload(mech):
     return trajectory, X0, XD0, kp, kd
 
 
-def _single(mech, trajectory, x0, xd0, kp, kd, integrator, route="closed_form"):
+def _single(mech, trajectory, x0, xd0, kp, kd, integrator, compiled=True):
     law = GridTorqueLaw.computed_torque(mech, trajectory, DT, kp=kp, kd=kd, duration=DURATION)
-    return reduced.simulate_reduced(mech, x0, xd0, law, dt=DT, duration=DURATION, integrator=integrator, route=route)
+    return reduced.simulate_reduced(mech, x0, xd0, law, dt=DT, duration=DURATION, integrator=integrator, compiled=compiled)
 
 
-@pytest.mark.parametrize("integrator", ["euler", "rk4"])
-def test_batched_run_equals_single_runs(mech, workload, integrator):
-    """Each of B runs with its own start and gains equals simulate_reduced of that run alone, to 1e-12 rad."""
+@pytest.mark.parametrize("integrator, compiled", [("euler", True), ("rk4", True), ("euler", False)])
+def test_batched_run_equals_single_runs(mech, workload, integrator, compiled):
+    """Each of B runs with its own start and gains equals simulate_reduced of that run alone, to 1e-12 rad.
+
+    The single runs use the compiled kernel (when numba is installed) or the pure-Python one.
+    """
     trajectory, X0, XD0, kp, kd = workload
     law = BatchedGridLaw.computed_torque(mech, trajectory, DT, kp, kd, duration=DURATION)
     batch = rollout(mech, X0, XD0, law, dt=DT, duration=DURATION, integrator=integrator)
     assert batch.completed.all()
     for b in range(len(X0)):
-        single = _single(mech, trajectory, X0[b], XD0[b], kp[b], kd[b], integrator)
+        single = _single(mech, trajectory, X0[b], XD0[b], kp[b], kd[b], integrator, compiled)
         np.testing.assert_array_equal(batch.t, single.t)
         assert np.abs(batch.theta[b] - dynamics.actuator_angles(mech, single.q)).max() <= BATCH_TOLERANCE
         assert np.abs(batch.tau[b] - single.tau).max() <= 1e3 * BATCH_TOLERANCE  # N m: kp (<= 800) times the angles
