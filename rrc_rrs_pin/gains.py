@@ -269,8 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="output folder (default: out/)")
     parser.add_argument("--kp", type=float, nargs=3, default=DEFAULT_KP, metavar=("MIN", "MAX", "N"), help="log-spaced Kp grid [N m/rad] (default: 10 1e5 16)")
     parser.add_argument("--kd", type=float, nargs=3, default=DEFAULT_KD, metavar=("MIN", "MAX", "N"), help="log-spaced Kd grid [N m s/rad] (default: 0.3 3000 16)")
-    parser.add_argument("--dt", type=float, default=DEFAULT_DT, help="control and integration step [s] (default: 0.001)")
-    parser.add_argument("--payload-scale", type=float, default=DEFAULT_PAYLOAD_SCALE, help="plant platform mass / model's (default: 1.2)")
+    parser.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="S", help="control and integration step [s] (default: 0.001)")
+    parser.add_argument("--payload-scale", type=float, default=DEFAULT_PAYLOAD_SCALE, metavar="S", help="plant platform mass / model's (default: 1.2)")
     parser.add_argument("--torque-limit", type=float, metavar="NM", help="peak torque the best pair may use [N m] (default: 1.5 x the feed-forward's peak)")
     return parser
 
