@@ -38,7 +38,7 @@ from . import kinematics, outputs, reduced
 from .config import load_config
 from .errors import ParameterError, RrcRrsError
 from .grid_law import BatchedGridLaw
-from .model import Mechanism, load_mechanism
+from .model import Mechanism, rrc_rrs_mechanism
 from .rollout import rollout
 from .trajectory import PeriodicScreening
 from .working_modes import PAPER_MODE, WorkingMode
@@ -289,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
             params, trajectory, mode = config.params, config.trajectory, config.mode
         kp = gain_grid(args.kp[0], args.kp[1], args.kp[2], "--kp")
         kd = gain_grid(args.kd[0], args.kd[1], args.kd[2], "--kd")
-        sweep = gain_sweep(load_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
+        sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
                            payload_scale=args.payload_scale, torque_limit=args.torque_limit)
         paths = write_outputs(sweep, args.out)
     except RrcRrsError as error:

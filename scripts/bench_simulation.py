@@ -37,7 +37,7 @@ import pinocchio as pin
 
 from rrc_rrs_pin import dynamics, kinematics, mjcf, reactions, reduced
 from rrc_rrs_pin.grid_law import BatchedGridLaw, GridTorqueLaw
-from rrc_rrs_pin.model import load_mechanism
+from rrc_rrs_pin.model import rrc_rrs_mechanism
 from rrc_rrs_pin.rollout import rollout
 from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, sample_times
 
@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-steps", type=int, default=500, help="steps of each batched rollout (default 500)")
     args = parser.parse_args(argv)
     logging.getLogger("rrc_rrs_pin").setLevel(logging.ERROR)
-    mech = load_mechanism()
+    mech = rrc_rrs_mechanism()
     start = time.perf_counter()
     rows = single_trajectory(mech, args.repeats)
     for batch in args.batch:

@@ -11,7 +11,7 @@ import pytest
 from rrc_rrs_pin import dynamics, gains, kinematics, reduced
 from rrc_rrs_pin.errors import ParameterError
 from rrc_rrs_pin.grid_law import GridTorqueLaw
-from rrc_rrs_pin.model import load_mechanism
+from rrc_rrs_pin.model import rrc_rrs_mechanism
 from rrc_rrs_pin.trajectory import PeriodicScreening
 
 SHORT = PeriodicScreening(duration=0.6)
@@ -27,7 +27,7 @@ def sweep(mech):
 def test_scores_equal_a_single_run_of_the_same_pair(mech, sweep):
     """One pair's RMS error and peak torque equal those of simulate_reduced on the heavier plant alone."""
     kp, kd = sweep.kp[1], sweep.kd[2]
-    plant = load_mechanism(mech.params.replace(m0=mech.params.m0 * gains.DEFAULT_PAYLOAD_SCALE))
+    plant = rrc_rrs_mechanism(mech.params.replace(m0=mech.params.m0 * gains.DEFAULT_PAYLOAD_SCALE))
     law = GridTorqueLaw.computed_torque(mech, SHORT, gains.DEFAULT_DT, kp=kp, kd=kd)
     x0, xd0 = reduced.reduced_state(mech, *kinematics.trajectory_state(mech, SHORT, 0.0))
     run = reduced.simulate_reduced(plant, x0 + np.array(gains.DEFAULT_START_ERROR), xd0, law,

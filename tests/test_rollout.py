@@ -6,7 +6,7 @@ import pytest
 from rrc_rrs_pin import dynamics, kinematics, reduced
 from rrc_rrs_pin.errors import ParameterError
 from rrc_rrs_pin.grid_law import BatchedGridLaw, GridTorqueLaw
-from rrc_rrs_pin.model import load_mechanism
+from rrc_rrs_pin.model import rrc_rrs_mechanism
 from rrc_rrs_pin.rollout import rollout
 from rrc_rrs_pin.trajectory import PeriodicScreening
 
@@ -71,7 +71,7 @@ def test_batch_with_different_parameters_equals_runs_of_each_mechanism(mech, wor
     law = BatchedGridLaw.computed_torque(mech, trajectory, DT, kp[:2], kd[:2], duration=0.2)
     batch = rollout(mech, X0[:2], XD0[:2], law, dt=DT, duration=0.2, params=params)
     for b, p in enumerate(params):
-        other = load_mechanism(p)
+        other = rrc_rrs_mechanism(p)
         glaw = GridTorqueLaw.computed_torque(mech, trajectory, DT, kp=kp[b], kd=kd[b], duration=0.2)
         single = reduced.simulate_reduced(other, X0[b], XD0[b], glaw, dt=DT, duration=0.2, integrator="euler", route="pinocchio")
         assert np.abs(batch.theta[b] - dynamics.actuator_angles(other, single.q)).max() <= 1e-11  # crba route vs closed form
