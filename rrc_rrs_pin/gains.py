@@ -226,7 +226,7 @@ def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
     FigureCanvasAgg(figure)
     maps = (
         (sweep.rms_error, "RMS tracking error θ − θ_d [rad]", "viridis"),
-        (sweep.peak_torque, "peak actuator torque [N m]", "magma"),
+        (sweep.peak_torque, "peak actuator torque [N m]", "plasma"),
     )
     for k, (values, title, cmap) in enumerate(maps):
         ax = figure.add_subplot(1, 2, k + 1)
@@ -240,13 +240,18 @@ def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
         ax.set_xlabel("Kp [N m/rad]")
         ax.set_ylabel("Kd [N m s/rad]")
         ax.set_title(title, fontsize=10)
+        limit = sweep.workload["torque_limit_Nm"]
+        if np.isfinite(sweep.peak_torque).sum() >= 4 and len(sweep.kp) > 1 and len(sweep.kd) > 1:
+            # The torque limit's contour: the pairs below-left of it may be chosen.
+            ax.contour(sweep.kp, sweep.kd, np.nan_to_num(sweep.peak_torque, nan=np.inf), levels=[limit],
+                       colors="white", linestyles="--", linewidths=1.2)
         if sweep.best is not None:
             ax.plot(*sweep.best, marker="*", markersize=14, color="red", markeredgecolor="white", linestyle="none", label="best")
             ax.legend(loc="lower left", fontsize=8)
     w = sweep.workload
     figure.suptitle(
         f"PD gains on {w['trajectory']} ({w['duration_s']:g} s, dt = {w['dt_s'] * 1e3:g} ms, {w['pairs']} pairs, "
-        f"payload x{w['payload_scale']:g}, torque limit {w['torque_limit_Nm']:.3g} N m); grey: run failed",
+        f"payload x{w['payload_scale']:g}); dashed: torque limit {w['torque_limit_Nm']:.3g} N m; grey: run failed",
         fontsize=10,
     )
     figure.tight_layout()
