@@ -11,7 +11,9 @@ removes the closure reactions (J_c H = 0):
 Two routes evaluate the right-hand terms:
 
 - ``route="closed_form"`` (default): H^T M H and H^T rnea from the legs'
-  Lagrangian in scalar maths (see ``_reduced_terms``), no Pinocchio call;
+  Lagrangian in scalar maths (see ``_reduced_terms``), no Pinocchio call,
+  compiled by numba when it is installed (the ``fast`` extra) and pure
+  Python otherwise;
 - ``route="pinocchio"``: ``pin.crba`` and ``pin.rnea`` of the URDF tree, the
   formulation above term by term, as the cross-check.
 
