@@ -32,11 +32,11 @@ from .closedloop import (
     Mechanism,
     Simulation,
     TorqueLaw,
-    closure_jacobian,
     mechanical_energy,
     simulate,
 )
 from .errors import ParameterError
+from .reactions import closure_reactions
 from .trajectory import PoseSamples
 from .working_modes import PAPER_MODE, WorkingMode
 
@@ -142,12 +142,7 @@ def driving_torques(
     tau = np.einsum("nvj,nv->nj", motion.G, generalized)
     lam = None
     if reactions:
-        data = mech.create_data()
-        residual = generalized.copy()
-        residual[:, mech.actuated_v] -= tau
-        J_T = np.array([closure_jacobian(mech, data, q).T for q in motion.q])
-        # Minimum-norm, with lstsq's own cut-off for the redundant rows, on all samples at once.
-        lam = (np.linalg.pinv(J_T, rcond=np.finfo(float).eps * max(J_T.shape[1:])) @ residual[..., None])[..., 0]
+        lam = closure_reactions(mech, motion, generalized, tau)
     return DrivingTorques(tau, lam, motion)
 
 

@@ -11,8 +11,8 @@ equations of the 7 passive joints alone determine them:
 
 a square 7x7 system per sample, solved for all samples in one batched
 ``np.linalg.solve``. The actuated rows then hold by construction of tau
-(tau = G^T rnea). This equals the least-squares minimum-norm lam of
-``dynamics.reactions_from_generalized``.
+(tau = G^T rnea). This equals the minimum-norm least-squares solution of
+J_c^T lam = rnea - S^T tau.
 
 J_c itself comes in closed form from the legs' angles: every joint axis is
 fixed in the world (-Y for leg 1, X for legs 2 and 3), so a revolute's column
@@ -25,11 +25,10 @@ import functools
 
 import numpy as np
 
-from . import closures, dynamics, kinematics
+from . import closures
 from .errors import ParameterError, SingularConfigurationError
 from .kinematics import CENTRE_POSE, TreeMotion, inverse_kinematics
 from .model import Mechanism
-from .trajectory import PoseSamples
 from .working_modes import PAPER_MODE, WorkingMode
 
 _X = np.array([1.0, 0.0, 0.0])
@@ -48,7 +47,7 @@ def _cross_minus_y(d_x, d_z):
     return np.stack([-d_z, np.zeros_like(d_x), d_x], axis=-1)
 
 
-def closure_jacobian(mech: Mechanism, motion: TreeMotion) -> np.ndarray:
+def closed_form_closure_jacobian(mech: Mechanism, motion: TreeMotion) -> np.ndarray:
     """J_c of N samples in closed form, shape (N, m, nv), rows and columns as ``closures.closure_jacobian``.
 
     Rows: the spherical joint P1 (3, linear), then the weld at P3 (3 linear,
@@ -136,7 +135,7 @@ def closure_reactions(mech: Mechanism, motion: TreeMotion, generalized: np.ndarr
             f"got {generalized.shape} and {tau.shape}"
         )
     kept = _kept_rows(mech)
-    J = closure_jacobian(mech, motion)
+    J = closed_form_closure_jacobian(mech, motion)
     # J_p^T, (N, 7, 7), gathered in one contiguous step: element [n, i, j] = J[n, kept[j], passive[i]].
     Jp_T = J[:, kept[None, :], mech.passive_v[:, None]]
     lam = np.zeros((n, mech.constraint_rows))
@@ -150,20 +149,4 @@ def closure_reactions(mech: Mechanism, motion: TreeMotion, generalized: np.ndarr
     return lam
 
 
-def driving_torques_with_reactions(
-    mech: Mechanism, samples: PoseSamples, mode: WorkingMode = PAPER_MODE, *, threads: int = 1
-) -> dynamics.InverseDynamics:
-    """``dynamics.driving_torques(reactions=True)`` with the batched reactions: the route to wire in there.
-
-    The kinematics and the batched rnea are those of ``driving_torques``;
-    only the reactions differ (:func:`closure_reactions` instead of a
-    per-sample Jacobian and lstsq). One thread by default: on this 2-core,
-    shared machine two threads measured slower.
-    """
-    motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, mode)
-    generalized = dynamics._rnea_samples(mech.model, motion.q, motion.v, motion.a, threads)
-    tau = np.einsum("nvj,nv->nj", motion.G, generalized)
-    return dynamics.InverseDynamics(tau, closure_reactions(mech, motion, generalized, tau), motion)
-
-
-__all__ = ["closure_jacobian", "closure_reactions", "driving_torques_with_reactions"]
+__all__ = ["closed_form_closure_jacobian", "closure_reactions"]

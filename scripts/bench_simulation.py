@@ -35,7 +35,7 @@ import mujoco.rollout
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin import dynamics, kinematics, mjcf, reactions, reduced
+from rrc_rrs_pin import dynamics, kinematics, mjcf, reduced
 from rrc_rrs_pin.grid_law import BatchedGridLaw, GridTorqueLaw
 from rrc_rrs_pin.model import rrc_rrs_mechanism
 from rrc_rrs_pin.rollout import rollout
@@ -196,12 +196,10 @@ def inverse_dynamics(mech, repeats: int) -> list[tuple[str, float, float, str]]:
 
     times = interleaved({
         "rnea": rneas,
-        "with_reactions": lambda: reactions.driving_torques_with_reactions(mech, samples, threads=1),
+        "with_reactions": lambda: dynamics.driving_torques(mech, samples, reactions=True, threads=1),
         "torques_only": lambda: dynamics.driving_torques(mech, samples, threads=1),
     }, repeats)
     rnea, with_reactions, torques_only = times["rnea"] / 2000, times["with_reactions"] / n, times["torques_only"] / n
-    short = trajectory.sample(samples.t[:2000])
-    old = best_of(lambda: dynamics.driving_torques(mech, short, reactions=True, threads=1), 1) / len(short)
     lean = GridTorqueLaw.computed_torque(mech, trajectory, DT, duration=1.0)
     theta, theta_dot = (0.1, 0.2, 0.3), (0.0, 0.1, 0.2)
     law_call = best_of(lambda: lean.actuators(0.4567, theta, theta_dot), repeats, 20000)
@@ -210,7 +208,6 @@ def inverse_dynamics(mech, repeats: int) -> list[tuple[str, float, float, str]]:
         ("one bare pin.rnea", rnea, rnea, "rnea"),
         ("inverse dynamics + batched reactions, per sample (1 thread)", with_reactions, rnea, "rnea"),
         ("  inverse dynamics alone (driving_torques), per sample", torques_only, rnea, "rnea"),
-        ("  previous route: per-sample Jacobian + lstsq, per sample", old, rnea, "rnea"),
         ("GridTorqueLaw.actuators(t, theta, theta_dot), per call", law_call, rnea, "rnea"),
         ("GridTorqueLaw(t, q, v), per call", law_tree, rnea, "rnea"),
     ]

@@ -90,6 +90,9 @@ def test_the_readme_documents_every_export():
 SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
 """Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default."""
 
+COMMAND_ENTRY_POINTS = {"main", "build_parser"}
+"""Every command-line module has its own ``main`` and ``build_parser``: one meaning, one per command."""
+
 
 def public_definitions(root: Path) -> dict[str, set[str]]:
     """Each public function or class defined at module level under ``root``, and the files defining it."""
@@ -103,7 +106,11 @@ def public_definitions(root: Path) -> dict[str, set[str]]:
 
 def test_no_public_name_means_two_things_in_two_modules(tmp_path):
     """A public function or class is defined in one module only (re-exports are fine); the check can fail."""
-    twice = {name: files for name, files in public_definitions(ROOT / "rrc_rrs_pin").items() if len(files) > 1}
+    twice = {
+        name: files
+        for name, files in public_definitions(ROOT / "rrc_rrs_pin").items()
+        if len(files) > 1 and name not in COMMAND_ENTRY_POINTS
+    }
     assert twice == SAME_MEANING
     (tmp_path / "pkg").mkdir()
     (tmp_path / "pkg" / "a.py").write_text("def velocity_basis():\n    pass\n")

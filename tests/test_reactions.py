@@ -27,7 +27,7 @@ def _random_motion(mech, rng, mode, n=6):
 def test_closed_form_closure_jacobian_equals_pinocchio(mech, rng, mode):
     """The closed-form J_c equals closures.closure_jacobian (frame Jacobians of Pinocchio) at random poses."""
     motion = _random_motion(mech, rng, mode)
-    J = reactions.closure_jacobian(mech, motion)
+    J = reactions.closed_form_closure_jacobian(mech, motion)
     data = mech.create_data()
     for k, q in enumerate(motion.q):
         assert np.abs(J[k] - closures.closure_jacobian(mech, data, q)).max() <= JACOBIAN_TOLERANCE
@@ -44,20 +44,25 @@ def test_reactions_equal_the_min_norm_least_squares_reactions(mech, rng, mode):
     for k in range(len(lam)):
         residual = generalized[k].copy()
         residual[mech.actuated_v] -= tau[k]
-        expected = dynamics.reactions_from_generalized(mech, data, motion.q[k], residual)
+        J = closures.closure_jacobian(mech, data, motion.q[k])
+        expected = np.linalg.lstsq(J.T, residual, rcond=None)[0]
         assert np.abs(lam[k] - expected).max() <= REACTION_TOLERANCE * max(1.0, np.abs(expected).max())
         # and the reactions balance the tree's equations, actuated rows included
-        J = closures.closure_jacobian(mech, data, motion.q[k])
         assert np.abs(J.T @ lam[k] - residual).max() <= REACTION_TOLERANCE * np.abs(residual).max()
 
 
-def test_reactions_along_the_screening_match_driving_torques(mech):
-    """Along the periodic screening, the batched reactions equal driving_torques(reactions=True)."""
+def test_driving_torques_reactions_along_the_screening_equal_per_sample_least_squares(mech):
+    """Along the periodic screening, driving_torques(reactions=True) equals the per-sample min-norm lstsq."""
     samples = PeriodicScreening().sample(sample_times(2.0, 101))
     inverse = dynamics.driving_torques(mech, samples, reactions=True)
-    batched = reactions.driving_torques_with_reactions(mech, samples)
-    assert np.abs(batched.tau - inverse.tau).max() <= 1e-12 * np.abs(inverse.tau).max()
-    assert np.abs(batched.reactions - inverse.reactions).max() <= REACTION_TOLERANCE * np.abs(inverse.reactions).max()
+    data = mech.create_data()
+    motion = inverse.motion
+    for k in range(0, len(samples), 10):
+        residual = pin.rnea(mech.model, data, motion.q[k], motion.v[k], motion.a[k]).copy()
+        residual[mech.actuated_v] -= inverse.tau[k]
+        J = closures.closure_jacobian(mech, data, motion.q[k])
+        expected = np.linalg.lstsq(J.T, residual, rcond=None)[0]
+        assert np.abs(inverse.reactions[k] - expected).max() <= REACTION_TOLERANCE * np.abs(expected).max()
 
 
 def test_dropped_rows_are_the_welds_moments_about_y_and_z(mech):
