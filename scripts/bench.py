@@ -1,18 +1,30 @@
-"""Benchmark: per-sample inverse dynamics and per-step simulation, as ratios to bare Pinocchio calls.
+"""Benchmarks of rrc_rrs_pin, as ratios to bare Pinocchio (or MuJoCo) calls measured in the same run.
 
 Every figure is measured in this one run, so the ratios hold on a noisy,
 shared machine even when the absolute times do not. Each timing is the best
 of several repeats.
+
+Sections (all by default; ``--only NAME ...`` picks some):
+- dynamics: the 2-RRC/1-RRS's inverse dynamics, J-hat, the paper's
+  Lagrangian and one constrained simulation step (this file);
+- kinematics: forward kinematics and the trajectory's motion (bench_kinematics.py);
+- closedloop: the generic layer on the 2-RRC/1-RRS and a five-bar (bench_closedloop.py);
+- simulation: the reduced simulator and batched rollouts against MuJoCo, and
+  inverse dynamics with reactions (bench_simulation.py; needs the test extra);
+- cli: ``--help``, the ``--no-viz`` example run and memory per sample (bench_cli.py);
+- study: one design evaluation and local dask workers' throughput (bench_study.py;
+  needs the study extra).
 """
 
 import argparse
+import importlib
 import logging
 import timeit
 
 import pinocchio as pin
 
 from rrc_rrs_pin import dynamics, kinematics, lagrange
-from rrc_rrs_pin.model import load_mechanism
+from rrc_rrs_pin.model import rrc_rrs_mechanism
 from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
 
 
@@ -21,14 +33,30 @@ def best_of(function, repeats: int, number: int = 1) -> float:
     return min(timeit.repeat(function, repeat=repeats, number=number)) / number
 
 
+SECTIONS = ("dynamics", "kinematics", "closedloop", "simulation", "cli", "study")
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=5, help="rounds per timing (default 5)")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=SECTIONS, metavar="NAME",
+                        help=f"sections to run (default: all of {', '.join(SECTIONS)})")
+    parser.add_argument("--repeats", type=int, default=5, help="rounds per timing of this file's section (default 5)")
     parser.add_argument("--sim-steps", type=int, default=500, help="simulation steps to time (default 500)")
     args = parser.parse_args()
     logging.getLogger("rrc_rrs_pin").setLevel(logging.ERROR)
+    for name in args.only:
+        print(f"\n=== {name} ===", flush=True)
+        if name == "dynamics":
+            dynamics_section(args)
+        else:
+            # The sibling scripts keep their own options; here they run with their defaults.
+            importlib.import_module(f"bench_{name}").main([])
 
-    mech = load_mechanism()
+
+def dynamics_section(args: argparse.Namespace) -> None:
+    """The 2-RRC/1-RRS's inverse dynamics, J-hat, Lagrangian and simulation step, as ratios."""
+
+    mech = rrc_rrs_mechanism()
     trajectory = CycloidTrajectory()
     samples = trajectory.sample(sample_times(trajectory.duration, 20001))  # 20 s at 1 kHz
     n = len(samples)
