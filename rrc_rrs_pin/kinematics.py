@@ -568,6 +568,9 @@ no regular assembly (they miss 2 of the 6652, both with a leg folded); 1024 poin
 2 regular ones, 512 points 8.
 """
 
+FK_SEED_SPREAD = 1e-2
+"""Least half-distance of the two x_p seeds of a bracket, in units of l12 [-]."""
+
 FK_TOLERANCE = 1e-12
 """Largest residual of the circle equations of an accepted assembly [m]."""
 
@@ -674,7 +677,10 @@ def _assembly_seeds(params: Parameters, knee_u: np.ndarray, knee_w: np.ndarray) 
     g[c] -= f[pair[c], k[c]] * step / (after[pair[c], k[c]] - f[pair[c], k[c]])
     z = _leg2_heights(params, knee_u, knee_w, g)[0][pair // 2, np.arange(len(g))]
     # Leg 1: (x_p + b3 - b1 - C1u)^2 + (z_p - C1w)^2 = l12^2, two roots in x_p.
-    root = np.sqrt(np.maximum(l2[0] ** 2 - (z - knee_w[0]) ** 2, 0.0))
+    # Where the seed's z_p lies at (or, being approximate, beyond) leg 1's reach,
+    # the two roots meet at the tangent point, where the equation has no slope
+    # in x_p and Newton cannot start: keep the seeds a little apart.
+    root = np.maximum(np.sqrt(np.maximum(l2[0] ** 2 - (z - knee_w[0]) ** 2, 0.0)), FK_SEED_SPREAD * l2[0])
     x = knee_u[0] - params.b3 + params.b1 + np.stack([root, -root])
     return np.column_stack([x.ravel(), np.tile(z, 2), np.tile(g, 2)])
 

@@ -181,6 +181,29 @@ def test_assembly_modes_are_all_the_assemblies_pinocchio_finds(mech, rng, theta,
         assert np.abs(np.hypot(u[0] - l1 * np.cos(theta), w[0] - l1 * np.sin(theta)) - l2).max() < 1e-12
 
 
+def test_every_pose_is_among_the_assemblies_of_its_own_theta(mech, rng):
+    """In a box wider than the workspace, IK(x) in any mode assembles back into x, in that mode.
+
+    The first pose is one that once was missed: leg 1's seed lay at its tangent
+    point, where Newton could not move x_p.
+    """
+    low, high = np.array([-0.15, 0.05, -0.8]), np.array([0.15, 0.38, 0.8])
+    poses = np.vstack([[-0.10050596, 0.09443745, 0.34532874], low + (high - low) * rng.random((60, 3))])
+    checked = 0
+    for pose in poses:
+        for mode in MODES:
+            try:
+                theta = kinematics.solve_legs(mech.params, pose, mode)[0]
+            except (UnreachablePoseError, SingularConfigurationError):
+                continue
+            found = kinematics.assembly_modes(mech.params, theta)
+            k = int(np.argmin([pose_distance(mech, pose, other) for other in found.poses]))
+            assert pose_distance(mech, pose, found.poses[k]) < 1e-10, (pose, mode.name)
+            assert found.modes[k] == mode and not found.singular[k]
+            checked += 1
+    assert checked > 200
+
+
 @pytest.fixture(scope="module")
 def newton_10(mech):
     """The assemblies of theta = (10, 10, 10) rad that random-start Newton finds (computed once)."""
