@@ -1,0 +1,22 @@
+"""Design studies of the 2-RRC/1-RRS: workspace and singularity maps, design sweeps, dimension optimisation.
+
+Every evaluation is a task on dask.distributed (a LocalCluster by default).
+The command line is ``python -m rrc_rrs_pin.study workspace|sweep|optimize``;
+:func:`register` adds a verb to it.
+"""
+
+from ._cli import VERBS, Verb, main, register
+from ._cluster import DaskExecutor, SerialExecutor, executor
+from ._evaluate import DesignProblem, DesignResult, pose_margin
+from ._optimize import OptimizeResult, run_optimize
+from ._spec import METRICS, Study, StudyError, load_study
+from ._sweep import SweepResult, design_points, pareto_front, run_sweep
+from ._workspace import CLASSES, PoseMap, WorkspaceResult, classify, largest_centred_box, pose_map, workspace_maps
+from . import _verbs  # noqa: E402,F401  registers the built-in verbs
+
+__all__ = [
+    "CLASSES", "METRICS", "VERBS", "DaskExecutor", "DesignProblem", "DesignResult", "OptimizeResult", "PoseMap",
+    "SerialExecutor", "Study", "StudyError", "SweepResult", "Verb", "WorkspaceResult", "classify", "design_points",
+    "executor", "largest_centred_box", "load_study", "main", "pareto_front", "pose_map", "pose_margin", "register",
+    "run_optimize", "run_sweep", "workspace_maps",
+]  # fmt: skip

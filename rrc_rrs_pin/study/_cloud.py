@@ -1,0 +1,65 @@
+"""The workspace as a coloured point cloud in the meshcat view, and its static HTML.
+
+Each regular grid pose (x_p, z_p, gamma) of a mode becomes one point at
+(x_p, b4 gamma, z_p) in the world: the platform centre's position, with the
+rotation gamma drawn along Y as the arc it sweeps at the platform's
+half-width b4 (the same homogenisation as the conditioning index). Points are
+coloured by the conditioning index (viridis: dark is near a singularity).
+
+The cloud goes into a :class:`rrc_rrs_pin.viz.MechanismViewer`'s scene
+through a second meshcat client on the viewer's public ``zmq_url``, so the
+viewer's own HTML export (``static_html``) carries it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+from matplotlib import colormaps
+
+from ._workspace import PoseMap
+
+CLOUD_NODE = "/meshcat/workspace"
+"""The clouds' parent node; each mode's cloud is ``CLOUD_NODE/<mode name>``."""
+
+POINT_SIZE = 0.006
+"""Point size in the page [m]."""
+
+
+def cloud_points(pose_map: PoseMap, b4: float) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and RGB colours of a mode's regular poses, each (3, K) float32."""
+    p = pose_map.poses[pose_map.regular]
+    position = np.stack([p[:, 0], b4 * p[:, 2], p[:, 1]]).astype(np.float32)
+    colour = colormaps["viridis"](pose_map.conditioning[pose_map.regular])[:, :3].T.astype(np.float32)
+    return position, colour
+
+
+def add_workspace_clouds(viewer, maps: dict[str, PoseMap], b4: float, *, visible: str | None = None) -> list[str]:
+    """Add one cloud per mode under :data:`CLOUD_NODE`; only ``visible`` (default: the first) is shown.
+
+    Args:
+        viewer: a MechanismViewer (anything with a meshcat ``zmq_url``).
+        maps: {mode name: map of the grid}.
+        b4: the platform's half-width [m] that scales gamma.
+
+    Returns:
+        The node paths written.
+    """
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat's client prints the page's URL
+        client = meshcat.Visualizer(zmq_url=viewer.zmq_url)
+    try:
+        nodes = []
+        visible = visible or next(iter(maps))
+        for name, pose_map in maps.items():
+            position, colour = cloud_points(pose_map, b4)
+            node = client[CLOUD_NODE.removeprefix("/meshcat/")][name]
+            node.set_object(mg.PointCloud(position, colour, size=POINT_SIZE))
+            node.set_property("visible", name == visible)
+            nodes.append(f"{CLOUD_NODE}/{name}")
+        return nodes
+    finally:
+        client.window.zmq_socket.close(linger=0)
