@@ -93,11 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
     logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known inertia note
-    import distributed  # noqa: F401  its import sets its loggers' levels, so quieten them after it
+    if args.workers != 0 or args.scheduler:
+        import distributed  # noqa: F401  its import sets its loggers' levels, so quieten them after it
 
-    # The cluster's own chatter (and the tracebacks of connections closed at shutdown) is not the
-    # user's business: a worker that dies is handled by the scheduler's retries.
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        # The cluster's own chatter (and the tracebacks of connections closed at shutdown) is not the
+        # user's business: a worker that dies is handled by the scheduler's retries.
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
     try:
         for path in VERBS[args.verb].run(args):
             print(f"wrote {path}")

@@ -13,9 +13,6 @@ viewer's own HTML export (``static_html``) carries it.
 
 from __future__ import annotations
 
-import contextlib
-import io
-
 import meshcat
 import meshcat.geometry as mg
 import numpy as np
@@ -28,6 +25,18 @@ CLOUD_NODE = "/meshcat/workspace"
 
 POINT_SIZE = 0.006
 """Point size in the page [m]."""
+
+
+class _ClientWindow(meshcat.visualizer.ViewerWindow):
+    """A client of a running meshcat server on one zmq socket.
+
+    meshcat's own ``ViewerWindow(zmq_url, start_server=False)`` opens a second
+    socket without closing the first, and prints the page's URL.
+    """
+
+    def __init__(self, zmq_url: str):
+        self.server_proc, self.zmq_url, self.web_url = None, zmq_url, None
+        self.connect_zmq()
 
 
 def cloud_points(pose_map: PoseMap, b4: float) -> tuple[np.ndarray, np.ndarray]:
@@ -49,8 +58,8 @@ def add_workspace_clouds(viewer, maps: dict[str, PoseMap], b4: float, *, visible
     Returns:
         The node paths written.
     """
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat's client prints the page's URL
-        client = meshcat.Visualizer(zmq_url=viewer.zmq_url)
+    window = _ClientWindow(viewer.zmq_url)
+    client = meshcat.Visualizer(window=window)
     try:
         nodes = []
         visible = visible or next(iter(maps))
@@ -62,4 +71,4 @@ def add_workspace_clouds(viewer, maps: dict[str, PoseMap], b4: float, *, visible
             nodes.append(f"{CLOUD_NODE}/{name}")
         return nodes
     finally:
-        client.window.zmq_socket.close(linger=0)
+        window.zmq_socket.close(linger=0)
