@@ -56,11 +56,11 @@ def unreachable_message(params: Parameters, ind: singularity.SingularityIndicato
     """One line naming the first sample out of reach, its leg, and whether the leg is stretched or folded."""
     k = int(np.argmin(ind.reachable))
     leg = int(np.argmin(ind.reach_margin[k]))
-    state = "stretched" if ind.stretched[k, leg] else "folded"
+    where = "beyond its outer reach (stretched)" if ind.stretched[k, leg] else "inside its inner reach (folded)"
     x, z, g = poses[k]
     return (
         f"leg {leg + 1} cannot reach (x_p, z_p, gamma) = ({x:.4g}, {z:.4g}, {g:.4g}) at t = {t[k]:.4g} s: "
-        f"it would need to be {state} by {-ind.reach_margin[k, leg]:.3g} m beyond its limit"
+        f"its target lies {-ind.reach_margin[k, leg]:.3g} m {where}"
     )
 
 

@@ -95,7 +95,8 @@ def run_optimize(study: Study, executor, *, progress: bool = True) -> OptimizeRe
     base_values = {n: getattr(study.run.params, n) for n in names}
     base = problem.evaluate(base_values)
     objective = best.objective(spec.weights)
-    if not math.isfinite(objective):
+    feasible = best.status == "ok" and min(best.metrics["margin"], best.metrics["box_margin"]) >= spec.margin
+    if not (feasible and math.isfinite(result.fun)):
         from ._spec import StudyError
 
         raise StudyError(
