@@ -123,13 +123,13 @@ def pareto_figure(records: list[dict[str, Any]], front: list[int], min_margin: f
 
 def comparison_figure(report: dict[str, Any]) -> Figure:
     """The optimum's figures beside the base design's, as ratios best / base."""
-    metrics = ["peak_tau1", "peak_tau2", "peak_tau3", "rms_tau2", "energy", "peak_power", "margin", "workspace_volume"]
+    metrics = ["peak_tau1", "peak_tau2", "peak_tau3", "rms_tau2", "energy", "peak_power", "margin", "min_conditioning", "workspace_volume"]
     best, base = report["best"]["metrics"], report["base"]["metrics"]
     shown = [m for m in metrics if base.get(m) not in (None, 0.0) and best.get(m) is not None]
     figure = Figure(figsize=(8.0, 4.2), layout="constrained")
     ax = figure.subplots()
     ratios = [best[m] / base[m] for m in shown]
-    higher_is_better = {"margin", "workspace_volume"}
+    higher_is_better = {"margin", "min_conditioning", "workspace_volume"}
     better = [(r >= 1) if m in higher_is_better else (r <= 1) for m, r in zip(shown, ratios)]
     bars = ax.bar(range(len(shown)), ratios, color=["#1f77b4" if b else "#d62728" for b in better])
     for bar, m in zip(bars, shown):

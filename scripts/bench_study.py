@@ -1,0 +1,82 @@
+"""Benchmark of the design studies, as ratios measured in one run.
+
+    PYTHONPATH=. python scripts/bench_study.py [--designs N]
+
+Rows:
+- one design evaluation (2001 samples: margins, workspace volume, inverse
+  dynamics, statistics) / the inverse dynamics of its trajectory alone
+  (``dynamics.driving_torques`` on an already built mechanism); the bar is <= 3;
+- throughput of a sweep on 2 local worker processes / on 1; the bar is >= 1.7
+  when the machine's second core is free (the load average is printed beside it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+REPEATS = 7
+
+
+def _study(folder: Path, designs: int):
+    from rrc_rrs_pin.study import load_study
+
+    path = folder / "bench.toml"
+    path.write_text(
+        "[run]\nsamples = 2001\n[workspace]\npoints = [21, 19, 7]\n"
+        f"[study]\nmethod = \"lhs\"\ndesigns = {designs}\nseed = 1\n"
+        "[study.bounds]\nl21 = [0.17, 0.23]\nb4 = [0.10, 0.14]\n[study.tied]\nl31 = \"l21\"\n"
+    )
+    return load_study(path)
+
+
+def _sweep_seconds(study, out: Path, workers: int) -> float:
+    from dask.distributed import Client, LocalCluster
+
+    from rrc_rrs_pin.study import DaskExecutor, run_sweep
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
+        executor = DaskExecutor(client)
+        run_sweep(study, out / f"warm{workers}", executor, progress=False)  # imports and first builds in every worker
+        start = time.perf_counter()
+        run_sweep(study, out / f"timed{workers}", executor, progress=False)
+        return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--designs", type=int, default=48, help="designs of the throughput sweep (default: 48)")
+    args = parser.parse_args(argv)
+    logging.disable(logging.WARNING)
+    from rrc_rrs_pin import dynamics
+    from rrc_rrs_pin.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.study import DesignProblem
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        study = _study(folder, args.designs)
+        problem = DesignProblem.from_study(study)
+        values = {"l21": 0.2, "b4": 0.12}
+        samples = problem.samples()
+        mech = rrc_rrs_mechanism(problem.space.parameters(values))
+        assert problem.evaluate(values).status == "ok"
+        t_eval = min(timeit.repeat(lambda: problem.evaluate(values), number=5, repeat=REPEATS)) / 5
+        t_id = min(timeit.repeat(lambda: dynamics.driving_torques(mech, samples, threads=1), number=5, repeat=REPEATS)) / 5
+        print(f"one design evaluation (2001 samples) / its inverse dynamics alone: {t_eval / t_id:.2f}  "
+              f"({1e3 * t_eval:.1f} ms / {1e3 * t_id:.1f} ms; bar <= 3)")  # fmt: skip
+        t1 = _sweep_seconds(study, folder, 1)
+        t2 = _sweep_seconds(study, folder, 2)
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"sweep throughput, 2 workers / 1 worker: {t1 / t2:.2f}  ({args.designs} designs: {t1:.2f} s / {t2:.2f} s; "
+              f"bar >= 1.7 on a free second core; {os.cpu_count()} cores, load average {load:.1f})")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
