@@ -20,6 +20,7 @@ agree to rounding.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -40,6 +41,22 @@ from ._spec import METRICS, DesignSpace, OptimizeSpec, Study, WorkspaceSpec
 
 STATUSES = ("ok", "unreachable", "singular", "invalid", "error")
 """A design's outcome: evaluated; trajectory out of reach; singular on it; bad parameters; anything else."""
+
+
+@contextlib.contextmanager
+def quiet_model_notes():
+    """Silence the model's warning about the paper's unrealisable platform inertia while a design is built.
+
+    Only Jx enters the dynamics (see Parameters.platform_inertia_is_physical); a
+    sweep would otherwise repeat the note once per design on every worker.
+    """
+    logger = logging.getLogger("rrc_rrs_pin.model")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def pose_margin(params: Parameters, poses: np.ndarray, mode: WorkingMode) -> tuple[np.ndarray, singularity.SingularityIndicators]:
@@ -133,9 +150,8 @@ class DesignProblem:
         if not np.all(ind.reachable):
             return DesignResult(values, "unreachable", metrics, unreachable_message(params, ind, s.pose, s.t))
         metrics["min_conditioning"] = float(np.min(ind.conditioning))
-        # The paper's platform inertia is known not to be realisable; the model says so at every build.
-        logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)
-        mech = rrc_rrs_mechanism(params)
+        with quiet_model_notes():
+            mech = rrc_rrs_mechanism(params)
         try:
             inverse = dynamics.driving_torques(mech, s, self.run.mode, threads=1)
         except SingularConfigurationError as error:

@@ -28,7 +28,7 @@ from .. import dynamics
 from ..model import Mechanism
 from ..trajectory import PoseSamples, sample_times
 from ..working_modes import WorkingMode
-from ._evaluate import pose_margin
+from ._evaluate import pose_margin, quiet_model_notes
 from ._spec import Study, WorkspaceSpec
 
 CLASSES = (
@@ -169,11 +169,11 @@ class ModeTask:
     study: Study
 
     def __call__(self, mode: WorkingMode) -> tuple[PoseMap, list[PoseMap], np.ndarray, dict[str, Any]]:
-        logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known inertia note
         from ..model import rrc_rrs_mechanism
 
         spec, run = self.study.workspace, self.study.run
-        mech = rrc_rrs_mechanism(run.params)
+        with quiet_model_notes():
+            mech = rrc_rrs_mechanism(run.params)
         poses = spec.poses()
         x, z, _ = spec.axes()
         X, Z = np.meshgrid(x, z, indexing="ij")
