@@ -145,3 +145,24 @@ def test_cli_sweep_writes_results_summary_and_pareto(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["designs"] == 4 and summary["status"]["ok"] == 4 and summary["pareto_front"]
     assert (out / "pareto.png").stat().st_size > 10_000
+
+
+def test_scheduler_address_runs_the_sweep_on_an_existing_cluster(tmp_path, cluster):
+    """--scheduler ADDR: the executor connects to a running scheduler (here the fixture's) and gives the same records."""
+    from rrc_rrs_pin.study import executor
+
+    study = _study(tmp_path, designs=3)
+    with executor(scheduler=cluster.scheduler.address) as run:
+        assert isinstance(run, DaskExecutor) and run.workers == 2
+        records = run_sweep(study, tmp_path / "remote", run, progress=False).records
+    assert records == _serial(study, tmp_path / "serial")
+
+
+def test_unreachable_scheduler_is_a_one_line_study_error(monkeypatch):
+    """A scheduler that does not answer is a StudyError naming the address, after the connect timeout."""
+    from rrc_rrs_pin.study import _cluster, executor
+
+    monkeypatch.setattr(_cluster, "CONNECT_TIMEOUT", 0.5)
+    with pytest.raises(StudyError, match=r"cannot connect to the dask scheduler 'tcp://127.0.0.1:1'"):
+        with executor(scheduler="tcp://127.0.0.1:1"):
+            pass

@@ -104,9 +104,13 @@ def executor(scheduler: str | None = None, workers: int | None = None) -> Iterat
 
     with contextlib.ExitStack() as stack:
         if scheduler is None:
-            cluster = stack.enter_context(
-                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-            )
+            try:
+                cluster = stack.enter_context(
+                    LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                 silence_logs=logging.ERROR)  # fmt: skip
+                )
+            except RuntimeError as error:  # e.g. a nanny that could not start, or Ctrl-C while starting
+                raise StudyError(f"cannot start a LocalCluster of {workers or 'one per core'} workers: {error}") from None
             address = cluster
         else:
             address = scheduler

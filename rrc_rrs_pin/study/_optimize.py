@@ -31,6 +31,8 @@ from ._spec import Study
 class ObjectiveTask:
     """The picklable objective a worker runs: design variables (d,) -> objective (inf if the design fails)."""
 
+    __name__ = "design_objective"  # the dask task names' prefix
+
     problem: DesignProblem
 
     def __call__(self, x: np.ndarray) -> float:

@@ -59,6 +59,8 @@ def design_points(space: DesignSpace) -> list[dict[str, float]]:
 class EvaluateTask:
     """The picklable task a worker runs: (design id, variables) -> the design's record."""
 
+    __name__ = "evaluate_design"  # the dask task names' prefix
+
     problem: DesignProblem
 
     def __call__(self, item: tuple[int, dict[str, float]]) -> dict[str, Any]:

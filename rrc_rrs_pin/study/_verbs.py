@@ -34,11 +34,11 @@ def _slice_name(gamma: float) -> str:
 def run_workspace(args: argparse.Namespace) -> list[Path]:
     study = load_study(args.config)
     with executor(args.scheduler, args.workers) as run:
-        result = workspace_maps(study, run)
+        result = workspace_maps(study, run, progress=not args.quiet)
     pngs = {_slice_name(g): png_bytes(map_figure(result, k)) for k, g in enumerate(study.workspace.slices)}
     npz = io.BytesIO()
     np.savez_compressed(npz, **result.arrays())
-    out = ensure_directory(args.out)
+    out = Path(args.out)
     written = []
     if not args.no_html:
         from ..viz import MechanismViewer
@@ -56,6 +56,7 @@ def run_workspace(args: argparse.Namespace) -> list[Path]:
                         input()
                 except (KeyboardInterrupt, EOFError):
                     pass
+    ensure_directory(out)
     written += [_write_bytes(out / name, data) for name, data in pngs.items()]
     written.append(_write_bytes(out / "grid.npz", npz.getvalue()))
     written.append(write_json(out / "summary.json", result.summary))

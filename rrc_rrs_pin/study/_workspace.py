@@ -23,6 +23,7 @@ import logging
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from .. import dynamics
 from ..model import Mechanism
@@ -166,6 +167,8 @@ def largest_centred_box(poses: np.ndarray, good: np.ndarray, centre: np.ndarray,
 class ModeTask:
     """The picklable task that maps one working mode: grid, slices, trajectory margin and the mode's summary."""
 
+    __name__ = "map_working_mode"  # the dask task names' prefix
+
     study: Study
 
     def __call__(self, mode: WorkingMode) -> tuple[PoseMap, list[PoseMap], np.ndarray, dict[str, Any]]:
@@ -207,13 +210,15 @@ class ModeTask:
         return m, slices, margin, summary
 
 
-def workspace_maps(study: Study, executor) -> WorkspaceResult:
+def workspace_maps(study: Study, executor, *, progress: bool = False) -> WorkspaceResult:
     """Map the study's base design over its grid, its slices and its trajectory, one task per working mode."""
     spec, run = study.workspace, study.run
     t = sample_times(run.trajectory.duration, run.samples)
     results = [None] * len(spec.modes)
-    for k, value in executor.map_unordered(ModeTask(study), spec.modes):
-        results[k] = value
+    with tqdm(total=len(spec.modes), desc="working modes", unit="mode", disable=not progress, leave=False) as bar:
+        for k, value in executor.map_unordered(ModeTask(study), spec.modes):
+            results[k] = value
+            bar.update(1)
     names = [mode.name for mode in spec.modes]
     summary = {
         "parameters": run.params.to_dict(),
