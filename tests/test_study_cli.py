@@ -48,3 +48,16 @@ def test_sweep_without_study_table_says_what_is_missing(tmp_path, capsys):
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
     assert "needs a [study] table" in capsys.readouterr().err
     assert issubclass(StudyError, ValueError)
+
+
+@pytest.mark.parametrize("verb", ["workspace", "sweep", "optimize"])
+def test_shipped_example_study_loads_with_the_tables_its_verb_needs(verb):
+    """rrc_rrs_pin/configs/studies/<verb>.toml parses, and holds [study] / [optimize] where its verb needs them."""
+    from pathlib import Path
+
+    study = load_study(Path(__file__).resolve().parents[1] / "rrc_rrs_pin" / "configs" / "studies" / f"{verb}.toml")
+    if verb != "workspace":
+        study.require("study", verb)
+    if verb == "optimize":
+        study.require("optimize", verb)
+        assert study.optimize.objective_text == "peak_tau2"

@@ -21,7 +21,7 @@ from rrc_rrs_pin.parameters import Parameters
 from rrc_rrs_pin.study import SerialExecutor, classify, largest_centred_box, load_study, pose_map, workspace_maps
 from rrc_rrs_pin.study._cloud import CLOUD_NODE, add_workspace_clouds
 from rrc_rrs_pin.trajectory import PoseSamples
-from rrc_rrs_pin.working_modes import PAPER_MODE, WorkingMode
+from rrc_rrs_pin.working_modes import PAPER_MODE
 
 ROOT = Path(__file__).resolve().parents[1]
 

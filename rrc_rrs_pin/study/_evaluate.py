@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import analysis, dynamics, singularity
 from ..config import RunConfig
-from ..errors import ParameterError, RrcRrsError, SingularConfigurationError, UnreachablePoseError
+from ..errors import ParameterError, SingularConfigurationError, UnreachablePoseError
 from ..model import rrc_rrs_mechanism
 from ..parameters import Parameters
 from ..trajectory import PoseSamples, sample_times
@@ -134,7 +134,7 @@ class DesignProblem:
             return DesignResult(values, "singular", {}, str(error))
         except ParameterError as error:
             return DesignResult(values, "invalid", {}, str(error))
-        except (RrcRrsError, ArithmeticError, ValueError, np.linalg.LinAlgError) as error:
+        except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
             line = traceback.format_exception_only(type(error), error)[-1].strip()
             return DesignResult(values, "error", {}, line)
 

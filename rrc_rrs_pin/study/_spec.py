@@ -101,7 +101,7 @@ class _Table:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise self._fail(key, "a finite number")
         if value < low or (positive and value <= 0):
-            raise self._fail(key, f"> 0" if positive else f">= {low:g}")
+            raise self._fail(key, "> 0" if positive else f">= {low:g}")
         return float(value)
 
     def integer(self, key: str, default: int, *, low: int) -> int:
