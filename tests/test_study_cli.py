@@ -44,7 +44,7 @@ def test_study_file_errors_name_the_key_and_the_rule(tmp_path, text, message):
 def test_sweep_without_study_table_says_what_is_missing(tmp_path, capsys):
     """`sweep` on a file with no [study] table: one line pointing at the shipped example, exit 2."""
     path = tmp_path / "s.toml"
-    path.write_text("[run]\nsamples = 11\n")
+    path.write_text("[run]\nsamples = 101\n")
     assert main(["sweep", "--config", str(path), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
     assert "needs a [study] table" in capsys.readouterr().err
     assert issubclass(StudyError, ValueError)

@@ -60,7 +60,8 @@ def _pose_residual(mech, pose):
 
     def residual(q):
         r = closures.closure_residual(mech, data, q)
-        oMp = data.oMf[frame]  # closure_residual ran framesForwardKinematics
+        pin.framesForwardKinematics(mech.model, data, q)
+        oMp = data.oMf[frame]
         R = oMp.rotation
         return np.concatenate([r, oMp.translation - [pose[0], 0.0, pose[1]], [np.arctan2(R[2, 1], R[1, 1]) - pose[2]]])
 
