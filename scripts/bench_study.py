@@ -21,7 +21,7 @@ import time
 import timeit
 from pathlib import Path
 
-REPEATS = 7
+REPEATS = 15
 
 
 def _study(folder: Path, designs: int):
@@ -66,8 +66,11 @@ def main(argv: list[str] | None = None) -> int:
         samples = problem.samples()
         mech = rrc_rrs_mechanism(problem.space.parameters(values))
         assert problem.evaluate(values).status == "ok"
-        t_eval = min(timeit.repeat(lambda: problem.evaluate(values), number=5, repeat=REPEATS)) / 5
-        t_id = min(timeit.repeat(lambda: dynamics.driving_torques(mech, samples, threads=1), number=5, repeat=REPEATS)) / 5
+        # Interleaved rounds, best of each: a burst of load from the machine's other users hits both alike.
+        t_eval = t_id = float("inf")
+        for _ in range(REPEATS):
+            t_eval = min(t_eval, timeit.timeit(lambda: problem.evaluate(values), number=3) / 3)
+            t_id = min(t_id, timeit.timeit(lambda: dynamics.driving_torques(mech, samples, threads=1), number=3) / 3)
         print(f"one design evaluation (2001 samples) / its inverse dynamics alone: {t_eval / t_id:.2f}  "
               f"({1e3 * t_eval:.1f} ms / {1e3 * t_id:.1f} ms; bar <= 3)")  # fmt: skip
         t1 = _sweep_seconds(study, folder, 1)

@@ -159,8 +159,19 @@ def test_peak_torque_under_envelope_is_the_worst_vertex(mech):
     samples = PoseSamples(np.zeros(n), np.repeat(pose, n, axis=0), np.zeros((n, 3)), corners)
     tau = dynamics.driving_torques(mech, samples).tau
     np.testing.assert_allclose(m.peak_torque[0], np.abs(tau).max(axis=0), rtol=1e-12)
-    J_hat = dynamics.generalized_inertia(mech, pose[0])
-    np.testing.assert_allclose(m.inertia_eigenvalues[0], np.linalg.eigvalsh(J_hat), rtol=1e-12)
+
+
+def test_map_inertia_eigenvalues_match_the_papers_lagrangian(mech, rng):
+    """The eigenvalues of J-hat on the map equal those of Eq. 25's closed form (lagrange), in every working mode."""
+    from rrc_rrs_pin import lagrange
+
+    spec = load_study_text(SMALL_STUDY).workspace
+    poses = np.array([[0.0, 0.24, 0.0], [0.04, 0.2, -0.1], [-0.05, 0.28, 0.15]])
+    for mode in spec.modes:
+        m = pose_map(mech, poses, mode, spec)
+        assert np.all(m.regular)
+        expected = np.linalg.eigvalsh(lagrange.generalized_inertia(mech.params, poses, mode))
+        np.testing.assert_allclose(m.inertia_eigenvalues, expected, rtol=1e-9)
 
 
 def test_largest_centred_box_holds_only_good_poses_and_is_maximal(rng):
