@@ -166,3 +166,13 @@ def test_unreachable_scheduler_is_a_one_line_study_error(monkeypatch):
     with pytest.raises(StudyError, match=r"cannot connect to the dask scheduler 'tcp://127.0.0.1:1'"):
         with executor(scheduler="tcp://127.0.0.1:1"):
             pass
+
+
+def test_design_parameters_tie_legs_and_scale_link_masses(tmp_path):
+    """l21 = 0.24 (1.2 x the paper's) with l31 tied: m21 = m31 = 1.2 x 0.35 kg, J21 = J31 = 1.2^3 x 1.3e-3 kg m^2."""
+    space = _study(tmp_path).space
+    p = space.parameters({"l21": 0.24, "b4": 0.11})
+    assert (p.l21, p.l31, p.b4) == (0.24, 0.24, 0.11)
+    assert p.m21 == pytest.approx(0.42) and p.m31 == pytest.approx(0.42)
+    assert p.J21 == pytest.approx(1.3e-3 * 1.728) and p.J31 == pytest.approx(1.3e-3 * 1.728)
+    assert (p.m22, p.J22, p.m11) == (0.38, 1.6e-3, 0.35)  # untouched links keep the paper's values

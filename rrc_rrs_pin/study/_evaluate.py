@@ -106,17 +106,19 @@ class DesignProblem:
         """The trajectory at the run's samples, as ``run`` samples it."""
         return self.run.trajectory.sample(sample_times(self.run.trajectory.duration, self.run.samples))
 
-    def constraints(self, params: Parameters) -> tuple[float, float, np.ndarray]:
-        """(trajectory margin, box margin, trajectory conditioning): the optimiser's constraints, kinematics only.
+    def box_margin(self, params: Parameters) -> float:
+        """The least margin over the required box's grid; inf without an [optimize] table."""
+        if self.optimize is None:
+            return math.inf
+        return float(np.min(pose_margin(params, self.optimize.box_poses(), self.run.mode)[0]))
 
-        The box margin is the least margin over the required box's grid
-        (inf without an [optimize] box).
+    def constraints(self, params: Parameters) -> tuple[float, float]:
+        """(least margin along the trajectory, least margin over the box): the optimiser's constraints.
+
+        Kinematics only, and the very numbers :meth:`evaluate` reports.
         """
-        margin, ind = pose_margin(params, self.samples().pose, self.run.mode)
-        box = math.inf
-        if self.optimize is not None:
-            box = float(np.min(pose_margin(params, self.optimize.box_poses(), self.run.mode)[0]))
-        return float(np.min(margin)), box, ind.conditioning
+        margin, _ = pose_margin(params, self.samples().pose, self.run.mode)
+        return float(np.min(margin)), self.box_margin(params)
 
     def workspace_volume(self, params: Parameters) -> float:
         """The volume of grid poses with margin >= the singular tolerance [m^2 rad]."""
@@ -145,7 +147,7 @@ class DesignProblem:
         k = int(np.argmin(margin))
         metrics: dict[str, float] = {"margin": float(margin[k]), "margin_time": float(s.t[k])}
         if self.optimize is not None:
-            metrics["box_margin"] = float(np.min(pose_margin(params, self.optimize.box_poses(), self.run.mode)[0]))
+            metrics["box_margin"] = self.box_margin(params)
         metrics["workspace_volume"] = self.workspace_volume(params)
         if not np.all(ind.reachable):
             return DesignResult(values, "unreachable", metrics, unreachable_message(params, ind, s.pose, s.t))

@@ -67,8 +67,7 @@ def _constraints(problem: DesignProblem, x: np.ndarray) -> np.ndarray:
         params = problem.space.parameters(dict(zip(problem.space.names, map(float, x))))
     except ParameterError:
         return np.array([-1.0, -1.0])  # a design Parameters refuses (a leg that cannot assemble) is infeasible
-    trajectory, box, _ = problem.constraints(params)
-    return np.array([trajectory, box])
+    return np.array(problem.constraints(params))
 
 
 def run_optimize(study: Study, executor, *, progress: bool = True) -> OptimizeResult:
