@@ -3,9 +3,11 @@
     PYTHONPATH=. python scripts/bench_study.py [--designs N]
 
 Rows:
-- one design evaluation (2001 samples: margins, workspace volume, inverse
-  dynamics, statistics) / the inverse dynamics of its trajectory alone
-  (``dynamics.driving_torques`` on an already built mechanism); the bar is <= 3;
+- one design evaluation (2001 samples: margins along the trajectory, the
+  workspace volume on the shipped sweep's 21 x 19 x 7 grid, the model build,
+  the inverse dynamics, the statistics) / the inverse dynamics of its
+  trajectory alone (``dynamics.driving_torques`` on an already built
+  mechanism), both in CPU time of this process; the bar is <= 3;
 - throughput of a sweep on 2 local worker processes / on 1; the bar is >= 1.7
   when the machine's second core is free (the load average is printed beside it).
 """
@@ -34,6 +36,11 @@ def _study(folder: Path, designs: int):
         "[study.bounds]\nl21 = [0.17, 0.23]\nb4 = [0.10, 0.14]\n[study.tied]\nl31 = \"l21\"\n"
     )
     return load_study(path)
+
+
+def _cpu_seconds(function, number: int = 3) -> float:
+    """CPU time of one call [s], averaged over ``number`` calls."""
+    return timeit.Timer(function, timer=time.process_time).timeit(number) / number
 
 
 def _sweep_seconds(study, out: Path, workers: int) -> float:
@@ -66,13 +73,14 @@ def main(argv: list[str] | None = None) -> int:
         samples = problem.samples()
         mech = rrc_rrs_mechanism(problem.space.parameters(values))
         assert problem.evaluate(values).status == "ok"
-        # Interleaved rounds, best of each: a burst of load from the machine's other users hits both alike.
+        # CPU time of this process, in interleaved rounds, best of each: on a shared machine the wall
+        # time of a 40 ms task is mostly other users' time slices, which CPU time does not count.
         t_eval = t_id = float("inf")
         for _ in range(REPEATS):
-            t_eval = min(t_eval, timeit.timeit(lambda: problem.evaluate(values), number=3) / 3)
-            t_id = min(t_id, timeit.timeit(lambda: dynamics.driving_torques(mech, samples, threads=1), number=3) / 3)
+            t_eval = min(t_eval, _cpu_seconds(lambda: problem.evaluate(values)))
+            t_id = min(t_id, _cpu_seconds(lambda: dynamics.driving_torques(mech, samples, threads=1)))
         print(f"one design evaluation (2001 samples) / its inverse dynamics alone: {t_eval / t_id:.2f}  "
-              f"({1e3 * t_eval:.1f} ms / {1e3 * t_id:.1f} ms; bar <= 3)")  # fmt: skip
+              f"({1e3 * t_eval:.1f} ms / {1e3 * t_id:.1f} ms of CPU time; bar <= 3)")  # fmt: skip
         t1 = _sweep_seconds(study, folder, 1)
         t2 = _sweep_seconds(study, folder, 2)
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

@@ -21,7 +21,7 @@ from rrc_rrs_pin.parameters import Parameters
 from rrc_rrs_pin.study import SerialExecutor, classify, largest_centred_box, load_study, pose_map, workspace_maps
 from rrc_rrs_pin.study._cloud import CLOUD_NODE, add_workspace_clouds
 from rrc_rrs_pin.trajectory import PoseSamples
-from rrc_rrs_pin.working_modes import PAPER_MODE
+from rrc_rrs_pin.working_modes import PAPER_MODE, WorkingMode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -280,3 +280,21 @@ def test_cli_subprocess_bad_study_exit_2(tmp_path):
     config.write_text(BAD_STUDIES[0][0])
     done = _cli("workspace", "--config", str(config), "--out", str(tmp_path / "out"), "--workers", "0")
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+
+
+LEAN_AGREEMENT = 1e-11
+"""The two margin routes (atan2 IK and SVD-free law of cosines) differ by rounding only; sqrt(1 - c^2)
+amplifies it near a stretched or folded leg, to ~1e-13 on these samples [-]."""
+
+
+@pytest.mark.parametrize("params", [Parameters(), Parameters(l12=0.13, l22=0.25, b4=0.1)], ids=["paper", "unequal"])
+def test_lean_margin_equals_the_indicator_margin_in_every_mode(params, rng):
+    """The volumes' SVD-free margin (law of cosines) equals the one from singularity.indicators, reachable or not."""
+    from rrc_rrs_pin.study._evaluate import lean_margin
+    from rrc_rrs_pin.study import pose_margin
+
+    poses = rng.uniform([-0.3, -0.05, -0.8], [0.3, 0.5, 0.8], (4000, 3))
+    for mode in WorkingMode.all():
+        reference = pose_margin(params, poses, mode)[0]
+        assert np.any(reference < 0) and np.any(reference > 0.2)
+        np.testing.assert_allclose(lean_margin(params, poses, mode), reference, rtol=0, atol=LEAN_AGREEMENT)

@@ -33,6 +33,7 @@ import numpy as np
 from .. import analysis, dynamics, singularity
 from ..config import RunConfig
 from ..errors import ParameterError, SingularConfigurationError, UnreachablePoseError
+from ..kinematics import leg_targets
 from ..model import rrc_rrs_mechanism
 from ..parameters import Parameters
 from ..trajectory import PoseSamples, sample_times
@@ -41,6 +42,36 @@ from ._spec import METRICS, DesignSpace, OptimizeSpec, Study, WorkspaceSpec
 
 STATUSES = ("ok", "unreachable", "singular", "invalid", "error")
 """A design's outcome: evaluated; trajectory out of reach; singular on it; bad parameters; anything else."""
+
+
+def lean_margin(params: Parameters, poses: np.ndarray, mode: WorkingMode) -> np.ndarray:
+    """The signed singularity margin at each pose, shape (N,) [-], by the law of cosines and no SVD.
+
+    The same number as :func:`pose_margin`, by another route and without the
+    conditioning index, for the many poses of a workspace volume or a box. In
+    leg i's triangle B_i C_i P_i of sides l1, l2 and r = |B_i P_i|:
+
+        cos(alpha - theta) = (r^2 - l1^2 - l2^2) / (2 l1 l2),   so |sin(alpha - theta)| = sqrt(1 - cos^2);
+        alpha = phi - s lambda,   cos(lambda) = (l2^2 + r^2 - l1^2) / (2 l2 r),
+
+    lambda being the triangle's angle at P_i and s the mode's kappa sign
+    (theta = phi + s kappa), and det Jx / b4 follows from the alphas as in
+    :mod:`rrc_rrs_pin.singularity`.
+    """
+    u, w = leg_targets(params, poses)
+    l1 = np.array([params.l11, params.l21, params.l31])
+    l2 = np.array([params.l12, params.l22, params.l32])
+    r = np.hypot(u, w)
+    out_of_reach = np.min(np.minimum(l1 + l2 - r, r - np.abs(l1 - l2)) / (l1 + l2), axis=1)
+    knee_cos = np.clip((r * r - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_at_p = np.clip((l2 * l2 + r * r - l1 * l1) / (2 * l2 * r), -1.0, 1.0)
+    sign = np.array([knee.kappa_sign for knee in mode])
+    alpha = np.arctan2(w, u) - sign * np.arccos(np.where(r > 0, cos_at_p, 1.0))
+    g = poses[:, 2]
+    det = -np.cos(alpha[:, 0]) * (np.sin(alpha[:, 1]) * np.sin(alpha[:, 2] - g) + np.sin(alpha[:, 2]) * np.sin(alpha[:, 1] - g))
+    regular = np.minimum(np.min(np.sqrt(1.0 - knee_cos**2), axis=1), np.abs(det))
+    return np.where(out_of_reach >= 0, regular, out_of_reach)
 
 
 @contextlib.contextmanager
@@ -110,7 +141,7 @@ class DesignProblem:
         """The least margin over the required box's grid; inf without an [optimize] table."""
         if self.optimize is None:
             return math.inf
-        return float(np.min(pose_margin(params, self.optimize.box_poses(), self.run.mode)[0]))
+        return float(np.min(lean_margin(params, self.optimize.box_poses(), self.run.mode)))
 
     def constraints(self, params: Parameters) -> tuple[float, float]:
         """(least margin along the trajectory, least margin over the box): the optimiser's constraints.
@@ -122,7 +153,7 @@ class DesignProblem:
 
     def workspace_volume(self, params: Parameters) -> float:
         """The volume of grid poses with margin >= the singular tolerance [m^2 rad]."""
-        margin, _ = pose_margin(params, self.workspace.poses(), self.run.mode)
+        margin = lean_margin(params, self.workspace.poses(), self.run.mode)
         return float(np.mean(margin >= self.workspace.singular_tolerance) * self.workspace.volume)
 
     def evaluate(self, values: Mapping[str, float]) -> DesignResult:
