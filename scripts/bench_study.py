@@ -44,12 +44,9 @@ def _cpu_seconds(function, number: int = 3) -> float:
 
 
 def _sweep_seconds(study, out: Path, workers: int) -> float:
-    from dask.distributed import Client, LocalCluster
+    from rrc_rrs_pin.study import executor as study_executor, run_sweep
 
-    from rrc_rrs_pin.study import DaskExecutor, run_sweep
-
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
-        executor = DaskExecutor(client)
+    with study_executor(workers=workers) as executor:
         run_sweep(study, out / f"warm{workers}", executor, progress=False)  # imports and first builds in every worker
         start = time.perf_counter()
         run_sweep(study, out / f"timed{workers}", executor, progress=False)
@@ -58,7 +55,7 @@ def _sweep_seconds(study, out: Path, workers: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--designs", type=int, default=48, help="designs of the throughput sweep (default: 48)")
+    parser.add_argument("--designs", type=int, default=96, help="designs of the throughput sweep (default: 96)")
     args = parser.parse_args(argv)
     logging.disable(logging.WARNING)
     from rrc_rrs_pin import dynamics

@@ -41,11 +41,12 @@ def _study(tmp_path, name="s.toml", samples=201, method="lhs", designs=6, low=0.
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A real LocalCluster of 2 worker processes (one thread each), started and stopped here."""
-    from dask.distributed import Client, LocalCluster
+    """A real LocalCluster of 2 worker processes (one thread each), started and stopped here, as the CLI makes it."""
+    from rrc_rrs_pin.study import executor
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c, Client(c) as client:
-        yield client
+    with executor(workers=2) as run:
+        assert isinstance(run, DaskExecutor) and run.workers == 2
+        yield run.client
 
 
 def _serial(study, out):

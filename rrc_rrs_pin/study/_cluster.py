@@ -106,8 +106,10 @@ def executor(scheduler: str | None = None, workers: int | None = None) -> Iterat
         if scheduler is None:
             try:
                 cluster = stack.enter_context(
-                    LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                 silence_logs=logging.ERROR)  # fmt: skip
+                    # Loopback only; the HTTP server (health checks, dashboard) on a free port, so
+                    # that another cluster on this machine, holding dask's default 8787, is no bother.
+                    LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                 dashboard_address=":0", silence_logs=logging.ERROR)  # fmt: skip
                 )
             except RuntimeError as error:  # e.g. a nanny that could not start, or Ctrl-C while starting
                 raise StudyError(f"cannot start a LocalCluster of {workers or 'one per core'} workers: {error}") from None
