@@ -15,11 +15,9 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
-import pinocchio as pin
 
-from . import analysis, closures, kinematics
+from . import analysis, closures, dynamics, kinematics
 from .config import RunConfig
-from .dynamics import default_threads
 from .model import Mechanism
 from .outputs import CsvStream
 from .singularity import MotionTracker
@@ -73,41 +71,6 @@ class ExampleResult:
     q: np.ndarray
 
 
-class _InverseDynamics:
-    """tau = G^T rnea(q, v, a) and J-hat = G^T M G from one tree motion, batched in C++.
-
-    M G is rnea(q, 0, G e_j) on a gravity-free copy of the model, as in
-    :func:`rrc_rrs_pin.dynamics.generalized_inertia`, but on the motion the
-    caller already has, so that the inverse kinematics runs once per sample.
-    """
-
-    def __init__(self, mech: Mechanism):
-        self.threads = default_threads()
-        self.model = mech.model
-        self.weightless = pin.Model(mech.model)
-        self.weightless.gravity = pin.Motion.Zero()
-        self.pools = {id(m): pin.ModelPool(m, self.threads) for m in (self.model, self.weightless)}
-
-    def _rnea(self, model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        out = np.zeros((model.nv, len(q)), order="F")
-        arrays = (np.asfortranarray(x.T) for x in (q, v, a))
-        pin.rneaInParallel(self.threads, self.pools[id(model)], *arrays, out)
-        return out.T
-
-    def __call__(self, motion: kinematics.TreeMotion) -> tuple[np.ndarray, np.ndarray]:
-        """Return tau (n, 3) [N m] and the J-hat entries (n, 6) [kg m^2] along the motion."""
-        tau = np.einsum("nvj,nv->nj", motion.G, self._rnea(self.model, motion.q, motion.v, motion.a))
-        zero = np.zeros_like(motion.v)
-        MG = np.stack([self._rnea(self.weightless, motion.q, zero, motion.G[:, :, j]) for j in range(3)], axis=-1)
-        J_hat = np.einsum("nvi,nvj->nij", motion.G, MG)
-        J_hat = 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # symmetric in theory; drop the rounding asymmetry
-        return tau, np.stack([J_hat[:, i, j] for i, j in _J_HAT_INDICES], axis=-1)
-
-
-_J_HAT_INDICES = tuple((int(n[1]) - 1, int(n[2]) - 1) for n in analysis.J_HAT_NAMES)
-"""Row and column of each of analysis.J_HAT_NAMES ("J12" -> (0, 1))."""
-
-
 def run_example(
     mech: Mechanism,
     config: RunConfig,
@@ -132,7 +95,6 @@ def run_example(
     stride = max(1, -(-(n - 1) // (KEPT_SAMPLES - 1)))
     tracker = MotionTracker(config.params, config.mode)
     statistics = analysis.MotionStatistics()
-    inverse = _InverseDynamics(mech)
     kept: list[np.ndarray] = []
     rank = None
     for start in range(0, n, CHUNK):
@@ -140,7 +102,9 @@ def run_example(
         samples = config.trajectory.sample(t)
         tracker.update(t, samples.pose)
         motion = kinematics.tree_motion(mech, samples.pose, samples.pose_dot, samples.pose_ddot, config.mode)
-        tau, inertia = inverse(motion)
+        # One motion feeds both: the inverse kinematics runs once per sample.
+        tau = dynamics.driving_torques(mech, motion).tau
+        inertia = dynamics.inertia_entries(dynamics.generalized_inertia(mech, motion))
         legs = motion.legs
         statistics.update(t, legs.theta, legs.theta_dot, tau, inertia)
         table = np.column_stack([t, samples.pose, legs.theta, legs.theta_dot, tau, inertia])

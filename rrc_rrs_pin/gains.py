@@ -261,15 +261,15 @@ def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
     return [png, csv, js]
 
 
+DESCRIPTION = (
+    "PD-gain study of computed torque: simulate a grid of (Kp, Kd) pairs at once on a heavier-than-modelled "
+    "payload, and map the tracking error and peak torque. Writes gains.png, gains.csv and gains.json."
+)
+EPILOG = "Without --config the workload is the periodic screening motion (rrc_rrs_pin/configs/periodic.toml)."
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=PROG,
-        description=(
-            "PD-gain study of computed torque: simulate a grid of (Kp, Kd) pairs at once on a heavier-than-modelled "
-            "payload, and map the tracking error and peak torque. Writes gains.png, gains.csv and gains.json."
-        ),
-        epilog="Without --config the workload is the periodic screening motion (rrc_rrs_pin/configs/periodic.toml).",
-    )
+    parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters, trajectory and working mode (default: the periodic screening)")
     parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="output folder (default: out/)")
     parser.add_argument("--kp", type=float, nargs=3, default=DEFAULT_KP, metavar=("MIN", "MAX", "N"), help="log-spaced Kp grid [N m/rad] (default: 10 1e5 16)")

@@ -88,15 +88,14 @@ def dynamics_section(args: argparse.Namespace) -> None:
     print(f"2-RRC/1-RRS, nv = {model.nv}, {mech.constraint_rows} closure rows; best of {args.repeats} rounds")
     print(f"reference calls: rnea {rnea * us:.2f} us, crba {crba * us:.2f} us, lcaba {lcaba * us:.2f} us")
     print()
-    rows = [
-        (f"inverse dynamics, per sample (20 s at 1 kHz, {dynamics.default_threads()} threads)", inverse, rnea, "rnea"),
-        ("inverse dynamics, per sample (1 thread)", inverse_1, rnea, "rnea"),
-        ("  ... with min-norm reactions, per sample", inverse_reactions, rnea, "rnea"),
-        ("generalized inertia G^T M G, per sample", inertia, crba, "crba"),
-        ("paper's Lagrangian torques, per sample", paper, rnea, "rnea"),
-        ("paper's Lagrangian J-hat, per sample", paper_inertia, crba, "crba"),
-        ("simulation, RK4 + projection, per 1 ms step", step, lcaba, "lcaba"),
-    ]
+    # (label, time, reference time, reference name), printed as ratios.
+    rows = [(f"inverse dynamics, per sample (20 s at 1 kHz, {dynamics.default_threads()} threads)", inverse, rnea, "rnea")]
+    rows += [("inverse dynamics, per sample (1 thread)", inverse_1, rnea, "rnea")]
+    rows += [("  ... with min-norm reactions, per sample", inverse_reactions, rnea, "rnea")]
+    rows += [("generalized inertia G^T M G, per sample", inertia, crba, "crba")]
+    rows += [("paper's Lagrangian torques, per sample", paper, rnea, "rnea")]
+    rows += [("paper's Lagrangian J-hat, per sample", paper_inertia, crba, "crba")]
+    rows += [("simulation, RK4 + projection, per 1 ms step", step, lcaba, "lcaba")]
     width = max(len(r[0]) for r in rows)
     for label, seconds, reference, name in rows:
         print(f"{label:<{width}}  {seconds * us:9.2f} us  = {seconds / reference:6.2f} x one bare {name}")

@@ -289,7 +289,7 @@ def test_the_run_solves_the_inverse_kinematics_once_per_sample(mech, monkeypatch
     from rrc_rrs_pin import example
     from rrc_rrs_pin.config import RunConfig
 
-    calls = {"tree_motion": 0, "solve_legs": 0, "inverse_kinematics": 0, "closed_form_velocity_basis": 0}
+    calls = {"tree_motion": 0, "_solve_legs": 0, "inverse_kinematics": 0, "closed_form_velocity_basis": 0}
     for name in calls:
         original = getattr(kinematics, name)
 
@@ -301,5 +301,5 @@ def test_the_run_solves_the_inverse_kinematics_once_per_sample(mech, monkeypatch
     monkeypatch.setattr(example, "CHUNK", 100)
     result = run_example(mech, RunConfig(trajectory=CycloidTrajectory(T1=2.0), samples=301))
     # 301 samples in chunks of 100: four tree motions, each solving the legs once inside it.
-    assert calls == {"tree_motion": 4, "solve_legs": 4, "inverse_kinematics": 0, "closed_form_velocity_basis": 0}
+    assert calls == {"tree_motion": 4, "_solve_legs": 4, "inverse_kinematics": 0, "closed_form_velocity_basis": 0}
     assert result.summary["samples"] == 301

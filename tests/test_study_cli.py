@@ -34,8 +34,7 @@ def test_a_registered_verb_gets_the_common_options_and_runs(tmp_path, capsys):
 )
 def test_study_file_errors_name_the_key_and_the_rule(tmp_path, text, message):
     """Each broken rule is a StudyError (a ParameterError) whose one line names the file, the key and the fix."""
-    path = tmp_path / "s.toml"
-    path.write_text(text)
+    (path := tmp_path / "s.toml").write_text(text)
     with pytest.raises(ValueError) as error:
         load_study(path)
     assert message in str(error.value) and str(path) in str(error.value)

@@ -170,7 +170,7 @@ def test_map_inertia_eigenvalues_match_the_papers_lagrangian(mech, rng):
     for mode in spec.modes:
         m = pose_map(mech, poses, mode, spec)
         assert np.all(m.regular)
-        expected = np.linalg.eigvalsh(lagrange.generalized_inertia(mech.params, poses, mode))
+        expected = np.linalg.eigvalsh(lagrange.lagrangian_inertia(mech.params, poses, mode))
         np.testing.assert_allclose(m.inertia_eigenvalues, expected, rtol=1e-9)
 
 
