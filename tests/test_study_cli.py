@@ -60,3 +60,18 @@ def test_shipped_example_study_loads_with_the_tables_its_verb_needs(verb):
     if verb == "optimize":
         study.require("optimize", verb)
         assert study.optimize.objective_text == "peak_tau2"
+
+
+def test_without_the_study_extra_the_command_says_what_to_install():
+    """With scipy unimportable (as without the study extra), the command is one line and exit 2, no traceback."""
+    import subprocess
+    import sys
+
+    code = (
+        "import runpy, sys; sys.modules['scipy'] = None; sys.argv = ['study', 'workspace'];"
+        "runpy.run_module('rrc_rrs_pin.study', run_name='__main__')"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'rrc_rrs_pin[study]'" in lines[0] and "scipy" in lines[0]

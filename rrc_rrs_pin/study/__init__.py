@@ -5,14 +5,22 @@ The command line is ``python -m rrc_rrs_pin.study workspace|sweep|optimize``;
 :func:`register` adds a verb to it.
 """
 
+from . import _cli
 from ._cli import VERBS, Verb, main, register
-from ._cluster import DaskExecutor, SerialExecutor, executor
-from ._evaluate import DesignProblem, DesignResult, pose_margin
-from ._optimize import OptimizeResult, run_optimize
-from ._spec import METRICS, Study, StudyError, load_study
-from ._sweep import SweepResult, design_points, pareto_front, run_sweep
-from ._workspace import CLASSES, PoseMap, WorkspaceResult, classify, largest_centred_box, pose_map, workspace_maps
-from . import _verbs  # noqa: E402,F401  registers the built-in verbs
+
+try:
+    from ._cluster import DaskExecutor, SerialExecutor, executor
+    from ._evaluate import DesignProblem, DesignResult, pose_margin
+    from ._optimize import OptimizeResult, run_optimize
+    from ._spec import METRICS, Study, StudyError, load_study
+    from ._sweep import SweepResult, design_points, pareto_front, run_sweep
+    from ._workspace import CLASSES, PoseMap, WorkspaceResult, classify, largest_centred_box, pose_map, workspace_maps
+    from . import _verbs  # noqa: F401  registers the built-in verbs
+except ModuleNotFoundError as error:
+    # Without the study extra the command still starts, and says in one line what to install.
+    if (error.name or "").split(".")[0] not in _cli.STUDY_EXTRA_MODULES:
+        raise
+    _cli.missing_extra = error.name
 
 __all__ = [
     "CLASSES", "METRICS", "VERBS", "DaskExecutor", "DesignProblem", "DesignResult", "OptimizeResult", "PoseMap",

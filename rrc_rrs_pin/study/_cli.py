@@ -50,6 +50,12 @@ class Verb:
     description: str = ""
 
 
+STUDY_EXTRA_MODULES = ("dask", "distributed", "scipy")
+"""What the study extra installs (pip install 'rrc_rrs_pin[study]')."""
+
+missing_extra: str | None = None
+"""The first module of the study extra found missing at import, if any (set by the package)."""
+
 VERBS: dict[str, Verb] = {}
 """The registered verbs, in the order --help lists them."""
 
@@ -90,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if missing_extra is not None:
+        print(f"{PROG}: error: the design studies need the study extra, which is not installed "
+              f"(no module named {missing_extra!r}): pip install 'rrc_rrs_pin[study]'", file=sys.stderr)  # fmt: skip
+        return 2
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
     logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known inertia note
