@@ -244,6 +244,26 @@ class MotionTracker:
         return ind
 
 
+def check_motion(t, ind: SingularityIndicators) -> None:
+    """Raise at the first singularity met at a sample or crossed between samples of a whole motion.
+
+    The one-call form of :class:`MotionTracker` for a motion whose indicators
+    are already computed (a design study evaluates them anyway).
+
+    Args:
+        t: the sample times (n,) [s], increasing.
+        ind: the indicators at those samples, every pose reachable.
+
+    Raises:
+        ParameterError: when a pose is out of reach (check ``ind.reachable`` first).
+        SingularMotionError: as :meth:`MotionTracker.update`.
+    """
+    if not np.all(ind.reachable):
+        raise ParameterError("check_motion needs a reachable motion; test ind.reachable first")
+    values = np.column_stack([ind.reach_margin, ind.direct_det, ind.knee_sine, ind.direct_det])
+    _check(np.atleast_1d(np.asarray(t, dtype=float)), values[:, :_TRACKED], values[:, _TRACKED:], first_new=0)
+
+
 def _check(t: np.ndarray, f: np.ndarray, at_sample: np.ndarray, first_new: int) -> None:
     """Raise at the earliest singularity that involves a new sample.
 
@@ -299,4 +319,4 @@ def _singular_motion_error(col: int, start: float, end: float, what: str) -> Sin
     return SingularMotionError(message, kind="direct", interval=(start, end), leg=None)
 
 
-__all__ = ["ConditioningMinimum", "MotionTracker", "SingularityIndicators", "indicators"]
+__all__ = ["ConditioningMinimum", "MotionTracker", "SingularityIndicators", "check_motion", "indicators"]

@@ -177,3 +177,40 @@ def test_design_parameters_tie_legs_and_scale_link_masses(tmp_path):
     assert p.m21 == pytest.approx(0.42) and p.m31 == pytest.approx(0.42)
     assert p.J21 == pytest.approx(1.3e-3 * 1.728) and p.J31 == pytest.approx(1.3e-3 * 1.728)
     assert (p.m22, p.J22, p.m11) == (0.38, 1.6e-3, 0.35)  # untouched links keep the paper's values
+
+
+CROSSING = """
+[trajectory]
+x_start = 0.2
+x_travel = 0.1
+z_start = 0.24
+z_travel = 0.0
+gamma_travel = 0.0
+[run]
+samples = 201
+[workspace]
+points = [5, 5, 3]
+[study]
+method = "grid"
+levels = 2
+[study.bounds]
+b4 = [0.11, 0.13]
+"""
+
+
+def test_a_design_whose_motion_crosses_a_singularity_between_samples_is_recorded_singular(tmp_path):
+    """The paper's design on a path through det Jx = 0 (near x_p = 0.266 between samples) is 'singular', not a spike."""
+    from rrc_rrs_pin import kinematics
+    from rrc_rrs_pin.parameters import Parameters
+    from rrc_rrs_pin.study import DesignProblem
+
+    path = tmp_path / "crossing.toml"
+    path.write_text(CROSSING)
+    problem = DesignProblem.from_study(load_study(path))
+    s = problem.samples()
+    # Independent evidence of the crossing: det of the closed-form pose Jacobian changes sign along the path.
+    det = np.linalg.det(kinematics.pose_jacobian(Parameters(), s.pose[::20]))
+    assert np.any(np.sign(det[1:]) != np.sign(det[:-1]))
+    result = problem.evaluate({"b4": 0.12})
+    assert result.status == "singular"
+    assert "direct singularity" in result.error and "peak_tau" not in result.metrics

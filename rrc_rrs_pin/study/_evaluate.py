@@ -183,6 +183,11 @@ class DesignProblem:
         if not np.all(ind.reachable):
             return DesignResult(values, "unreachable", metrics, unreachable_message(params, ind, s.pose, s.t))
         metrics["min_conditioning"] = float(np.min(ind.conditioning))
+        try:
+            # A singularity crossed between samples would only show as a sampling-dependent torque spike.
+            singularity.check_motion(s.t, ind)
+        except SingularConfigurationError as error:
+            return DesignResult(values, "singular", metrics, str(error))
         with quiet_model_notes():
             mech = rrc_rrs_mechanism(params)
         try:
