@@ -17,9 +17,11 @@ Sections (all by default; ``--only NAME ...`` picks some):
 """
 
 import argparse
-import importlib
 import logging
+import subprocess
+import sys
 import timeit
+from pathlib import Path
 
 import pinocchio as pin
 
@@ -49,8 +51,10 @@ def main() -> None:
         if name == "dynamics":
             dynamics_section(args)
         else:
-            # The sibling scripts keep their own options; here they run with their defaults.
-            importlib.import_module(f"bench_{name}").main([])
+            # Each sibling script runs with its defaults in a fresh process, so that no section's
+            # memory or threads skew another's (the CLI section's peak RSS would otherwise read
+            # this process's own, inherited by every child it forks).
+            subprocess.run([sys.executable, str(Path(__file__).with_name(f"bench_{name}.py"))], check=True)
 
 
 def dynamics_section(args: argparse.Namespace) -> None:
