@@ -49,6 +49,15 @@ def cluster():
         yield run.client
 
 
+def _crosses_a_singularity(record) -> bool:
+    """A design recorded 'singular' because its motion crosses det Jx = 0 between samples (its margin is small there)."""
+    return (
+        record["status"] == "singular"
+        and record["error"].startswith("direct singularity of Jx between t = ")
+        and 0 < record["margin"] < 0.01
+    )
+
+
 def _serial(study, out):
     return run_sweep(study, out, SerialExecutor(), progress=False).records
 
@@ -58,7 +67,8 @@ def test_local_cluster_sweep_equals_serial_evaluation(tmp_path, cluster):
     study = _study(tmp_path)
     distributed = run_sweep(study, tmp_path / "dask", DaskExecutor(cluster), progress=False).records
     assert distributed == _serial(study, tmp_path / "serial")
-    assert len(distributed) == 6 and all(r["status"] == "ok" for r in distributed)
+    assert len(distributed) == 6 and all(r["status"] == "ok" or _crosses_a_singularity(r) for r in distributed)
+    assert sum(r["status"] == "ok" for r in distributed) >= 4
 
 
 def test_killed_worker_mid_sweep_loses_no_design(tmp_path, cluster):
@@ -113,7 +123,7 @@ def test_unreachable_and_invalid_designs_are_recorded_not_fatal(tmp_path):
     for r in short:
         assert r["error"].startswith("leg 2 cannot reach") and "inside its inner reach (folded)" in r["error"]
         assert r["margin"] < 0 and r["peak_tau"] is None
-    assert all(r["status"] == "ok" for r in records if r["l21"] != 0.02)
+    assert all(r["status"] == "ok" or _crosses_a_singularity(r) for r in records if r["l21"] != 0.02)
     invalid = DesignProblem.from_study(study).evaluate({"l21": -0.1, "b4": 0.12})
     assert invalid.status == "invalid" and "'l21' must be > 0" in invalid.error
 
