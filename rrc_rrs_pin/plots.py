@@ -4,7 +4,9 @@ Each figure has a builder that returns a :class:`matplotlib.figure.Figure`
 (``pose_figure``, ``theta_figure``, ...) and a writer that saves it to a PNG
 atomically (``plot_platform_pose``, ``plot_theta``, ...), through
 :func:`rrc_rrs_pin.outputs.atomic_open`. :func:`write_all_figures` writes all
-five under fixed names.
+five under fixed names; :class:`FigureProcess` writes them from a process
+forked before matplotlib is imported, so that importing it overlaps the
+caller's own work (the command line's computation).
 
 Figures are built on a bare :class:`~matplotlib.figure.Figure` with its own
 :class:`~matplotlib.backends.backend_agg.FigureCanvasAgg`, never through
@@ -23,7 +25,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +45,7 @@ __all__ = [
     "DPI",
     "FIGURE_FILES",
     "FIGURE_SIZE",
+    "FigureProcess",
     "inertia_figure",
     "omega_figure",
     "plot_inertia",
@@ -306,6 +309,27 @@ def plot_inertia(path: str | os.PathLike[str], t: Any, J_hat_entries: Any) -> Pa
     return save_figure(inertia_figure(t, J_hat_entries), path)
 
 
+def _checked_series(t: Any, pose: Any, theta: Any, omega: Any, tau: Any, J_hat_entries: Any) -> tuple[np.ndarray, ...]:
+    """Check the six series of :func:`write_all_figures`; return them as float arrays, t first."""
+    t = as_time(t)
+    checked: Sequence[tuple[str, Any, int]] = (
+        ("pose", pose, 3),
+        ("theta", theta, 3),
+        ("omega", omega, 3),
+        ("tau", tau, 3),
+        ("J_hat_entries", J_hat_entries, len(J_HAT_NAMES)),
+    )
+    return (t, *(as_samples(x, name, t.size, k) for name, x, k in checked))
+
+
+def _can_fork() -> bool:
+    """Whether rendering in a second process can help: POSIX fork and more than one core to run on."""
+    if not hasattr(os, "fork"):
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores > 1
+
+
 def write_all_figures(
     out_dir: str | os.PathLike[str],
     t: Any,
@@ -321,8 +345,8 @@ def write_all_figures(
 
     All inputs are checked before any file is written, so bad data leaves
     the folder as it was. With ``parallel`` (on a POSIX system with more than
-    one core), Fig. 5 and 6 are rendered in a forked child process at the
-    same time as the others.
+    one core), the figures of :data:`_CHILD_FIGURES` are rendered in a forked
+    child process at the same time as the others.
 
     Args:
         out_dir: the folder; created with its parents if missing.
@@ -342,56 +366,76 @@ def write_all_figures(
         ParameterError: on a bad time grid or a wrong shape or non-finite value.
         OutputError: when the folder or a file cannot be written.
     """
-    t = as_time(t)
-    checked: Sequence[tuple[str, Any, int]] = (
-        ("pose", pose, 3),
-        ("theta", theta, 3),
-        ("omega", omega, 3),
-        ("tau", tau, 3),
-        ("J_hat_entries", J_hat_entries, len(J_HAT_NAMES)),
-    )
-    pose, theta, omega, tau, J_hat_entries = (as_samples(x, name, t.size, k) for name, x, k in checked)
+    t, pose, theta, omega, tau, J_hat_entries = _checked_series(t, pose, theta, omega, tau, J_hat_entries)
     folder = ensure_directory(out_dir)
-    jobs = [
-        (plot_platform_pose, folder / FIGURE_FILES["pose"], pose),
-        (plot_theta, folder / FIGURE_FILES["theta"], theta),
-        (plot_omega, folder / FIGURE_FILES["omega"], omega),
-        (plot_torque, folder / FIGURE_FILES["torque"], tau),
-        (plot_inertia, folder / FIGURE_FILES["inertia"], J_hat_entries),
-    ]
-    if parallel and hasattr(os, "fork") and len(os.sched_getaffinity(0)) > 1:
-        return _write_in_two_processes(jobs, t)
-    return [writer(path, t, x) for writer, path, x in jobs]
+    jobs = {
+        "pose": (plot_platform_pose, pose),
+        "theta": (plot_theta, theta),
+        "omega": (plot_omega, omega),
+        "torque": (plot_torque, tau),
+        "inertia": (plot_inertia, J_hat_entries),
+    }
+    if parallel and _can_fork():
+        _write_in_two_processes(folder, jobs, t)
+    else:
+        for key, (writer, x) in jobs.items():
+            writer(folder / FIGURE_FILES[key], t, x)
+    return [folder / FIGURE_FILES[key] for key in jobs]
 
 
-_CHILD_JOBS = 2
-"""Figures the forked child of :func:`_write_in_two_processes` renders: the last two (Fig. 5 and 6)."""
+class _Stopped(BaseException):
+    """A rendering process was told to stop (SIGTERM): unwind, so that its temporary file and child go."""
 
 
-def _write_in_two_processes(jobs: list, t: np.ndarray) -> list[Path]:
-    """Render the last figures in a forked child while this process renders the others.
+def _raise_stopped(signum, frame) -> None:
+    raise _Stopped(signum)
+
+
+def _stop_on_sigterm_only() -> None:
+    """Signal handling of a forked rendering process: SIGTERM unwinds it; SIGINT and SIGHUP are ignored.
+
+    A Ctrl-C or a hang-up reaches the whole process group: the process that
+    forked this one decides what it means, and stops it with SIGTERM (the
+    handlers inherited from it would unwind into its code, not this copy's).
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _raise_stopped)
+
+
+_CHILD_FIGURES = ("pose", "inertia")
+"""Figures the forked child of :func:`_write_in_two_processes` renders: the two with two panels,
+which take about as long to draw as the three others together."""
+
+
+def _write_in_two_processes(folder: Path, jobs: dict[str, tuple], t: np.ndarray) -> None:
+    """Render the figures of :data:`_CHILD_FIGURES` in a forked child while this process renders the others.
 
     matplotlib renders in one thread, and the five figures were half of a
     --no-viz run. The child inherits the imported matplotlib and the arrays
     (copy on write), writes its PNGs atomically like the parent, sends a
     failure's message through a pipe, and ends with ``os._exit``, so that
     none of the parent's cleanups runs twice. If the parent fails or is
-    interrupted, it kills and reaps the child before re-raising.
+    interrupted, it stops the child (SIGTERM, which unwinds it and removes
+    its temporary file) and reaps it before re-raising.
     """
     import signal
 
     from matplotlib.backends import backend_agg  # noqa: F401  loaded once, before the fork
 
+    mine = [key for key in jobs if key not in _CHILD_FIGURES]
     read, write = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child
         code = 1
         try:
             os.close(read)
-            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-                signal.signal(signum, signal.SIG_DFL)  # the parent's handlers unwind the parent, not this copy
-            for writer, path, x in jobs[-_CHILD_JOBS:]:
-                writer(path, t, x)
+            _stop_on_sigterm_only()
+            for key in _CHILD_FIGURES:
+                writer, x = jobs[key]
+                writer(folder / FIGURE_FILES[key], t, x)
             code = 0
         except BaseException as error:  # noqa: BLE001  reported to the parent, which raises it
             os.write(write, f"{error}".encode("utf-8", "replace")[:4000])
@@ -400,7 +444,9 @@ def _write_in_two_processes(jobs: list, t: np.ndarray) -> list[Path]:
     os.close(write)
     done = False
     try:
-        paths = [writer(path, t, x) for writer, path, x in jobs[:-_CHILD_JOBS]]
+        for key in mine:
+            writer, x = jobs[key]
+            writer(folder / FIGURE_FILES[key], t, x)
         with os.fdopen(read, "rb") as pipe:
             message = pipe.read().decode("utf-8", "replace")
         _, status = os.waitpid(pid, 0)
@@ -410,8 +456,171 @@ def _write_in_two_processes(jobs: list, t: np.ndarray) -> list[Path]:
             with contextlib.suppress(OSError):
                 os.close(read)  # unless fdopen took it over, which closes it itself
             with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+                os.kill(pid, signal.SIGTERM)  # it unwinds, removing its temporary file
             os.waitpid(pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
-        raise OutputError(message or f"the figure process failed with status {status}", path=jobs[-1][1])
-    return paths + [path for _, path, _ in jobs[-_CHILD_JOBS:]]
+        raise OutputError(message or f"the figure process failed with status {status}", path=folder)
+
+
+class FigureProcess:
+    """A process forked at once that imports matplotlib, then writes the five figures when given the data.
+
+    Importing matplotlib and drawing the figures take most of a run, while
+    the computation needs Pinocchio but not matplotlib. Forked before either
+    is imported, this process loads matplotlib while the caller loads
+    Pinocchio and computes; :meth:`writing` then sends it the series through
+    a pipe, and it writes the figures with :func:`write_all_figures` in two
+    processes (itself and a child of its own, sharing its matplotlib).
+
+    Where fork is unavailable or only one core is free, nothing is forked and
+    :meth:`writing` writes the figures in the calling process instead.
+
+    Use it as a context manager: leaving stops the process (SIGTERM, then
+    reaps it; it kills and reaps its own child first), so that an error or a
+    signal in the caller leaves no process behind. Fork it before opening any
+    file or thread the figures do not need, since the process inherits them.
+
+    Example:
+        >>> with FigureProcess() as figures:          # doctest: +SKIP
+        ...     result = compute()                      # meanwhile, matplotlib loads
+        ...     with figures.writing(folder, t, pose, theta, omega, tau, J):
+        ...         other_work()                        # meanwhile, the figures render
+    """
+
+    def __init__(self) -> None:
+        self._pid: int | None = None
+        self._data: int | None = None  # write end of the data pipe
+        self._status: int | None = None  # read end of the status pipe
+        if _can_fork():
+            self._fork()
+
+    def _fork(self) -> None:
+        import signal
+
+        data_read, data_write = os.pipe()
+        status_read, status_write = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the figure process; it never returns into the caller's code
+            code = 1
+            try:
+                os.close(data_write)
+                os.close(status_read)
+                _stop_on_sigterm_only()
+                code = _serve_figures(data_read, status_write)
+            except BaseException:  # noqa: BLE001  stopped by the caller, or the caller is gone
+                pass
+            finally:
+                os._exit(code)
+        os.close(data_read)
+        os.close(status_write)
+        self._pid, self._data, self._status = pid, data_write, status_read
+
+    def __enter__(self) -> FigureProcess:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        self.close()
+
+    @contextlib.contextmanager
+    def writing(
+        self,
+        out_dir: str | os.PathLike[str],
+        t: Any,
+        pose: Any,
+        theta: Any,
+        omega: Any,
+        tau: Any,
+        J_hat_entries: Any,
+    ) -> Iterator[list[Path]]:
+        """Write Fig. 2 to 6 into ``out_dir`` while the ``with`` block runs (see :func:`write_all_figures`).
+
+        The series are checked, and the folder made, here. Leaving the block
+        normally waits for the figures; leaving it by an exception stops the
+        figure process first, so that nothing writes into ``out_dir`` any more.
+        Without a figure process, the figures are written before the block runs.
+
+        Yields:
+            The five PNG paths, Fig. 2 first.
+
+        Raises:
+            ParameterError: on a bad time grid or a wrong shape or non-finite value.
+            OutputError: when the folder or a file cannot be written.
+        """
+        series = _checked_series(t, pose, theta, omega, tau, J_hat_entries)
+        folder = ensure_directory(out_dir)
+        paths = [folder / name for name in FIGURE_FILES.values()]
+        if self._pid is None:
+            write_all_figures(folder, *series)
+            yield paths
+            return
+        try:
+            self._send(folder, series)
+            yield paths
+            self._wait(folder)
+        except BaseException:
+            self.close()
+            raise
+
+    def _send(self, folder: Path, series: tuple[np.ndarray, ...]) -> None:
+        import pickle
+
+        data, self._data = self._data, None
+        try:
+            with os.fdopen(data, "wb") as pipe:
+                pickle.dump((folder, series), pipe, protocol=pickle.HIGHEST_PROTOCOL)
+        except BrokenPipeError:
+            pass  # the process has ended already; _wait reports why
+
+    def _wait(self, folder: Path) -> None:
+        import pickle
+
+        status, self._status = self._status, None
+        with os.fdopen(status, "rb") as pipe:
+            report = pipe.read()
+        pid, self._pid = self._pid, None
+        _, code = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(code) != 0 or report:
+            message, path = pickle.loads(report) if report else (f"the figure process failed with status {code}", None)
+            raise OutputError(message, path=path or folder)
+
+    def close(self) -> None:
+        """Stop the figure process, if it still runs, and reap it. Safe to call more than once."""
+        import signal
+
+        for fd in (self._data, self._status):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._data = self._status = None
+        pid, self._pid = self._pid, None
+        if pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGTERM)
+            os.waitpid(pid, 0)
+
+
+def _serve_figures(data: int, status: int) -> int:
+    """The figure process's work: import matplotlib, wait for the series, write the figures; return the exit code.
+
+    A failure is reported as a pickled (message, path) on the status pipe.
+    If the caller closes the data pipe without sending anything (it failed
+    before the figures), this returns quietly.
+    """
+    import pickle
+
+    try:
+        from matplotlib.backends import backend_agg  # noqa: F401  the long part, while the caller computes
+        from matplotlib import figure  # noqa: F401
+
+        with os.fdopen(data, "rb") as pipe:
+            try:
+                folder, series = pickle.load(pipe)
+            except EOFError:
+                return 0
+        write_all_figures(folder, *series, parallel=True)
+        return 0
+    except Exception as error:  # noqa: BLE001  reported to the caller, which raises it
+        report = (str(error), getattr(error, "path", None))
+        with contextlib.suppress(OSError), os.fdopen(status, "wb") as pipe:
+            pipe.write(pickle.dumps(report))
+        return 1

@@ -13,12 +13,16 @@ they replace the previous set in --out only once every file is complete.
 
 Heavy modules (numpy, pinocchio, matplotlib, meshcat) are imported only once
 the arguments are parsed, and matplotlib and meshcat only when needed, so
-that ``--help`` and bad arguments answer at once.
+that ``--help`` and bad arguments answer at once. Once the arguments and the
+config are checked, a figure process is forked (rrc_rrs_pin.plots.FigureProcess):
+it imports matplotlib while this process imports Pinocchio and computes, then
+renders the figures from the series it is sent.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ipaddress
 import logging
 import math
@@ -144,28 +148,42 @@ def _platform_path(mech, qs):
     return np.array(points)
 
 
-def _compute_and_write(args, config, mech, staged, viewer):
-    """Compute the run and write its outputs into the staging folder; return the result."""
+@contextlib.contextmanager
+def _progress_bar(samples: int, quiet: bool):
+    """Yield the callback that advances the computation's progress bar; with ``quiet``, none (tqdm is not imported)."""
+    if quiet:
+        yield None
+        return
     from tqdm import tqdm
 
-    from . import plots
+    # disable=None: no bar when stderr is not a terminal
+    with tqdm(total=samples, desc="inverse dynamics", unit="sample", disable=None, leave=False) as bar:
+        yield bar.update
+
+
+def _compute_and_write(args, config, mech, staged, viewer, figures):
+    """Compute the run and write its outputs into the staging folder; return the result.
+
+    ``figures`` (a :class:`rrc_rrs_pin.plots.FigureProcess`) renders the
+    figures while this process prepares the animation.
+    """
     from .example import CSV_COLUMNS, run_example
     from .outputs import CsvStream, write_json
 
-    with tqdm(total=config.samples, desc="inverse dynamics", unit="sample", disable=True if args.quiet else None, leave=False) as bar:
+    with _progress_bar(config.samples, args.quiet) as advance:
         with open(staged.path("trajectory.csv"), "w", encoding="utf-8", newline="\n") as handle:
-            result = run_example(mech, config, progress=bar.update, csv=CsvStream(handle, CSV_COLUMNS))
+            result = run_example(mech, config, progress=advance, csv=CsvStream(handle, CSV_COLUMNS))
     write_json(staged.path("summary.json"), result.summary)
-    figures = (result.t, result.pose, result.theta, result.omega, result.tau, result.inertia)
-    plots.write_all_figures(staged.staging, *figures, parallel=True)
-    if viewer is not None:
-        frames, frame_dt = _animation_frames(result)
-        viewer.display(frames[0])
-        viewer.set_camera()
-        viewer.draw_path(_platform_path(mech, frames))
-        viewer.record_animation(frames, frame_dt)
-        if args.html:
-            viewer.static_html(staged.extra_path(args.html))
+    series = (result.t, result.pose, result.theta, result.omega, result.tau, result.inertia)
+    with figures.writing(staged.staging, *series):
+        if viewer is not None:
+            frames, frame_dt = _animation_frames(result)
+            viewer.display(frames[0])
+            viewer.set_camera()
+            viewer.draw_path(_platform_path(mech, frames))
+            viewer.record_animation(frames, frame_dt)
+            if args.html:
+                viewer.static_html(staged.extra_path(args.html))
     return result
 
 
@@ -189,26 +207,31 @@ def main(argv: list[str] | None = None) -> int:
         try:
             _check_arguments(args)
             from .config import load_config
-            from .example import CSV_BYTES_PER_SAMPLE
-            from .outputs import OutputSet
+            from .plots import FigureProcess
 
             config = load_config(args.config)
-            outputs = OutputSet(
-                args.out,
-                _output_names(),
-                extra=[args.html] if args.html else [],
-                needed_bytes=config.samples * CSV_BYTES_PER_SAMPLE + FIGURE_BYTES + (HTML_BYTES if args.html else 0),
-            )
-            with outputs as staged:
-                from .model import rrc_rrs_mechanism
+            # Forked before Pinocchio is imported and before any file is opened: the
+            # figure process imports matplotlib while this one computes.
+            with FigureProcess() as figures:
+                from .example import CSV_BYTES_PER_SAMPLE
+                from .outputs import OutputSet
 
-                mech = rrc_rrs_mechanism(config.params)
-                if not args.no_viz or args.html:
-                    from .viz import MechanismViewer
+                outputs = OutputSet(
+                    args.out,
+                    _output_names(),
+                    extra=[args.html] if args.html else [],
+                    needed_bytes=config.samples * CSV_BYTES_PER_SAMPLE + FIGURE_BYTES + (HTML_BYTES if args.html else 0),
+                )
+                with outputs as staged:
+                    from .model import rrc_rrs_mechanism
 
-                    # The server starts before the computation, so that a busy port costs nothing.
-                    viewer = MechanismViewer(mech.model, mech.visual_model, port=args.port, host=args.host)
-                result = _compute_and_write(args, config, mech, staged, viewer)
+                    mech = rrc_rrs_mechanism(config.params)
+                    if not args.no_viz or args.html:
+                        from .viz import MechanismViewer
+
+                        # The server starts before the computation, so that a busy port costs nothing.
+                        viewer = MechanismViewer(mech.model, mech.visual_model, port=args.port, host=args.host)
+                    result = _compute_and_write(args, config, mech, staged, viewer, figures)
             stage = "written"
             if not args.quiet:
                 from .analysis import format_tables

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import struct
 import subprocess
 import sys
+import time
 import zlib
 from pathlib import Path
 
@@ -218,3 +220,86 @@ def test_a_failure_in_the_figure_process_is_an_output_error(tmp_path):
     with pytest.raises(OutputError, match="fig6_inertia.png"):
         plots.write_all_figures(tmp_path, *cycloid_motion(), parallel=True)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file may be left"
+
+
+# --------------------------------------------------------------------------- the figure process
+
+
+def test_the_figure_process_writes_the_very_bytes_of_the_sequential_run(tmp_path):
+    """FigureProcess (forked before matplotlib is needed, fed through a pipe) writes the same five files."""
+    sequential = plots.write_all_figures(tmp_path / "one", *cycloid_motion())
+    with plots.FigureProcess() as figures:
+        with figures.writing(tmp_path / "two", *cycloid_motion()) as paths:
+            pass
+    assert [p.name for p in paths] == [p.name for p in sequential]
+    for a, b in zip(sequential, paths):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == sorted(p.name for p in sequential)
+
+
+def test_without_fork_the_figures_are_written_in_this_process(tmp_path, monkeypatch):
+    """Where os.fork is missing, nothing is forked and writing() writes the same files before its block runs."""
+    sequential = plots.write_all_figures(tmp_path / "one", *cycloid_motion())
+    monkeypatch.delattr(plots.os, "fork")
+    with plots.FigureProcess() as figures:
+        assert figures._pid is None
+        with figures.writing(tmp_path / "two", *cycloid_motion()) as paths:
+            assert all(p.is_file() for p in paths)
+    for a, b in zip(sequential, paths):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+@pytest.mark.parametrize("blocked", ["fig3_theta.png", "fig6_inertia.png"], ids=["its own figure", "its child's"])
+def test_a_failure_in_the_figure_process_is_an_output_error_naming_the_file(tmp_path, blocked):
+    """A folder in place of a figure, whichever of the two rendering processes writes it: OutputError, no temporary."""
+    (tmp_path / blocked).mkdir()
+    with plots.FigureProcess() as figures:
+        with pytest.raises(OutputError, match=blocked):
+            with figures.writing(tmp_path, *cycloid_motion()):
+                pass
+        assert figures._pid is None, "the failed process must have been reaped"
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file may be left"
+
+
+def test_bad_series_are_refused_before_anything_is_sent(tmp_path):
+    """A NaN in tau: ParameterError in the caller, no file, and leaving stops the waiting process."""
+    t, pose, theta, omega, tau, J_hat = cycloid_motion()
+    tau[3, 1] = np.nan
+    with plots.FigureProcess() as figures:
+        with pytest.raises(ParameterError, match="tau"):
+            with figures.writing(tmp_path / "figs", t, pose, theta, omega, tau, J_hat):
+                pass
+    assert figures._pid is None
+    assert not (tmp_path / "figs").exists() or not list((tmp_path / "figs").iterdir())
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_an_exception_while_the_figures_render_stops_both_processes(tmp_path, monkeypatch):
+    """The caller fails while the figure process and its child are each inside a figure: both are gone after."""
+    started = tmp_path / "started"
+
+    def stuck(path, t, x):
+        with open(started, "a", encoding="utf-8") as handle:
+            handle.write(f"{os.getpid()}\n")
+        time.sleep(120)
+
+    monkeypatch.setattr(plots, "plot_theta", stuck)  # the figure process's own first figure
+    monkeypatch.setattr(plots, "plot_platform_pose", stuck)  # its child's first figure
+    with pytest.raises(RuntimeError, match="caller failed"):
+        with plots.FigureProcess() as figures:
+            with figures.writing(tmp_path / "figs", *cycloid_motion()):
+                deadline = time.monotonic() + 60.0
+                while not (started.exists() and len(started.read_text().split()) == 2):
+                    assert time.monotonic() < deadline, "the two rendering processes did not start"
+                    time.sleep(0.02)
+                raise RuntimeError("caller failed")
+    pids = [int(p) for p in started.read_text().split()]
+    assert len(set(pids)) == 2 and os.getpid() not in pids
+    assert all(_gone(pid) for pid in pids), pids

@@ -2,33 +2,75 @@
 
 It knows nothing of any particular mechanism (the 2-RRC/1-RRS is built on it,
 in ``rrc_rrs_pin.model``). Only a fixed base is supported.
+
+Each name is imported on first use (PEP 562), so that importing the
+exception family (``_errors``, which ``rrc_rrs_pin.errors`` re-exports)
+does not load Pinocchio: a front-end can check its input and fork helpers
+before paying for it.
 """
 
-from ._assembly import (
-    Assembly,
-    assemble,
-    consistent_acceleration,
-    consistent_velocity,
-    project_configuration,
-)
-from ._closures import (
-    MobilityReport,
-    actuation_bases,
-    closure_drift,
-    closure_jacobian,
-    closure_residual,
-    internal_modes,
-    mobility_report,
-    numerical_rank,
-    residual_and_jacobian,
-    velocity_basis,
-)
-from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.__all__
-from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
-from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
-from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
-from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
-from ._spec import Closure, ClosureSpec
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.__all__; cheap, so eager
+
+_EXPORTS = {
+    "_assembly": ("Assembly", "assemble", "consistent_acceleration", "consistent_velocity", "project_configuration"),
+    "_closures": (
+        "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
+        "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
+    ),
+    "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
+    "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
+    "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
+    "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
+    "_spec": ("Closure", "ClosureSpec"),
+}  # fmt: skip
+"""The submodule that defines each lazily imported public name."""
+
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs; never run
+    from ._assembly import (
+        Assembly,
+        assemble,
+        consistent_acceleration,
+        consistent_velocity,
+        project_configuration,
+    )
+    from ._closures import (
+        MobilityReport,
+        actuation_bases,
+        closure_drift,
+        closure_jacobian,
+        closure_residual,
+        internal_modes,
+        mobility_report,
+        numerical_rank,
+        residual_and_jacobian,
+        velocity_basis,
+    )
+    from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
+    from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
+    from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
+    from ._spec import Closure, ClosureSpec
 
 __all__ = [
     "Assembly",
