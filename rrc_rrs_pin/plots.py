@@ -388,6 +388,11 @@ class _Stopped(BaseException):
 
 
 def _raise_stopped(signum, frame) -> None:
+    import signal
+
+    # Once: a second SIGTERM (the whole group's, then the caller's own) must not cut the cleanup short,
+    # which waits for this process's own child.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise _Stopped(signum)
 
 
@@ -522,22 +527,18 @@ class FigureProcess:
         self.close()
 
     @contextlib.contextmanager
-    def writing(
-        self,
-        out_dir: str | os.PathLike[str],
-        t: Any,
-        pose: Any,
-        theta: Any,
-        omega: Any,
-        tau: Any,
-        J_hat_entries: Any,
-    ) -> Iterator[list[Path]]:
-        """Write Fig. 2 to 6 into ``out_dir`` while the ``with`` block runs (see :func:`write_all_figures`).
+    def writing(self, out_dir: str | os.PathLike[str], *series: Any) -> Iterator[list[Path]]:
+        """Write Fig. 2 to 6 into ``out_dir`` while the ``with`` block runs.
 
         The series are checked, and the folder made, here. Leaving the block
         normally waits for the figures; leaving it by an exception stops the
         figure process first, so that nothing writes into ``out_dir`` any more.
         Without a figure process, the figures are written before the block runs.
+
+        Args:
+            out_dir: the folder; created with its parents if missing.
+            *series: the six series of :func:`write_all_figures`: t (N,) [s],
+                pose, theta, omega, tau (N, 3) and J_hat_entries (N, 6).
 
         Yields:
             The five PNG paths, Fig. 2 first.
@@ -546,7 +547,7 @@ class FigureProcess:
             ParameterError: on a bad time grid or a wrong shape or non-finite value.
             OutputError: when the folder or a file cannot be written.
         """
-        series = _checked_series(t, pose, theta, omega, tau, J_hat_entries)
+        series = _checked_series(*series)
         folder = ensure_directory(out_dir)
         paths = [folder / name for name in FIGURE_FILES.values()]
         if self._pid is None:

@@ -11,10 +11,10 @@ before paying for it.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.__all__; cheap, so eager
+from ._lazy import lazy_attributes as _lazy_attributes
 
 _EXPORTS = {
     "_assembly": ("Assembly", "assemble", "consistent_acceleration", "consistent_velocity", "project_configuration"),
@@ -33,17 +33,7 @@ _EXPORTS = {
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
 
-def __getattr__(name: str) -> Any:
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_MODULE_OF))
+__getattr__, __dir__ = _lazy_attributes(__name__, _MODULE_OF, globals())
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; never run
