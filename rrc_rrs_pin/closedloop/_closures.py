@@ -115,13 +115,6 @@ def numerical_rank(J: np.ndarray, tol: float = RANK_TOLERANCE) -> int:
     return int(np.sum(s > tol * max(s[0], 1.0))) if s.size else 0
 
 
-def _passive_svd(mech: Mechanism, J: np.ndarray):
-    J_p = J[:, mech.passive_v]
-    U, s, Vt = np.linalg.svd(J_p, full_matrices=True)
-    rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
-    return U, s, Vt, rank
-
-
 def internal_modes(mech: Mechanism, J: np.ndarray) -> np.ndarray:
     """Basis N, shape (nv, k), of the passive motions that keep every closure: J N = 0, S N = 0.
 
