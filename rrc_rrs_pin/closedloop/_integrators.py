@@ -1,0 +1,161 @@
+"""Runge-Kutta steps over a Butcher tableau, on a vector space or a manifold.
+
+Every loop of the toolkit (the constrained tree simulator, the reduced
+simulator, the batched rollouts) steps through :func:`rk_step`, so that a
+method is data (a :class:`Tableau`) and not a hand-unrolled loop.
+
+A state is advanced by explicit stages::
+
+    k_i = rate(t + c_i h, y (+) h sum_j a_ij k_j)
+    y_next = y (+) h sum_i b_i k_i
+
+where ``(+)`` is ``retract`` (plain addition by default; ``pin.integrate``
+on a configuration manifold). On a Lie group whose rates live in the
+tangent space at the stage point, ``pullback(y, delta, k)`` maps a stage
+rate back to the tangent space at ``y`` (Runge-Kutta-Munthe-Kaas), which
+keeps the method's order. An embedded pair (``b_error`` set) also returns
+the local error estimate ``h sum_i (b_i - b*_i) k_i``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+Rate = Callable[[float, np.ndarray], np.ndarray]
+"""k = rate(t, y): the state's time derivative (a tangent vector at y)."""
+
+Retract = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""y' = retract(y, delta): move y along the tangent vector delta."""
+
+Pullback = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""k0 = pullback(y, delta, k): a rate at retract(y, delta) expressed at y."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Tableau:
+    """An explicit Runge-Kutta method.
+
+    Attributes:
+        name: its usual name.
+        a: the stage coefficients, strictly lower triangular, shape (s, s).
+        b: the weights of the propagated solution, shape (s,).
+        c: the stage times, shape (s,).
+        order: the order of the propagated solution.
+        b_error: b - b_hat of an embedded pair, shape (s,), or None.
+        fsal: True when the last stage is the next step's first (first same as last).
+    """
+
+    name: str
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    order: int
+    b_error: np.ndarray | None = None
+    fsal: bool = False
+
+    @property
+    def stages(self) -> int:
+        return len(self.b)
+
+    @property
+    def embedded(self) -> bool:
+        return self.b_error is not None
+
+
+def _tableau(name, a, b, c, order, b_hat=None, fsal=False) -> Tableau:
+    a, b, c = np.array(a, dtype=float), np.array(b, dtype=float), np.array(c, dtype=float)
+    error = None if b_hat is None else b - np.array(b_hat, dtype=float)
+    return Tableau(name, a, b, c, order, error, fsal)
+
+
+EULER = _tableau("euler", [[0.0]], [1.0], [0.0], 1)
+"""Explicit (forward) Euler."""
+
+RK4 = _tableau(
+    "rk4",
+    [[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
+    [1 / 6, 1 / 3, 1 / 3, 1 / 6],
+    [0, 0.5, 0.5, 1],
+    4,
+)
+"""The classical fourth-order method."""
+
+DOPRI5 = _tableau(
+    "dopri5",
+    [
+        [0, 0, 0, 0, 0, 0, 0],
+        [1 / 5, 0, 0, 0, 0, 0, 0],
+        [3 / 40, 9 / 40, 0, 0, 0, 0, 0],
+        [44 / 45, -56 / 15, 32 / 9, 0, 0, 0, 0],
+        [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0, 0],
+        [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0, 0],
+        [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0],
+    ],
+    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0],
+    [0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1, 1],
+    5,
+    b_hat=[5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40],
+    fsal=True,
+)
+"""Dormand-Prince 5(4): fifth-order solution, fourth-order embedded error estimate, FSAL."""
+
+TABLEAUS = {t.name: t for t in (EULER, RK4, DOPRI5)}
+"""Every tableau by name."""
+
+
+def _add(y: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    return y + delta
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One Runge-Kutta step.
+
+    Attributes:
+        y: the state at t + h.
+        error: the embedded local error estimate (a tangent vector at y0), or None.
+        rates: the stage rates k_i, shape (s, n), all expressed at y0.
+    """
+
+    y: np.ndarray
+    error: np.ndarray | None
+    rates: np.ndarray
+
+
+def rk_step(
+    tableau: Tableau,
+    rate: Rate,
+    t: float,
+    y: np.ndarray,
+    h: float,
+    *,
+    retract: Retract = _add,
+    pullback: Pullback | None = None,
+    first_rate: np.ndarray | None = None,
+) -> Step:
+    """Advance y from t to t + h by one step of ``tableau`` (see the module docstring).
+
+    Args:
+        tableau: the method.
+        rate: k = rate(t, y).
+        t, y: the start.
+        h: the step.
+        retract: y' = retract(y, delta); plain addition by default.
+        pullback: maps a stage rate back to y's tangent space, or None when
+            the tangent spaces coincide (vector spaces, Euclidean joints).
+        first_rate: rate(t, y) when already known (an FSAL method's last stage).
+    """
+    k0 = rate(t, y) if first_rate is None else first_rate
+    k = np.empty((tableau.stages, len(k0)))
+    k[0] = k0
+    for i in range(1, tableau.stages):
+        delta = h * (tableau.a[i, :i] @ k[:i])
+        yi = retract(y, delta)
+        ki = rate(t + tableau.c[i] * h, yi)
+        k[i] = ki if pullback is None else pullback(y, delta, ki)
+    y_next = retract(y, h * (tableau.b @ k))
+    error = None if tableau.b_error is None else h * (tableau.b_error @ k)
+    return Step(y_next, error, k)
