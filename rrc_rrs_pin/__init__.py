@@ -11,7 +11,8 @@ The names a user needs, importable from the package itself::
   ``inverse_kinematics``, ``forward_kinematics``, ``CycloidTrajectory``,
   ``PeriodicScreening``, ``sample_times``, ``driving_torques``,
   ``generalized_inertia``;
-- ``RrcRrsError``, the base of every error the library raises.
+- ``ClosedLoopError``, the base of every error the library raises
+  (``RrcRrsError``, derived from it, marks the 2-RRC/1-RRS's own).
 
 Each name is imported on first use, so ``import rrc_rrs_pin`` stays cheap
 (no Pinocchio) for a command line that only prints its ``--help``.
@@ -41,6 +42,7 @@ _EXPORTS = {
     "sample_times": "trajectory",
     "driving_torques": "dynamics",
     "generalized_inertia": "dynamics",
+    "ClosedLoopError": "errors",
     "RrcRrsError": "errors",
 }
 """Each public name and the submodule that defines it."""
@@ -54,7 +56,7 @@ __getattr__, __dir__ = _lazy_attributes(__name__, _EXPORTS, globals())
 if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from .closedloop import assemble, forward_dynamics, inverse_dynamics, simulate
     from .dynamics import driving_torques, generalized_inertia
-    from .errors import RrcRrsError
+    from .errors import ClosedLoopError, RrcRrsError
     from .kinematics import forward_kinematics, inverse_kinematics
     from .model import load_mechanism, rrc_rrs_mechanism
     from .parameters import Parameters

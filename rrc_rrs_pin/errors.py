@@ -1,6 +1,6 @@
 """The one exception family of rrc_rrs_pin.
 
-Every error the library raises on bad input derives from :class:`RrcRrsError`,
+Every error the library raises on bad input derives from :class:`ClosedLoopError`,
 so a front-end can turn any of them into a single line for the user. The
 generic members live with the closed-loop layer (``rrc_rrs_pin.closedloop``)
 and are re-exported here; the 2-RRC/1-RRS's own errors are defined here.
@@ -14,7 +14,11 @@ from pathlib import Path
 
 from .closedloop import _errors as _generic
 from .closedloop._errors import *  # noqa: F403 -- the generic family, listed in _generic.__all__
-from .closedloop._errors import RrcRrsError, SingularConfigurationError, unknown_name_message
+from .closedloop._errors import ClosedLoopError, SingularConfigurationError, unknown_name_message
+
+
+class RrcRrsError(ClosedLoopError):
+    """Base class of the errors that belong to the 2-RRC/1-RRS and to the front-ends."""
 
 
 class UnreachablePoseError(RrcRrsError, ValueError):

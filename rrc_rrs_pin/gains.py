@@ -36,7 +36,7 @@ import numpy as np
 
 from . import kinematics, outputs, reduced
 from .config import load_config
-from .errors import ParameterError, RrcRrsError
+from .errors import ParameterError, ClosedLoopError
 from .grid_law import BatchedGridLaw
 from .model import Mechanism, rrc_rrs_mechanism
 from .rollout import rollout
@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
         sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
                            payload_scale=args.payload_scale, torque_limit=args.torque_limit)
         paths = write_outputs(sweep, args.out)
-    except RrcRrsError as error:
+    except ClosedLoopError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     best = summary(sweep)["best"]

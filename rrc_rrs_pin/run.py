@@ -2,7 +2,7 @@
 
     python -m rrc_rrs_pin.run [--config FILE.toml] [--out DIR] [--no-viz] [--html FILE] ...
 
-Errors in the library (RrcRrsError) become one line on stderr and exit code 2.
+Errors in the library (ClosedLoopError) become one line on stderr and exit code 2.
 Ctrl-C while computing exits 130 with nothing written; Ctrl-C while serving
 the animation is the normal stop and exits 0. SIGTERM and SIGHUP exit
 128 + the signal's number, after removing every temporary file and stopping
@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     viewer = None
     stage = "computing"
     try:
-        from .errors import RrcRrsError, ViewerError
+        from .errors import ClosedLoopError, ViewerError
 
         try:
             _check_arguments(args)
@@ -256,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 print(f"{PROG}: error: {error}", file=sys.stderr)
             return 2
-        except RrcRrsError as error:
+        except ClosedLoopError as error:
             print(f"{PROG}: error: {error}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:

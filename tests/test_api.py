@@ -18,6 +18,7 @@ EXPECTED = {
     "load_mechanism", "assemble", "inverse_dynamics", "forward_dynamics", "simulate",
     "rrc_rrs_mechanism", "Parameters", "WorkingMode", "inverse_kinematics", "forward_kinematics",
     "CycloidTrajectory", "PeriodicScreening", "sample_times", "driving_torques", "generalized_inertia",
+    "ClosedLoopError",
     "RrcRrsError",
 }  # fmt: skip
 """What a user writes code against (issue 7, "A public API")."""

@@ -9,7 +9,7 @@ import stat
 import numpy as np
 import pytest
 
-from rrc_rrs_pin.errors import ParameterError, RrcRrsError
+from rrc_rrs_pin.errors import ParameterError, ClosedLoopError
 from rrc_rrs_pin.outputs import (
     OutputError,
     atomic_open,
@@ -110,7 +110,7 @@ def test_folder_under_a_regular_file_raises_output_error(tmp_path):
     with pytest.raises(OutputError) as caught:
         write_csv(target, {"t": [0.0, 1.0]})
     error = caught.value
-    assert isinstance(error, RrcRrsError) and isinstance(error, OSError)
+    assert isinstance(error, ClosedLoopError) and isinstance(error, OSError)
     assert str(target) in str(error)
     assert "\n" not in str(error)
     assert error.path == target

@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin.errors import ParameterError, RrcRrsError
+from rrc_rrs_pin.errors import ParameterError, ClosedLoopError
 from rrc_rrs_pin.viz import READY_NODE, MechanismViewer, ViewerError, frame_due
 
 try:  # tests/ is on sys.path under pytest's default import mode ...
@@ -156,7 +156,7 @@ def test_requested_port_in_use_raises_viewer_error_naming_it(models):
         port = blocker.getsockname()[1]
         with pytest.raises(ViewerError, match=rf"HTTP port {port} is already in use") as info:
             MechanismViewer(model, visual_model, port=port)
-    assert isinstance(info.value, RrcRrsError)
+    assert isinstance(info.value, ClosedLoopError)
     assert "\n" not in str(info.value)
 
 

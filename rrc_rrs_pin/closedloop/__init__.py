@@ -75,7 +75,7 @@ __all__ = [
     "Mechanism",
     "MobilityReport",
     "ParameterError",
-    "RrcRrsError",
+    "ClosedLoopError",
     "STABILISATIONS",
     "Simulation",
     "SimulationError",

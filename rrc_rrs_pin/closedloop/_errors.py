@@ -1,7 +1,7 @@
 """The exception family of the closed-loop layer (re-exported by ``rrc_rrs_pin.errors``).
 
 Every error raised on bad input or an unsolvable state derives from
-:class:`RrcRrsError`, so a front-end can turn any of them into one line.
+:class:`ClosedLoopError`, so a front-end can turn any of them into one line.
 Attributes are declared on each class, with their units, and set by its
 constructor: a handler can rely on them.
 """
@@ -17,25 +17,25 @@ __all__ = [
     "ClosureError",
     "ForwardDynamicsError",
     "ParameterError",
-    "RrcRrsError",
+    "ClosedLoopError",
     "SimulationError",
     "SingularConfigurationError",
 ]
 
 
-class RrcRrsError(Exception):
-    """Base class of every error raised by rrc_rrs_pin on bad input or state."""
+class ClosedLoopError(Exception):
+    """Base class of every error the closed-loop layer raises on bad input or an uncomputable state."""
 
 
-class ParameterError(RrcRrsError, ValueError):
+class ParameterError(ClosedLoopError, ValueError):
     """A parameter, file entry or argument breaks one of its rules."""
 
 
-class SingularConfigurationError(RrcRrsError, ValueError):
+class SingularConfigurationError(ClosedLoopError, ValueError):
     """The configuration is singular: the actuators do not fix the motion, or a Jacobian drops rank."""
 
 
-class ClosureError(RrcRrsError, RuntimeError):
+class ClosureError(ClosedLoopError, RuntimeError):
     """A loop-closure residual stayed above its tolerance.
 
     Attributes:
@@ -52,7 +52,7 @@ class ClosureError(RrcRrsError, RuntimeError):
         self.tolerance = float(tolerance)
 
 
-class ForwardDynamicsError(RrcRrsError, RuntimeError):
+class ForwardDynamicsError(ClosedLoopError, RuntimeError):
     """Constrained forward dynamics found no trustworthy acceleration (neither lcaba nor the KKT solve).
 
     Attributes:
@@ -66,7 +66,7 @@ class ForwardDynamicsError(RrcRrsError, RuntimeError):
         self.residual = float(residual)
 
 
-class SimulationError(RrcRrsError, RuntimeError):
+class SimulationError(ClosedLoopError, RuntimeError):
     """A simulation stopped before its end; the motion computed so far is kept.
 
     Attributes:

@@ -26,7 +26,7 @@ import pinocchio as pin
 
 from ._assembly import project_configuration
 from ._closures import closure_jacobian, closure_residual
-from ._errors import ParameterError, RrcRrsError, SimulationError
+from ._errors import ParameterError, ClosedLoopError, SimulationError
 from ._forward import DynamicsSolver
 from ._mechanism import Mechanism
 
@@ -158,7 +158,7 @@ def simulate(
             q_next = integrate(model, q, dt / 6 * (v + 2 * r2 + 2 * r3 + r4))
             v_next = v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
             if not math.isfinite(float(np.sum(q_next)) + float(np.sum(v_next))):
-                raise RrcRrsError("the state became non-finite")
+                raise ClosedLoopError("the state became non-finite")
             residual = float(np.abs(closure_residual(mech, kdata, q_next)).max(initial=0.0))
             step_drift = max(step_drift, residual)
             if project and residual > projection_tolerance:
@@ -166,7 +166,7 @@ def simulate(
                 residual = float(np.abs(closure_residual(mech, kdata, q_next)).max(initial=0.0))
                 J = closure_jacobian(mech, kdata, q_next)
                 v_next = v_next - np.linalg.lstsq(J, J @ v_next, rcond=None)[0]
-        except RrcRrsError as error:
+        except ClosedLoopError as error:
             raise SimulationError(
                 f"the simulation stopped in the step from t = {t:.6g} s to {t + dt:.6g} s (step {k + 1} of {steps}): {error}",
                 time=t, cause=error, partial=partial(k + 1),

@@ -9,7 +9,7 @@ Another study joins the command with one call, e.g.::
 
     register(Verb("gains", "tune the PD gains of the tracking controller", gains.run_cli))
 
-Errors (RrcRrsError) become one line on stderr and exit code 2; a verb
+Errors (ClosedLoopError) become one line on stderr and exit code 2; a verb
 computes and renders everything before it writes a file, so a failure leaves
 no partial outputs (a sweep's results files, appended as designs finish, are
 the one exception, by design: they are what a re-run resumes from).
@@ -24,7 +24,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from ..errors import RrcRrsError
+from ..errors import ClosedLoopError
 
 PROG = "python -m rrc_rrs_pin.study"
 
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         for path in VERBS[args.verb].run(args):
             print(f"wrote {path}")
         return 0
-    except RrcRrsError as error:
+    except ClosedLoopError as error:
         print(f"{PROG} {args.verb}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

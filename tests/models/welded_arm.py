@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin.closedloop import Closure, ClosureSpec, Mechanism, RrcRrsError, build_mechanism
+from rrc_rrs_pin.closedloop import Closure, ClosureSpec, Mechanism, ClosedLoopError, build_mechanism
 
 HAND_LINK = "link7"
 ACTUATED_JOINT = "joint1"
@@ -25,7 +25,7 @@ def example_robot_data_share() -> Path:
     try:
         share = Path(importlib.metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
     except importlib.metadata.PackageNotFoundError:
-        raise RrcRrsError("example-robot-data is not installed; pip install example-robot-data") from None
+        raise ClosedLoopError("example-robot-data is not installed; pip install example-robot-data") from None
     return share
 
 
