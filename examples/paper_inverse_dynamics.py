@@ -7,9 +7,10 @@ import logging
 
 import numpy as np
 
-from rrc_rrs_pin import closedloop, dynamics
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import dynamics
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
 
 
 def main() -> None:

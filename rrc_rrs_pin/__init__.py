@@ -27,21 +27,21 @@ from .closedloop._lazy import lazy_attributes as _lazy_attributes  # the closed-
 __version__ = "0.2.0"
 
 _EXPORTS = {
-    "load_mechanism": "model",
+    "load_mechanism": "rrc_rrs.model",
     "assemble": "closedloop",
     "inverse_dynamics": "closedloop",
     "forward_dynamics": "closedloop",
     "simulate": "closedloop",
-    "rrc_rrs_mechanism": "model",
-    "Parameters": "parameters",
-    "WorkingMode": "working_modes",
-    "inverse_kinematics": "kinematics",
-    "forward_kinematics": "kinematics",
-    "CycloidTrajectory": "trajectory",
-    "PeriodicScreening": "trajectory",
-    "sample_times": "trajectory",
-    "driving_torques": "dynamics",
-    "generalized_inertia": "dynamics",
+    "rrc_rrs_mechanism": "rrc_rrs.model",
+    "Parameters": "rrc_rrs.parameters",
+    "WorkingMode": "rrc_rrs.working_modes",
+    "inverse_kinematics": "rrc_rrs.kinematics",
+    "forward_kinematics": "rrc_rrs.kinematics",
+    "CycloidTrajectory": "rrc_rrs.trajectory",
+    "PeriodicScreening": "rrc_rrs.trajectory",
+    "sample_times": "rrc_rrs.trajectory",
+    "driving_torques": "rrc_rrs.dynamics",
+    "generalized_inertia": "rrc_rrs.dynamics",
     "ClosedLoopError": "errors",
     "RrcRrsError": "errors",
 }
@@ -55,10 +55,10 @@ __getattr__, __dir__ = _lazy_attributes(__name__, _EXPORTS, globals())
 
 if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from .closedloop import assemble, forward_dynamics, inverse_dynamics, simulate
-    from .dynamics import driving_torques, generalized_inertia
+    from .rrc_rrs.dynamics import driving_torques, generalized_inertia
     from .errors import ClosedLoopError, RrcRrsError
-    from .kinematics import forward_kinematics, inverse_kinematics
-    from .model import load_mechanism, rrc_rrs_mechanism
-    from .parameters import Parameters
-    from .trajectory import CycloidTrajectory, PeriodicScreening, sample_times
-    from .working_modes import WorkingMode
+    from .rrc_rrs.kinematics import forward_kinematics, inverse_kinematics
+    from .rrc_rrs.model import load_mechanism, rrc_rrs_mechanism
+    from .rrc_rrs.parameters import Parameters
+    from .rrc_rrs.trajectory import CycloidTrajectory, PeriodicScreening, sample_times
+    from .rrc_rrs.working_modes import WorkingMode

@@ -25,9 +25,10 @@ from pathlib import Path
 
 import pinocchio as pin
 
-from rrc_rrs_pin import dynamics, kinematics, lagrange
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
+from tests.oracles import lagrange
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
 
 
 def best_of(function, repeats: int, number: int = 1) -> float:

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin import closedloop, kinematics
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import kinematics
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
 
 FIVE_BAR = Path(__file__).resolve().parents[1] / "examples" / "five_bar"
 

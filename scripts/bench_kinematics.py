@@ -13,10 +13,11 @@ import timeit
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin import closedloop, kinematics
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
-from rrc_rrs_pin.working_modes import PAPER_MODE
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import kinematics
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE
 
 
 def best_of(function, repeats: int, number: int = 1) -> float:

@@ -35,11 +35,12 @@ import mujoco.rollout
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin import dynamics, kinematics, mjcf, reduced
-from rrc_rrs_pin.grid_law import BatchedGridLaw, GridTorqueLaw
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.rollout import rollout
-from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, sample_times
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
+from tests.oracles import mjcf
+from rrc_rrs_pin.rrc_rrs.grid_law import BatchedGridLaw, GridTorqueLaw
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.rollout import rollout
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, PeriodicScreening, sample_times
 
 DT = 1e-3
 US = 1e6

@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--designs", type=int, default=96, help="designs of the throughput sweep (default: 96)")
     args = parser.parse_args(argv)
     logging.disable(logging.WARNING)
-    from rrc_rrs_pin import dynamics
-    from rrc_rrs_pin.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs import dynamics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
     from rrc_rrs_pin.study import DesignProblem
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -3,9 +3,9 @@
 import argparse
 from pathlib import Path
 
-from rrc_rrs_pin.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
 from rrc_rrs_pin.resources import URDF_PATH
-from rrc_rrs_pin.urdf import generate_urdf
+from rrc_rrs_pin.rrc_rrs.urdf import generate_urdf
 from rrc_rrs_pin.outputs import atomic_write
 
 

@@ -5,14 +5,14 @@ import logging
 import numpy as np
 import pytest
 
-from rrc_rrs_pin.model import load_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin.rrc_rrs.model import load_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
 
 
 @pytest.fixture(scope="session")
 def mech():
     """The 2-RRC/1-RRS mechanism of the paper's example, from the committed URDF."""
-    logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the known inertia warning
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the known inertia warning
     return load_mechanism()
 
 

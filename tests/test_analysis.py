@@ -1,4 +1,4 @@
-"""Tests of rrc_rrs_pin.analysis: Eq. 29 energies, |.| statistics, the summary and its tables."""
+"""Tests of rrc_rrs_pin.rrc_rrs.analysis: Eq. 29 energies, |.| statistics, the summary and its tables."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from rrc_rrs_pin.analysis import (
+from rrc_rrs_pin.rrc_rrs.analysis import (
     J_HAT_NAMES,
     MotorReport,
     abs_statistics,
@@ -23,8 +23,8 @@ from rrc_rrs_pin.analysis import (
     summarize,
 )
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.parameters import Parameters
-from rrc_rrs_pin.working_modes import PAPER_MODE
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE
 
 EXACT_RTOL = 1e-12
 """For results the trapezoid rule gives exactly (constant or linear integrands): only float rounding remains."""
@@ -329,7 +329,7 @@ def test_tables_reject_an_incomplete_summary():
 def test_streamed_statistics_equal_those_of_the_whole_motion():
     """MotionStatistics fed in uneven chunks (one of a single sample) gives motor_report's numbers:
     the trapezoid carries across chunk boundaries, and max/min/mean/RMS combine exactly up to rounding."""
-    from rrc_rrs_pin.analysis import MotionStatistics
+    from rrc_rrs_pin.rrc_rrs.analysis import MotionStatistics
 
     t, _, theta, omega, tau, J_hat = cycloid_motion()
     t = t + 0.01 * np.sin(t)  # a non-uniform grid, still increasing
@@ -351,7 +351,7 @@ def test_streamed_statistics_equal_those_of_the_whole_motion():
 
 def test_streamed_statistics_refuse_time_going_back():
     """A chunk that starts before the previous one ended is a ParameterError naming the times."""
-    from rrc_rrs_pin.analysis import MotionStatistics
+    from rrc_rrs_pin.rrc_rrs.analysis import MotionStatistics
 
     t, _, theta, omega, tau, J_hat = cycloid_motion()
     streamed = MotionStatistics()

@@ -88,7 +88,7 @@ def test_the_readme_documents_every_export():
     assert missing == []
 
 
-SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
+SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
 """Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default."""
 
 COMMAND_ENTRY_POINTS = {"main", "build_parser"}

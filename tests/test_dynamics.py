@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import closedloop, closures, dynamics, kinematics
-from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, PoseSamples
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, PeriodicScreening, PoseSamples
 from .models.welded_arm import welded_arm
-from rrc_rrs_pin.working_modes import WorkingMode
+from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
 
 from .conftest import random_poses
 
@@ -67,7 +68,7 @@ def test_static_torque_equals_virtual_work(mech):
 
 def test_gravity_torques_scale_with_g(mech):
     """Static torques are linear in g: g = 0 gives zero torque at rest."""
-    from rrc_rrs_pin.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
 
     zero_g = rrc_rrs_mechanism(mech.params.replace(g=0.0))
     tau = dynamics.driving_torques(zero_g, static_samples([0.0, 0.24, 0.1])).tau
@@ -108,7 +109,7 @@ def test_reactions_balance_and_indeterminate_moments_are_zero(mech, paper_sample
     data = mech.create_data()
     for k in (10, 100, 190):
         m = inverse.motion
-        J = closures.closure_jacobian(mech, data, m.q[k])
+        J = closedloop.closure_jacobian(mech, data, m.q[k])
         generalized = pin.rnea(mech.model, data, m.q[k], m.v[k], m.a[k])
         assert np.abs(J.T @ inverse.reactions[k] + mech.selection.T @ inverse.tau[k] - generalized).max() < 1e-10
         assert np.abs(inverse.reactions[k][7:]).max() == 0.0
@@ -215,12 +216,12 @@ def test_welded_arm_passes_fd_of_id(rng):
     """The xArm7 from example-robot-data, hand welded to the world: lcaba(ID(a)) = a."""
     mech, q0 = welded_arm()
     data = mech.create_data()
-    assert mech.model.nv - closures.numerical_rank(closures.closure_jacobian(mech, data, q0)) == 1
+    assert mech.model.nv - closedloop.numerical_rank(closedloop.closure_jacobian(mech, data, q0)) == 1
     solver = dynamics.DynamicsSolver(mech)
     for theta_dot, theta_ddot in rng.normal(size=(4, 2)):
-        J = closures.closure_jacobian(mech, data, q0)
-        v = closures.velocity_basis(mech, J) @ [theta_dot]
-        a = closures.consistent_acceleration(mech, data, q0, v, [theta_ddot])
+        J = closedloop.closure_jacobian(mech, data, q0)
+        v = closedloop.velocity_basis(mech, J) @ [theta_dot]
+        a = closedloop.consistent_acceleration(mech, data, q0, v, [theta_ddot])
         inverse = closedloop.inverse_dynamics(mech, q0, v, a)
         a_lcaba = solver.lcaba(q0, v, inverse.tau)
         assert np.abs(a_lcaba - a).max() < FD_ID_TOLERANCE * max(1.0, np.abs(a).max())
@@ -235,7 +236,7 @@ def test_bad_proximal_mu_is_rejected(mech):
         dynamics.DynamicsSolver(mech, mu=0.0)
 
 
-# --- Pinocchio against the paper's Lagrangian (rrc_rrs_pin.lagrange, written from Eq. 16-28) ---
+# --- Pinocchio against the paper's Lagrangian (tests.oracles.lagrange, written from Eq. 16-28) ---
 
 LAGRANGE_TORQUE_TOLERANCE = 1e-8  # relative: the acceptance bound; two exact routes, rounding ~1e-13
 LAGRANGE_INERTIA_TOLERANCE = 1e-10  # [kg m^2]: the acceptance bound
@@ -244,7 +245,7 @@ LAGRANGE_INERTIA_TOLERANCE = 1e-10  # [kg m^2]: the acceptance bound
 @pytest.mark.parametrize("mode", [WorkingMode.from_name(n) for n in ("RRR", "LRL", "RLL", "LLL")], ids=str)
 def test_generalized_inertia_equals_the_papers_eq25(mech, paper_samples, mode):
     """Pinocchio's G^T M G equals the paper's J-hat (Eq. 25) along the example, in several modes."""
-    from rrc_rrs_pin import lagrange
+    from tests.oracles import lagrange
 
     J_pin = dynamics.generalized_inertia(mech, paper_samples.pose, mode)
     J_paper = lagrange.lagrangian_inertia(mech.params, paper_samples.pose, mode)
@@ -253,7 +254,7 @@ def test_generalized_inertia_equals_the_papers_eq25(mech, paper_samples, mode):
 
 def test_torques_equal_the_papers_lagrangian_on_the_example(mech, paper_samples):
     """Pinocchio's constrained RNEA torques equal Eq. 26-28 along the paper's trajectory."""
-    from rrc_rrs_pin import lagrange
+    from tests.oracles import lagrange
 
     inverse = dynamics.driving_torques(mech, paper_samples)
     legs = inverse.motion.legs
@@ -264,7 +265,7 @@ def test_torques_equal_the_papers_lagrangian_on_the_example(mech, paper_samples)
 @pytest.mark.parametrize("mode", [WorkingMode.from_name(n) for n in ("RRR", "RLR", "LLR")], ids=str)
 def test_torques_equal_the_papers_lagrangian_at_fast_random_states(mech, rng, mode):
     """At seeded random fast states, where the velocity terms are large, Pinocchio equals Eq. 26-28."""
-    from rrc_rrs_pin import lagrange
+    from tests.oracles import lagrange
 
     n = 20
     poses = random_poses(rng, n)
@@ -281,7 +282,7 @@ def test_torques_equal_the_papers_lagrangian_at_fast_random_states(mech, rng, mo
 
 def test_pinocchio_energy_equals_the_papers_t_plus_v(mech, rng):
     """Pinocchio's T + V of the tree equals the paper's Eq. 23-24 at random states."""
-    from rrc_rrs_pin import lagrange
+    from tests.oracles import lagrange
 
     poses = random_poses(rng, 5)
     theta_dot = rng.normal(0, 2.0, (5, 3))

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import dynamics, gains, kinematics, reduced
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
+from rrc_rrs_pin.cli import gains
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.grid_law import GridTorqueLaw
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import PeriodicScreening
+from rrc_rrs_pin.rrc_rrs.grid_law import GridTorqueLaw
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import PeriodicScreening
 
 SHORT = PeriodicScreening(duration=0.6)
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,11 +73,11 @@ def test_bad_gain_grids_are_rejected():
 
 
 def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "rrc_rrs_pin.gains", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "rrc_rrs_pin", "gains", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_cli_writes_the_study(tmp_path):
-    """python -m rrc_rrs_pin.gains with a short config writes its three files and names the best pair."""
+    """python -m rrc_rrs_pin gains with a short config writes its three files and names the best pair."""
     config = tmp_path / "short.toml"
     config.write_text('[trajectory]\nkind = "periodic"\nduration = 0.3\n')
     out = _cli("--config", str(config), "--out", str(tmp_path / "out"), "--kp", "100", "1000", "2", "--kd", "10", "40", "2", cwd=ROOT)

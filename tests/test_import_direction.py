@@ -2,8 +2,9 @@
 
 - The generic closed-loop layer, ``rrc_rrs_pin/closedloop``, imports nothing
   else of rrc_rrs_pin: it knows no 2-RRC/1-RRS.
-- No module of the mechanism layer imports a front-end (``run``, ``viz``,
-  ``plots``, ``study``): the front-ends sit on top.
+- No module of the mechanism layer (``rrc_rrs``) or of the foundations
+  imports a front-end (``cli``, ``run``, ``viz``, ``study``, the package's
+  ``__main__``): the front-ends sit on top.
 
 Every import counts, wherever it is written (a lazy import inside a function
 too), relative or absolute, and so does ``importlib.import_module("...")``
@@ -19,7 +20,7 @@ from pathlib import Path
 PACKAGE = "rrc_rrs_pin"
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 GENERIC_LAYER = f"{PACKAGE}.closedloop"
-FRONT_ENDS = tuple(f"{PACKAGE}.{name}" for name in ("run", "viz", "plots", "study"))
+FRONT_ENDS = tuple(f"{PACKAGE}.{name}" for name in ("__main__", "cli", "run", "viz", "study"))
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -102,9 +103,9 @@ def test_the_checks_see_every_kind_of_bad_import(tmp_path):
     (root / "closedloop" / "sub").mkdir(parents=True)
     files = {
         "__init__.py": "",
-        "kinematics.py": "import numpy as np\nfrom .closedloop import assemble\nfrom . import plots\n",
+        "kinematics.py": "import numpy as np\nfrom .closedloop import assemble\nfrom .cli import plots\n",
         "dynamics.py": "def later():\n    import rrc_rrs_pin.viz.page\n",
-        "run.py": "from . import plots, kinematics\n",
+        "run.py": "from .cli import plots\nfrom . import kinematics\n",
         "closedloop/__init__.py": "from ._core import assemble\nfrom . import _spec\n",
         "closedloop/_core.py": textwrap.dedent(
             """\
@@ -134,5 +135,5 @@ def test_the_checks_see_every_kind_of_bad_import(tmp_path):
     ]
     assert front_end_violations(root) == [
         f"{PACKAGE}/dynamics.py:2 -> {PACKAGE}.viz.page",
-        f"{PACKAGE}/kinematics.py:3 -> {PACKAGE}.plots",
+        f"{PACKAGE}/kinematics.py:3 -> {PACKAGE}.cli",
     ]

@@ -6,11 +6,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin import closedloop, kinematics
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import kinematics
 from rrc_rrs_pin.errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.parameters import Parameters
-from rrc_rrs_pin.working_modes import PAPER_MODE, Knee, WorkingMode
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE, Knee, WorkingMode
 
 from .conftest import random_poses
 

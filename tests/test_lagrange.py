@@ -1,4 +1,4 @@
-"""Tests of rrc_rrs_pin.lagrange, the paper's own dynamics (Eq. 10-28).
+"""Tests of tests.oracles.lagrange, the paper's own dynamics (Eq. 10-28).
 
 Everything here is checked against a route that does not share code with the
 module: the closure equations written out again, a numerical forward map
@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import lagrange
+from tests.oracles import lagrange
 from rrc_rrs_pin.errors import ParameterError, SingularConfigurationError, UnreachablePoseError
-from rrc_rrs_pin.parameters import PAPER
-from rrc_rrs_pin.working_modes import PAPER_MODE, WorkingMode
+from rrc_rrs_pin.rrc_rrs.parameters import PAPER
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
 # --- tolerances, each with its reason -------------------------------------
 IK_TOL = 1e-12

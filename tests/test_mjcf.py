@@ -8,12 +8,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin import _reduced_terms as terms
-from rrc_rrs_pin import kinematics, mjcf
+from rrc_rrs_pin.rrc_rrs import _reduced_terms as terms
+from rrc_rrs_pin.rrc_rrs import kinematics
+from tests.oracles import mjcf
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.grid_law import GridTorqueLaw
-from rrc_rrs_pin.parameters import Parameters
-from rrc_rrs_pin.trajectory import PeriodicScreening
+from rrc_rrs_pin.rrc_rrs.grid_law import GridTorqueLaw
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.trajectory import PeriodicScreening
 
 from .conftest import random_poses
 
@@ -148,8 +149,8 @@ def test_platform_inertia_is_made_valid_keeping_jx(mech):
 
 
 def test_mjcf_module_does_not_import_mujoco():
-    """Importing rrc_rrs_pin.mjcf leaves mujoco unloaded: it is a test and benchmark dependency only."""
-    code = "import sys, rrc_rrs_pin.mjcf; print('mujoco' in sys.modules)"
+    """Importing tests.oracles.mjcf leaves mujoco unloaded: it is a test and benchmark dependency only."""
+    code = "import sys, tests.oracles.mjcf; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

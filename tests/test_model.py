@@ -5,12 +5,12 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from rrc_rrs_pin import closures
+from rrc_rrs_pin import closedloop
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.model import ClosureSpec, build_mechanism
-from rrc_rrs_pin.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.model import ClosureSpec, build_mechanism
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
 from rrc_rrs_pin.resources import CLOSURES_PATH, URDF_PATH
-from rrc_rrs_pin.urdf import generate_urdf
+from rrc_rrs_pin.rrc_rrs.urdf import generate_urdf
 
 FK_TOLERANCE = 1e-12  # [m]; two FK implementations in double precision
 
@@ -30,7 +30,7 @@ def test_tree_shape_and_closures(mech):
 
 def test_inertials_come_from_parameters():
     """Masses in the tree sum to the paper's total, and gravity is the paper's 9.8."""
-    from rrc_rrs_pin.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
 
     p = Parameters(m0=7.0, m11=0.5, g=9.5)
     mech = rrc_rrs_mechanism(p)
@@ -82,9 +82,9 @@ def test_closures_file_parses():
 
 def test_mass_split_over_the_weld_does_not_change_dynamics(mech, paper_samples):
     """Moving the platform's inertia share between the welded bodies leaves the torques unchanged."""
-    import rrc_rrs_pin.urdf as urdf_module
-    from rrc_rrs_pin import dynamics
-    from rrc_rrs_pin.model import rrc_rrs_mechanism
+    import rrc_rrs_pin.rrc_rrs.urdf as urdf_module
+    from rrc_rrs_pin.rrc_rrs import dynamics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
 
     reference = dynamics.driving_torques(mech, paper_samples).tau
     share = urdf_module.PLATFORM_MASS_SHARE_ON_LEG3
@@ -100,24 +100,24 @@ def test_mass_split_over_the_weld_does_not_change_dynamics(mech, paper_samples):
 
 def test_rank_and_mobility_reported(mech, paper_samples):
     """Closure rank 7 of 9 rows, so mobility nv - rank = 3 (see also test_kinematics)."""
-    from rrc_rrs_pin.kinematics import inverse_kinematics
+    from rrc_rrs_pin.rrc_rrs.kinematics import inverse_kinematics
 
     q = inverse_kinematics(mech, paper_samples.pose[50]).q
-    J = closures.closure_jacobian(mech, mech.create_data(), q)
-    assert closures.numerical_rank(J) == 7
-    assert mech.model.nv - closures.numerical_rank(J) == 3
+    J = closedloop.closure_jacobian(mech, mech.create_data(), q)
+    assert closedloop.numerical_rank(J) == 7
+    assert mech.model.nv - closedloop.numerical_rank(J) == 3
 
 
 def test_mobility_report_of_both_mechanisms(mech):
     """The report gives 10/10, 9 rows of rank 7, mobility 3; the welded xArm7 has mobility 1."""
-    from rrc_rrs_pin.kinematics import CENTRE_POSE, inverse_kinematics
+    from rrc_rrs_pin.rrc_rrs.kinematics import CENTRE_POSE, inverse_kinematics
     from .models.welded_arm import welded_arm
 
-    report = closures.mobility_report(mech, inverse_kinematics(mech, CENTRE_POSE).q)
+    report = closedloop.mobility_report(mech, inverse_kinematics(mech, CENTRE_POSE).q)
     assert (report.nq, report.nv, report.rows, report.rank, report.mobility) == (10, 10, 9, 7, 3)
     assert "mobility 3" in str(report)
     arm, q0 = welded_arm()
-    assert closures.mobility_report(arm, q0).mobility == 1
+    assert closedloop.mobility_report(arm, q0).mobility == 1
 
 
 def test_generator_script_writes_the_committed_file(tmp_path):
@@ -140,12 +140,12 @@ def test_model_warns_about_the_papers_unrealisable_platform_inertia(caplog):
     """Building the paper's model logs a warning (not an error) about Jx + Jy < Jz; a realisable inertia does not."""
     import logging
 
-    from rrc_rrs_pin.model import load_mechanism
+    from rrc_rrs_pin.rrc_rrs.model import load_mechanism
 
-    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.model"):
+    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.rrc_rrs.model"):
         load_mechanism()
     assert any("triangle inequality" in r.message and r.levelno == logging.WARNING for r in caplog.records)
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.model"):
+    with caplog.at_level(logging.WARNING, logger="rrc_rrs_pin.rrc_rrs.model"):
         load_mechanism(Parameters(Jz=0.16))
     assert not caplog.records

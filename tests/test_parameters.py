@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
 
 
 def test_defaults_are_the_papers_example():

@@ -1,4 +1,4 @@
-"""Tests of rrc_rrs_pin.plots: valid PNGs of the right size, readable labels, atomic writes."""
+"""Tests of rrc_rrs_pin.cli.plots: valid PNGs of the right size, readable labels, atomic writes."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import plots
+from rrc_rrs_pin.cli import plots
 from rrc_rrs_pin.errors import ParameterError
 from rrc_rrs_pin.outputs import OutputError
 
@@ -189,7 +189,7 @@ def test_plotting_leaves_matplotlib_global_state_alone(tmp_path):
         "    values['backend'] = dict.__getitem__(rc, 'backend')\n"
         "    return values\n"
         "before = snapshot()\n"
-        "from rrc_rrs_pin import plots\n"
+        "from rrc_rrs_pin.cli import plots\n"
         "t = np.linspace(0.0, 1.0, 5)\n"
         f"plots.plot_theta({str(tmp_path / 'x.png')!r}, t, np.ones((5, 3)))\n"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot was imported'\n"

@@ -4,10 +4,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin import closures, dynamics, kinematics, reactions
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reactions
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.trajectory import PeriodicScreening, PoseSamples, sample_times
-from rrc_rrs_pin.working_modes import WorkingMode
+from rrc_rrs_pin.rrc_rrs.trajectory import PeriodicScreening, PoseSamples, sample_times
+from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
 
 from .conftest import random_poses
 
@@ -25,12 +26,12 @@ def _random_motion(mech, rng, mode, n=6):
 
 @pytest.mark.parametrize("mode", WorkingMode.all(), ids=str)
 def test_closed_form_closure_jacobian_equals_pinocchio(mech, rng, mode):
-    """The closed-form J_c equals closures.closure_jacobian (frame Jacobians of Pinocchio) at random poses."""
+    """The closed-form J_c equals closedloop.closure_jacobian (frame Jacobians of Pinocchio) at random poses."""
     motion = _random_motion(mech, rng, mode)
     J = reactions.closed_form_closure_jacobian(mech, motion)
     data = mech.create_data()
     for k, q in enumerate(motion.q):
-        assert np.abs(J[k] - closures.closure_jacobian(mech, data, q)).max() <= JACOBIAN_TOLERANCE
+        assert np.abs(J[k] - closedloop.closure_jacobian(mech, data, q)).max() <= JACOBIAN_TOLERANCE
 
 
 @pytest.mark.parametrize("mode", [WorkingMode.from_name("RRR"), WorkingMode.from_name("LRL")], ids=str)
@@ -44,7 +45,7 @@ def test_reactions_equal_the_min_norm_least_squares_reactions(mech, rng, mode):
     for k in range(len(lam)):
         residual = generalized[k].copy()
         residual[mech.actuated_v] -= tau[k]
-        J = closures.closure_jacobian(mech, data, motion.q[k])
+        J = closedloop.closure_jacobian(mech, data, motion.q[k])
         expected = np.linalg.lstsq(J.T, residual, rcond=None)[0]
         assert np.abs(lam[k] - expected).max() <= REACTION_TOLERANCE * max(1.0, np.abs(expected).max())
         # and the reactions balance the tree's equations, actuated rows included
@@ -60,7 +61,7 @@ def test_driving_torques_reactions_along_the_screening_equal_per_sample_least_sq
     for k in range(0, len(samples), 10):
         residual = pin.rnea(mech.model, data, motion.q[k], motion.v[k], motion.a[k]).copy()
         residual[mech.actuated_v] -= inverse.tau[k]
-        J = closures.closure_jacobian(mech, data, motion.q[k])
+        J = closedloop.closure_jacobian(mech, data, motion.q[k])
         expected = np.linalg.lstsq(J.T, residual, rcond=None)[0]
         assert np.abs(inverse.reactions[k] - expected).max() <= REACTION_TOLERANCE * np.abs(expected).max()
 

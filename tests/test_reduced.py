@@ -4,12 +4,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rrc_rrs_pin import _reduced_terms as terms
-from rrc_rrs_pin import dynamics, kinematics, reduced
+from rrc_rrs_pin.rrc_rrs import _reduced_terms as terms
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
 from rrc_rrs_pin.errors import ClosureError, ParameterError, UnreachablePoseError
-from rrc_rrs_pin.grid_law import GridTorqueLaw
-from rrc_rrs_pin.trajectory import CycloidTrajectory
-from rrc_rrs_pin.working_modes import WorkingMode
+from rrc_rrs_pin.rrc_rrs.grid_law import GridTorqueLaw
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
+from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
 
 from .conftest import random_poses
 

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import dynamics, kinematics, reduced
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.grid_law import BatchedGridLaw, GridTorqueLaw
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.rollout import rollout
-from rrc_rrs_pin.trajectory import PeriodicScreening
+from rrc_rrs_pin.rrc_rrs.grid_law import BatchedGridLaw, GridTorqueLaw
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.rollout import rollout
+from rrc_rrs_pin.rrc_rrs.trajectory import PeriodicScreening
 
 BATCH_TOLERANCE = 1e-12
 """A batched run against the same run alone [rad]: the same formulas, numpy's and math's rounding apart."""

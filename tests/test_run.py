@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import dynamics, kinematics
-from rrc_rrs_pin.config import load_config
-from rrc_rrs_pin.example import CSV_COLUMNS, run_example
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
+from rrc_rrs_pin.rrc_rrs.config import load_config
+from rrc_rrs_pin.rrc_rrs.example import CSV_COLUMNS, run_example
 from rrc_rrs_pin.outputs import read_csv
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
 
 REPO = Path(__file__).resolve().parents[1]
 EXPECTED_FILES = {
@@ -101,8 +101,8 @@ def test_periodic_config_runs(tmp_path):
 
 
 def run_example_static(config_path):
-    from rrc_rrs_pin.model import rrc_rrs_mechanism as load_mechanism
-    from rrc_rrs_pin.trajectory import PoseSamples
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism as load_mechanism
+    from rrc_rrs_pin.rrc_rrs.trajectory import PoseSamples
 
     config = load_config(config_path)
     mech = load_mechanism(config.params)
@@ -203,8 +203,8 @@ def test_missing_config_file_is_one_line(tmp_path):
 
 def test_chunked_run_equals_a_run_in_one_chunk(mech, monkeypatch, tmp_path):
     """Streaming the run in chunks of 7 samples gives the same CSV, statistics and kept samples as one chunk."""
-    from rrc_rrs_pin import example
-    from rrc_rrs_pin.config import RunConfig
+    from rrc_rrs_pin.rrc_rrs import example
+    from rrc_rrs_pin.rrc_rrs.config import RunConfig
     from rrc_rrs_pin.outputs import CsvStream
 
     config = RunConfig(trajectory=CycloidTrajectory(T1=2.0), samples=301)
@@ -286,8 +286,8 @@ def test_a_byte_order_mark_is_accepted(tmp_path):
 def test_the_run_solves_the_inverse_kinematics_once_per_sample(mech, monkeypatch):
     """run_example solves the legs once per chunk, inside tree_motion, and calls no other IK entry point:
     one motion feeds both tau and J-hat (dynamics.driving_torques and generalized_inertia would solve twice more)."""
-    from rrc_rrs_pin import example
-    from rrc_rrs_pin.config import RunConfig
+    from rrc_rrs_pin.rrc_rrs import example
+    from rrc_rrs_pin.rrc_rrs.config import RunConfig
 
     calls = {"tree_motion": 0, "_solve_legs": 0, "inverse_kinematics": 0, "closed_form_velocity_basis": 0}
     for name in calls:

@@ -19,10 +19,10 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from rrc_rrs_pin import kinematics
+from rrc_rrs_pin.rrc_rrs import kinematics
 from rrc_rrs_pin.resources import URDF_PATH
-from rrc_rrs_pin.run import ANIMATION_FRAME_INTERVAL
-from rrc_rrs_pin.trajectory import CycloidTrajectory
+from rrc_rrs_pin.cli.run import ANIMATION_FRAME_INTERVAL
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
 from rrc_rrs_pin.viz import DEFAULT_ROOT_NODE
 
 from . import browser

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from rrc_rrs_pin import kinematics, singularity
+from rrc_rrs_pin.rrc_rrs import kinematics, singularity
 from rrc_rrs_pin.errors import ParameterError, SingularConfigurationError, SingularMotionError, UnreachablePoseError
-from rrc_rrs_pin.parameters import Parameters
-from rrc_rrs_pin.trajectory import CycloidTrajectory, sample_times
-from rrc_rrs_pin.working_modes import WorkingMode
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
+from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
 
 PARAMS = Parameters()
 

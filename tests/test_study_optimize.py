@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrc_rrs_pin.config import load_config
+from rrc_rrs_pin.rrc_rrs.config import load_config
 from rrc_rrs_pin.outputs import read_csv
 from rrc_rrs_pin.study import SerialExecutor, load_study, pose_margin, run_optimize
 

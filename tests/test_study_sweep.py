@@ -210,8 +210,8 @@ b4 = [0.11, 0.13]
 
 def test_a_design_whose_motion_crosses_a_singularity_between_samples_is_recorded_singular(tmp_path):
     """The paper's design on a path through det Jx = 0 (near x_p = 0.266 between samples) is 'singular', not a spike."""
-    from rrc_rrs_pin import kinematics
-    from rrc_rrs_pin.parameters import Parameters
+    from rrc_rrs_pin.rrc_rrs import kinematics
+    from rrc_rrs_pin.rrc_rrs.parameters import Parameters
     from rrc_rrs_pin.study import DesignProblem
 
     path = tmp_path / "crossing.toml"

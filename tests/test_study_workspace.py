@@ -15,13 +15,14 @@ import pytest
 import umsgpack
 from scipy.optimize import least_squares
 
-from rrc_rrs_pin import closures, dynamics, kinematics
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.parameters import Parameters
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
 from rrc_rrs_pin.study import SerialExecutor, classify, largest_centred_box, load_study, pose_map, workspace_maps
 from rrc_rrs_pin.study._cloud import CLOUD_NODE, add_workspace_clouds
-from rrc_rrs_pin.trajectory import PoseSamples
-from rrc_rrs_pin.working_modes import PAPER_MODE, WorkingMode
+from rrc_rrs_pin.rrc_rrs.trajectory import PoseSamples
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,7 +60,7 @@ def _pose_residual(mech, pose):
     frame = mech.frame_id("platform")
 
     def residual(q):
-        r = closures.closure_residual(mech, data, q)
+        r = closedloop.closure_residual(mech, data, q)
         pin.framesForwardKinematics(mech.model, data, q)
         oMp = data.oMf[frame]
         R = oMp.rotation
@@ -163,7 +164,7 @@ def test_peak_torque_under_envelope_is_the_worst_vertex(mech):
 
 def test_map_inertia_eigenvalues_match_the_papers_lagrangian(mech, rng):
     """The eigenvalues of J-hat on the map equal those of Eq. 25's closed form (lagrange), in every working mode."""
-    from rrc_rrs_pin import lagrange
+    from tests.oracles import lagrange
 
     spec = load_study_text(SMALL_STUDY).workspace
     poses = np.array([[0.0, 0.24, 0.0], [0.04, 0.2, -0.1], [-0.05, 0.28, 0.15]])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rrc_rrs_pin.errors import ParameterError
-from rrc_rrs_pin.trajectory import CycloidTrajectory, PeriodicScreening, sample_times, trajectory_from_mapping
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, PeriodicScreening, sample_times, trajectory_from_mapping
 
 FD_STEP = 1e-5  # [s]
 FD_TOLERANCE = 1e-6  # relative; central differences O(h^2) on smooth sinusoids

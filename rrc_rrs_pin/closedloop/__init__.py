@@ -1,7 +1,7 @@
 """A generic closed-loop layer: load a URDF + closures file, assemble, and compute constrained dynamics.
 
 It knows nothing of any particular mechanism (the 2-RRC/1-RRS is built on it,
-in ``rrc_rrs_pin.model``). Only a fixed base is supported.
+in ``rrc_rrs_pin.rrc_rrs.model``). Only a fixed base is supported.
 
 Each name is imported on first use (PEP 562), so that importing the
 exception family (``_errors``, which ``rrc_rrs_pin.errors`` re-exports)

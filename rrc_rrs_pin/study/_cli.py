@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
-    logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known inertia note
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known inertia note
     if args.workers != 0 or args.scheduler:
         import distributed  # noqa: F401  its import sets its loggers' levels, so quieten them after it
 

@@ -13,8 +13,8 @@ constraint of the optimiser needs.
 
 The torque figures are those of ``python -m rrc_rrs_pin.run`` (summary.json):
 the same trajectory sampling, the same inverse dynamics
-(:func:`rrc_rrs_pin.dynamics.driving_torques`) and the same statistics
-(:mod:`rrc_rrs_pin.analysis`), so a design's figures re-run through ``run``
+(:func:`rrc_rrs_pin.rrc_rrs.dynamics.driving_torques`) and the same statistics
+(:mod:`rrc_rrs_pin.rrc_rrs.analysis`), so a design's figures re-run through ``run``
 agree to rounding.
 """
 
@@ -30,14 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from .. import analysis, dynamics, singularity
-from ..config import RunConfig
+from ..rrc_rrs import analysis, dynamics, singularity
+from ..rrc_rrs.config import RunConfig
 from ..errors import ParameterError, SingularConfigurationError, UnreachablePoseError
-from ..kinematics import leg_targets
-from ..model import rrc_rrs_mechanism
-from ..parameters import Parameters
-from ..trajectory import PoseSamples, sample_times
-from ..working_modes import WorkingMode
+from ..rrc_rrs.kinematics import leg_targets
+from ..rrc_rrs.model import rrc_rrs_mechanism
+from ..rrc_rrs.parameters import Parameters
+from ..rrc_rrs.trajectory import PoseSamples, sample_times
+from ..rrc_rrs.working_modes import WorkingMode
 from ._spec import METRICS, DesignSpace, OptimizeSpec, Study, WorkspaceSpec
 
 STATUSES = ("ok", "unreachable", "singular", "invalid", "error")
@@ -56,7 +56,7 @@ def lean_margin(params: Parameters, poses: np.ndarray, mode: WorkingMode) -> np.
 
     lambda being the triangle's angle at P_i and s the mode's kappa sign
     (theta = phi + s kappa), and det Jx / b4 follows from the alphas as in
-    :mod:`rrc_rrs_pin.singularity`.
+    :mod:`rrc_rrs_pin.rrc_rrs.singularity`.
     """
     u, w = leg_targets(params, poses)
     l1 = np.array([params.l11, params.l21, params.l31])
@@ -81,7 +81,7 @@ def quiet_model_notes():
     Only Jx enters the dynamics (see Parameters.platform_inertia_is_physical); a
     sweep would otherwise repeat the note once per design on every worker.
     """
-    logger = logging.getLogger("rrc_rrs_pin.model")
+    logger = logging.getLogger("rrc_rrs_pin.rrc_rrs.model")
     level = logger.level
     logger.setLevel(logging.ERROR)
     try:

@@ -5,7 +5,7 @@ subject to  margin along the trajectory        >= m_req
             margin over the required box's grid >= m_req
             low <= design variables <= high
 
-The constraints are kinematic (closed form, :mod:`rrc_rrs_pin.singularity`),
+The constraints are kinematic (closed form, :mod:`rrc_rrs_pin.rrc_rrs.singularity`),
 cheap enough for scipy to evaluate them in this process; the objective needs
 the inverse dynamics, so each generation's feasible trial designs go to the
 workers as one batch through differential_evolution's ``workers`` map.
@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import NonlinearConstraint, differential_evolution
 from tqdm import tqdm
 
-from ..config import RunConfig
+from ..rrc_rrs.config import RunConfig
 from ._evaluate import DesignProblem, DesignResult
 from ._spec import Study
 

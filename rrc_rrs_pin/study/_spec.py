@@ -22,7 +22,7 @@ plus up to three tables of its own, each optional:
     seed = 1
     scale_link_masses = true     # a link's mass ~ its length, its inertia ~ length^3
     [study.bounds]
-    l21 = [0.16, 0.26]           # a parameter of rrc_rrs_pin.parameters.Parameters [SI]
+    l21 = [0.16, 0.26]           # a parameter of rrc_rrs_pin.rrc_rrs.parameters.Parameters [SI]
     [study.tied]
     l31 = "l21"                  # l31 takes l21's value in every design
 
@@ -50,12 +50,12 @@ from typing import Any
 
 import numpy as np
 
-from ..config import DEFAULT_SAMPLES, RunConfig
+from ..rrc_rrs.config import DEFAULT_SAMPLES, RunConfig
 from ..errors import ParameterError, unknown_name_message
-from ..parameters import Parameters
+from ..rrc_rrs.parameters import Parameters
 from ..tomlfile import read_toml
-from ..trajectory import trajectory_from_mapping
-from ..working_modes import PAPER_MODE, WorkingMode
+from ..rrc_rrs.trajectory import trajectory_from_mapping
+from ..rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
 RUN_TABLES = ("parameters", "trajectory", "run")
 """The tables a run config has; a study file's base design."""

@@ -9,8 +9,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ..config import RunConfig
-from ..trajectory import TRAJECTORIES
+from ..rrc_rrs.config import RunConfig
+from ..rrc_rrs.trajectory import TRAJECTORIES
 
 
 def _value(v) -> str:

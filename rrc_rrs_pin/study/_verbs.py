@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..kinematics import inverse_kinematics
-from ..model import rrc_rrs_mechanism
+from ..rrc_rrs.kinematics import inverse_kinematics
+from ..rrc_rrs.model import rrc_rrs_mechanism
 from ..outputs import atomic_write, ensure_directory, write_json
 from ._cli import Verb, register
 from ._cluster import executor

@@ -4,7 +4,7 @@ Every pose (x_p, z_p, gamma) of the grid gets a class (:data:`CLASSES`) and,
 where it is reachable and regular (margin >= the singular tolerance):
 
 - the conditioning index 1 / cond(J) of the homogeneous pose-to-actuator
-  Jacobian (see :mod:`rrc_rrs_pin.singularity`) [-];
+  Jacobian (see :mod:`rrc_rrs_pin.rrc_rrs.singularity`) [-];
 - the static gravity torques tau_g = G^T g(q) at rest [N m];
 - the eigenvalues of J-hat = G^T M G (Eq. 25), ascending [kg m^2];
 - the peak torque per motor under the acceleration envelope |x_ddot_j| <= a_j
@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .. import dynamics
-from ..model import Mechanism
-from ..trajectory import PoseSamples, sample_times
-from ..working_modes import WorkingMode
+from ..rrc_rrs import dynamics
+from ..rrc_rrs.model import Mechanism
+from ..rrc_rrs.trajectory import PoseSamples, sample_times
+from ..rrc_rrs.working_modes import WorkingMode
 from ._evaluate import pose_margin, quiet_model_notes
 from ._spec import Study, WorkspaceSpec
 
@@ -172,7 +172,7 @@ class ModeTask:
     study: Study
 
     def __call__(self, mode: WorkingMode) -> tuple[PoseMap, list[PoseMap], np.ndarray, dict[str, Any]]:
-        from ..model import rrc_rrs_mechanism
+        from ..rrc_rrs.model import rrc_rrs_mechanism
 
         spec, run = self.study.workspace, self.study.run
         with quiet_model_notes():

@@ -1,7 +1,7 @@
 """The paper's example end to end: trajectory -> kinematics -> torques -> inertia -> summary.
 
 The run streams: it takes the motion :data:`CHUNK` samples at a time, checks
-each chunk for singularities (:class:`~rrc_rrs_pin.singularity.MotionTracker`),
+each chunk for singularities (:class:`~rrc_rrs_pin.rrc_rrs.singularity.MotionTracker`),
 solves the inverse kinematics once per chunk (:func:`kinematics.tree_motion`)
 and feeds that one motion to both the driving torques and J-hat, appends the
 chunk to the CSV, and keeps only running statistics and at most
@@ -16,10 +16,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from . import analysis, closures, dynamics, kinematics
+from . import analysis, dynamics, kinematics
+from .. import closedloop
 from .config import RunConfig
 from .model import Mechanism
-from .outputs import CsvStream
+from ..outputs import CsvStream
 from .singularity import MotionTracker
 from .trajectory import sample_times
 
@@ -114,7 +115,7 @@ def run_example(
         keep = (index % stride == 0) | (index == n - 1)
         kept.append(np.column_stack([table[keep], motion.q[keep]]))
         if rank is None:
-            rank = closures.mobility_report(mech, motion.q[0]).rank
+            rank = closedloop.mobility_report(mech, motion.q[0]).rank
         if progress is not None:
             progress(len(t))
     summary = analysis.summary_of(statistics.report(), parameters=config.params, working_mode=config.mode.name)

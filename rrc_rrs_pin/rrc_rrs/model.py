@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .closedloop import Closure, ClosureSpec, Mechanism, build_mechanism, frame_id, joint_id
-from .closedloop import load_mechanism as load_closed_loop
+from ..closedloop import Closure, ClosureSpec, Mechanism, build_mechanism, frame_id, joint_id
+from ..closedloop import load_mechanism as load_closed_loop
 from .parameters import Parameters
-from .resources import CLOSURES_PATH, URDF_DIR, URDF_PATH
+from ..resources import CLOSURES_PATH, URDF_DIR, URDF_PATH
 from .urdf import generate_urdf
 
 log = logging.getLogger(__name__)
@@ -88,7 +88,7 @@ def load_mechanism(
         ParameterError: a missing file or name, a malformed closures file, or
             only one of urdf and closures given.
     """
-    from .errors import ParameterError
+    from ..errors import ParameterError
 
     if isinstance(urdf, Parameters):
         return rrc_rrs_mechanism(urdf, visuals=visuals)

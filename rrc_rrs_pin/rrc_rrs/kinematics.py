@@ -42,8 +42,8 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from .closedloop import closure_residual
-from .errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
+from ..closedloop import closure_residual
+from ..errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
 from .model import RrcRrsMechanism
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, Knee, WorkingMode

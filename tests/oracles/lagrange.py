@@ -2,7 +2,7 @@
 
 This module is written from the paper (Liu, Zhang, Meng 2025), not from
 Pinocchio, so that it can check the Pinocchio route built in ``dynamics``. It
-imports neither Pinocchio nor ``rrc_rrs_pin.kinematics``: it does its own leg
+imports neither Pinocchio nor ``rrc_rrs_pin.rrc_rrs.kinematics``: it does its own leg
 inverse kinematics (Eq. 10-15, with the errata of SPEC.md) and its own
 implicit differentiation.
 
@@ -55,9 +55,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import ParameterError, SingularConfigurationError, UnreachablePoseError
-from .parameters import Parameters
-from .working_modes import PAPER_MODE, WorkingMode
+from rrc_rrs_pin.errors import ParameterError, SingularConfigurationError, UnreachablePoseError
+from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
 __all__ = [
     "SINGULAR_TOL",

@@ -25,8 +25,8 @@ import functools
 
 import numpy as np
 
-from . import closures
-from .errors import ParameterError, SingularConfigurationError
+from .. import closedloop
+from ..errors import ParameterError, SingularConfigurationError
 from .kinematics import CENTRE_POSE, TreeMotion, inverse_kinematics
 from .model import Mechanism
 from .working_modes import PAPER_MODE, WorkingMode
@@ -48,7 +48,7 @@ def _cross_minus_y(d_x, d_z):
 
 
 def closed_form_closure_jacobian(mech: Mechanism, motion: TreeMotion) -> np.ndarray:
-    """J_c of N samples in closed form, shape (N, m, nv), rows and columns as ``closures.closure_jacobian``.
+    """J_c of N samples in closed form, shape (N, m, nv), rows and columns as ``closedloop.closure_jacobian``.
 
     Rows: the spherical joint P1 (3, linear), then the weld at P3 (3 linear,
     3 angular), in world axes; columns by joint name.
@@ -98,7 +98,7 @@ def _kept_rows(mech: Mechanism) -> np.ndarray:
     rows = np.zeros(mech.constraint_rows, dtype=bool)
     for pose in (CENTRE_POSE, CENTRE_POSE + np.array([0.031, -0.017, 0.13])):
         q = inverse_kinematics(mech, pose).q
-        rows |= np.abs(closures.closure_jacobian(mech, data, q)).max(axis=1) > ZERO_ROW_TOLERANCE
+        rows |= np.abs(closedloop.closure_jacobian(mech, data, q)).max(axis=1) > ZERO_ROW_TOLERANCE
     kept = np.flatnonzero(rows)
     if len(kept) != len(mech.passive_v):
         raise ParameterError(

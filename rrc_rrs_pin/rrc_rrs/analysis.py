@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = [
     "J_HAT_NAMES",
@@ -454,7 +454,7 @@ def summarize(
         J_hat_entries: signed J-hat entries (N, 6) [kg m^2], columns
             J11, J22, J33, J12, J13, J23.
         parameters: the mechanism's parameters (a
-            :class:`~rrc_rrs_pin.parameters.Parameters` or a mapping), or None
+            :class:`~rrc_rrs_pin.rrc_rrs.parameters.Parameters` or a mapping), or None
             to leave the key out.
         working_mode: the working mode (e.g. a WorkingMode or "RRR"), stored
             as its name via ``str``, or None to leave the key out.

@@ -14,7 +14,7 @@ import enum
 import itertools
 from typing import NamedTuple
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 
 class Knee(enum.Enum):

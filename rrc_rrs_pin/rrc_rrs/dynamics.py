@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import kinematics
-from .closedloop import (
+from ..closedloop import (
     BAUMGARTE_GAINS,
     STABILISATIONS,
     DynamicsSolver,
@@ -35,7 +35,7 @@ from .closedloop import (
     mechanical_energy,
     simulate,
 )
-from .errors import ParameterError
+from ..errors import ParameterError
 from .reactions import closure_reactions
 from .trajectory import PoseSamples
 from .working_modes import PAPER_MODE, WorkingMode
@@ -120,7 +120,7 @@ def driving_torques(
     """Constrained inverse dynamics of the 2-RRC/1-RRS along a platform trajectory.
 
     Args:
-        mech: the 2-RRC/1-RRS mechanism (``rrc_rrs_pin.model.rrc_rrs_mechanism``).
+        mech: the 2-RRC/1-RRS mechanism (``rrc_rrs_pin.rrc_rrs.model.rrc_rrs_mechanism``).
         samples: platform pose, rate and acceleration at N instants
             (PoseSamples), or the TreeMotion the kinematics already computed.
         mode: the working mode (ignored for a TreeMotion, which has one).

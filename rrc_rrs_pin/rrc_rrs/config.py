@@ -26,10 +26,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from ._checks import whole_number
-from .errors import ParameterError, unknown_name_message
+from .._checks import whole_number
+from ..errors import ParameterError, unknown_name_message
 from .parameters import Parameters
-from .tomlfile import dataclass_from_table, read_toml
+from ..tomlfile import dataclass_from_table, read_toml
 from .trajectory import CycloidTrajectory, PeriodicScreening, trajectory_from_mapping
 from .working_modes import PAPER_MODE, WorkingMode
 

@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import positive_number, real_number, whole_number
-from .errors import ParameterError, unknown_name_message
-from .tomlfile import dataclass_from_table
+from .._checks import positive_number, real_number, whole_number
+from ..errors import ParameterError, unknown_name_message
+from ..tomlfile import dataclass_from_table
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,9 +12,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ._checks import real_number
-from .errors import ParameterError
-from .tomlfile import dataclass_from_table, read_toml
+from .._checks import real_number
+from ..errors import ParameterError
+from ..tomlfile import dataclass_from_table, read_toml
 
 LENGTHS = ("b1", "b2", "b3", "b4", "l11", "l12", "l21", "l22", "l31", "l32")
 MASSES = ("m0", "m11", "m12", "m21", "m22", "m31", "m32")

@@ -29,7 +29,7 @@ import pinocchio as pin
 from . import _reduced_terms as terms
 from . import kinematics
 from .dynamics import Simulation, TorqueLaw
-from .errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError
+from ..errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError
 from .model import Mechanism
 from .working_modes import PAPER_MODE, WorkingMode
 

@@ -16,7 +16,7 @@ Per pair it reports the RMS and the largest actuator tracking error [rad],
 and the peak torque [N m]. The best pair has the smallest RMS error among the
 runs that completed and kept their peak torque within ``torque_limit``.
 
-    python -m rrc_rrs_pin.gains [--config FILE.toml] [--out DIR] [--kp MIN MAX N] [--kd MIN MAX N] ...
+    python -m rrc_rrs_pin gains [--config FILE.toml] [--out DIR] [--kp MIN MAX N] [--kd MIN MAX N] ...
 
 writes gains.png (the two maps), gains.csv (one row per pair) and gains.json
 (the best pair and the workload), atomically. Errors are one line on stderr
@@ -34,16 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import kinematics, outputs, reduced
-from .config import load_config
-from .errors import ParameterError, ClosedLoopError
-from .grid_law import BatchedGridLaw
-from .model import Mechanism, rrc_rrs_mechanism
-from .rollout import rollout
-from .trajectory import PeriodicScreening
-from .working_modes import PAPER_MODE, WorkingMode
+from ..rrc_rrs import kinematics, reduced
+from .. import outputs
+from ..rrc_rrs.config import load_config
+from ..errors import ParameterError, ClosedLoopError
+from ..rrc_rrs.grid_law import BatchedGridLaw
+from ..rrc_rrs.model import Mechanism, rrc_rrs_mechanism
+from ..rrc_rrs.rollout import rollout
+from ..rrc_rrs.trajectory import PeriodicScreening
+from ..rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
-PROG = "python -m rrc_rrs_pin.gains"
+PROG = "python -m rrc_rrs_pin gains"
 
 DEFAULT_KP = (10.0, 1e5, 16)
 """Kp grid (min [N m/rad], max, count), log-spaced."""
@@ -283,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
-    logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)  # the paper's known platform-inertia warning
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known platform-inertia warning
     try:
         if not (args.dt > 0 and math.isfinite(args.dt)):
             raise ParameterError(f"--dt must be a finite number > 0 s, got {args.dt!r}")

@@ -16,7 +16,7 @@ pose-to-actuator Jacobian J = Jq^-1 Jx, made dimensionally homogeneous by
 measuring gamma as an arc of radius b4 (the platform's half-width), so that
 every column of J is in rad/m. It lies in [0, 1] and is 0 at either kind.
 
-Unlike :func:`rrc_rrs_pin.kinematics.solve_legs`, nothing here raises for an
+Unlike :func:`rrc_rrs_pin.rrc_rrs.kinematics.solve_legs`, nothing here raises for an
 unreachable or singular pose: maps and motion checks need the values there.
 
 Along a sampled motion, :class:`MotionTracker` follows the signed indicators
@@ -48,7 +48,7 @@ import dataclasses
 
 import numpy as np
 
-from .errors import ParameterError, SingularMotionError, UnreachablePoseError
+from ..errors import ParameterError, SingularMotionError, UnreachablePoseError
 from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, solve_legs
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, WorkingMode

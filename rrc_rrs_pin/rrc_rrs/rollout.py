@@ -27,7 +27,7 @@ import pinocchio as pin
 
 from . import _reduced_terms as terms
 from .dynamics import default_threads
-from .errors import ParameterError
+from ..errors import ParameterError
 from .model import Mechanism
 from .parameters import Parameters
 from .reduced import check_options, tree_map

@@ -31,9 +31,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .analysis import J_HAT_NAMES, as_samples, as_time
-from .errors import OutputError
-from .outputs import atomic_open, ensure_directory
+from ..rrc_rrs.analysis import J_HAT_NAMES, as_samples, as_time
+from ..errors import OutputError
+from ..outputs import atomic_open, ensure_directory
 
 if TYPE_CHECKING:  # matplotlib is imported when the first figure is made, not with this module
     from matplotlib.axes import Axes

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import dynamics
-from .errors import ParameterError
+from ..errors import ParameterError
 from .model import Mechanism
 from .working_modes import PAPER_MODE, WorkingMode
 

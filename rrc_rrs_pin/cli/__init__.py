@@ -1,0 +1,42 @@
+"""The one command line of rrc_rrs_pin, with a subcommand per front-end.
+
+    rrc-rrs-pin run|study|gains [ARGS...]      (or: python -m rrc_rrs_pin ...)
+
+``python -m rrc_rrs_pin.run`` and ``python -m rrc_rrs_pin.study`` keep
+working. Each subcommand's module is imported only when it is chosen, so
+that ``--help`` answers at once.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+PROG = "rrc-rrs-pin"
+
+SUBCOMMANDS = {
+    "run": ("rrc_rrs_pin.cli.run", "the paper's example end to end: tables, figures, outputs and the meshcat animation"),
+    "study": ("rrc_rrs_pin.study._cli", "design studies: workspace and singularity maps, sweeps, dimensional synthesis"),
+    "gains": ("rrc_rrs_pin.cli.gains", "a PD-gain study of computed torque in one batched rollout"),
+}
+"""Each subcommand: the module whose ``main(argv)`` runs it, and its one-line help."""
+
+
+def usage() -> str:
+    width = max(map(len, SUBCOMMANDS))
+    lines = [f"usage: {PROG} {{{','.join(SUBCOMMANDS)}}} [ARGS...]", "", "subcommands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    lines += ["", f"'{PROG} <subcommand> --help' describes each one."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage(), file=sys.stdout if argv else sys.stderr)
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"{PROG}: error: unknown subcommand {name!r} (valid: {', '.join(SUBCOMMANDS)})", file=sys.stderr)
+        return 2
+    return importlib.import_module(SUBCOMMANDS[name][0]).main(rest)
