@@ -1,23 +1,37 @@
-"""Closure kinematics from Pinocchio's own constraint models: residual, Jacobian, drift, mobility.
+"""Closure kinematics: residual, Jacobian, drift, mobility.
 
-Each closure is a ``pin.RigidConstraintModel`` (LOCAL axes of its first
-frame c1) built once at load. ``cm.calc`` gives the placements oMc1, oMc2 and
-``pin.getConstraintsJacobian`` the stacked Jacobian J_local. Here they are
-rotated to world axes, block by block with R1 = oMc1.rotation:
+Each closure is a ``pin.RigidConstraintModel`` built once at load (LOCAL
+axes of its first frame c1; lcaba and constraintDynamics take it as it is).
+Here only its frames are used: ``cm.calc`` gives the placements oMc1 and
+oMc2, with positions p1, p2 and rotations R1, R2 in world axes, and the
+residual is
 
     r = p1 - p2                              (3d: a ball joint)          [m]
     r = [p1 - p2 ; log3(R1 R2^T)]            (6d: a weld)                [m, rad]
-    J = diag(R1, ...) J_local,   J v = 0,    J a + Jdot v = 0
 
-and Jdot v is the difference of the two frames' classical accelerations
-at a = 0. The reaction lam conjugate to these rows is the force (3d) or
-wrench (6d, force then moment) that c2's body exerts on c1's body, in world
-axes at the closure point [N, N m].
+Its rows are the exact time derivative of this r, everywhere (not only on
+the closures): with J_i the LOCAL_WORLD_ALIGNED frame Jacobian of c_i
+(linear rows: the point's world velocity; angular rows: the body's world
+angular velocity w_i), E = R1 R2^T and xi = E^T w1 - w2 (E's rate in its
+own axes, E_dot = E [xi]),
+
+    d(p1 - p2)/dt = (J1_lin - J2_lin) v,
+    d log3(E)/dt  = Jlog3(E) xi = Jlog3(E) (E^T J1_ang - J2_ang) v,
+
+and the drift Jdot v is r's second derivative at a = 0: the difference of
+the two points' classical accelerations, and for a weld
+Jlog3(E) xi_dot + (d Jlog3(E)/dt) xi. On the closures (E = I) the rows
+reduce to J1 - J2; a rotation of Pinocchio's LOCAL constraint Jacobian,
+used before, agrees there but is off by the order of the residual at the
+states an integrator's stages visit. The reaction lam conjugate to these
+rows is the force (3d) or wrench (6d, force then moment) that c2's body
+exerts on c1's body, in world axes at the closure point [N, N m].
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -56,56 +70,111 @@ def closure_residual(mech: Mechanism, data: pin.Data, q: np.ndarray) -> np.ndarr
     return _residual_of_placements(mech)
 
 
-def _to_world(mech: Mechanism, J: np.ndarray) -> np.ndarray:
-    row = 0
-    for closure, cd in zip(mech.closures, mech._scratch):
-        R1 = cd.oMc1.rotation
-        for _ in range(closure.rows // 3):
-            J[row : row + 3] = R1 @ J[row : row + 3]
-            row += 3
-    return J
+def _log3_coefficients(theta: float) -> tuple[float, float]:
+    """(beta, beta'/theta) of Jlog3 = I + [r]/2 + beta [r]^2, theta = |r| [rad].
+
+    beta = 1/theta^2 - cot(theta/2)/(2 theta); both closed forms cancel
+    badly at small theta, where their Taylor series are used instead.
+    """
+    if theta < 1e-2:
+        t2 = theta * theta
+        return 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0, 1.0 / 360.0 + t2 / 7560.0
+    half = 0.5 * theta
+    cot = math.cos(half) / math.sin(half)
+    beta = 1.0 / theta**2 - cot / (2.0 * theta)
+    beta_prime = -2.0 / theta**3 + cot / (2.0 * theta**2) + 1.0 / (4.0 * theta * math.sin(half) ** 2)
+    return beta, beta_prime / theta
+
+
+def _jlog3(r: np.ndarray) -> np.ndarray:
+    """Jlog3 at log3(E) = r: d log3(E exp([dx])) / d dx at dx = 0 (Pinocchio's pin.Jlog3)."""
+    R = pin.skew(r)
+    return np.eye(3) + 0.5 * R + _log3_coefficients(float(np.linalg.norm(r)))[0] * (R @ R)
+
+
+def _jlog3_rate(r: np.ndarray, r_dot: np.ndarray) -> np.ndarray:
+    """d Jlog3(r(t)) / dt, from Jlog3 = I + [r]/2 + beta(|r|) [r]^2."""
+    R, R_dot = pin.skew(r), pin.skew(r_dot)
+    beta, beta_prime_over_theta = _log3_coefficients(float(np.linalg.norm(r)))
+    return 0.5 * R_dot + beta_prime_over_theta * float(r @ r_dot) * (R @ R) + beta * (R_dot @ R + R @ R_dot)
+
+
+def _frame_jacobian(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> np.ndarray:
+    """LOCAL_WORLD_ALIGNED Jacobian (6, nv) of a frame fixed on ``joint`` (data's joint Jacobians current)."""
+    if joint == 0:
+        return np.zeros((6, model.nv))
+    return pin.getFrameJacobian(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+
+
+def _rows(mech: Mechanism, data: pin.Data) -> np.ndarray:
+    """The exact derivative of the residual (module docstring), from current joint Jacobians and placements."""
+    model = mech.model
+    blocks = []
+    for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
+        J1 = _frame_jacobian(model, data, cm.joint1_id, cm.joint1_placement)
+        J2 = _frame_jacobian(model, data, cm.joint2_id, cm.joint2_placement)
+        blocks.append(J1[:3] - J2[:3])
+        if closure.rows == 6:
+            E = cd.oMc1.rotation @ cd.oMc2.rotation.T
+            blocks.append(_jlog3(pin.log3(E)) @ (E.T @ J1[3:] - J2[3:]))
+    return np.vstack(blocks)
 
 
 def closure_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray, *, world: bool = True) -> np.ndarray:
-    """Closure Jacobian J(q), shape (m, nv): in world axes, or in Pinocchio's LOCAL ones."""
+    """Closure Jacobian J(q) = dr/dq, shape (m, nv), in world axes (module docstring).
+
+    With ``world=False``: Pinocchio's own constraint Jacobian, in the LOCAL
+    axes of each closure's first frame; it is r's derivative only on the
+    closures, up to a rotation.
+    """
     model = mech.model
     pin.computeJointJacobians(model, data, q)
     _update(mech, data)
-    J = pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
-    return _to_world(mech, J) if world else J
+    if not world:
+        return pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
+    return _rows(mech, data)
 
 
 def residual_and_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(r(q), J(q)) in world axes from one kinematics pass: what a Newton step needs."""
-    model = mech.model
-    pin.computeJointJacobians(model, data, q)
+    pin.computeJointJacobians(mech.model, data, q)
     _update(mech, data)
-    J = pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
-    return _residual_of_placements(mech), _to_world(mech, J)
+    return _residual_of_placements(mech), _rows(mech, data)
 
 
-def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World-axes classical linear and angular acceleration of a point fixed on ``joint``."""
+def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World-axes (classical linear acceleration, angular velocity, angular acceleration) of a frame on ``joint``."""
     if joint == 0:
-        return np.zeros(3), np.zeros(3)
+        return np.zeros(3), np.zeros(3), np.zeros(3)
     v = placement.actInv(data.v[joint])
     a = placement.actInv(data.a[joint])
     linear = a.linear + pin.skew(v.angular) @ v.linear  # omega x v; np.cross costs 10x more here
-    return rotation @ linear, rotation @ a.angular
+    return rotation @ linear, rotation @ v.angular, rotation @ a.angular
 
 
 def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Jdot v in world axes, shape (m,): the closure acceleration that a = 0 leaves [m/s^2, rad/s^2]."""
+    """Jdot v in world axes, shape (m,): r's second time derivative at a = 0 [m/s^2, rad/s^2].
+
+    For a weld, with E = R1 R2^T, xi = E^T w1 - w2 and r = log3(E):
+    r_ddot = Jlog3(E) xi_dot + (d Jlog3/dt) xi, where
+    xi_dot = -[xi] E^T w1 + E^T alpha1 - alpha2 and alpha_i are the
+    angular accelerations at a = 0.
+    """
     model = mech.model
     pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
     _update(mech, data)
     parts = []
     for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
-        lin1, ang1 = _classical(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation)
-        lin2, ang2 = _classical(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation)
+        lin1, w1, alpha1 = _classical(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation)
+        lin2, w2, alpha2 = _classical(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation)
         parts.append(lin1 - lin2)
         if closure.rows == 6:
-            parts.append(ang1 - ang2)
+            E = cd.oMc1.rotation @ cd.oMc2.rotation.T
+            r = pin.log3(E)
+            Jlog = _jlog3(r)
+            xi = E.T @ w1 - w2
+            xi_dot = -pin.skew(xi) @ (E.T @ w1) + E.T @ alpha1 - alpha2
+            parts.append(Jlog @ xi_dot + _jlog3_rate(r, Jlog @ xi) @ xi)
     return np.concatenate(parts)
 
 
