@@ -118,7 +118,7 @@ def test_failure_mid_run_reports_the_time_and_keeps_the_motion(tmp_path):
         return np.array([math.nan, 0.0]) if t >= 0.05 - 1e-12 else np.zeros(2)
 
     with pytest.raises(SimulationError, match=r"step from t = 0\.049 s to 0\.05 s .*torque law returned") as error:
-        closedloop.simulate(mech, q, np.zeros(4), law, dt=1e-3, duration=0.2)
+        closedloop.simulate(mech, q, np.zeros(4), law, dt=1e-3, duration=0.2, method="rk4")  # fixed steps: the step is dt
     partial = error.value.partial
     assert error.value.time == pytest.approx(0.049)
     assert isinstance(error.value.cause, ParameterError)

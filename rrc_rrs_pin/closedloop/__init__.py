@@ -22,10 +22,11 @@ _EXPORTS = {
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
+    "_events": ("SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
-    "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
+    "_simulate": ("BAUMGARTE_GAINS", "METHODS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
     "_spec": ("Closure", "ClosureSpec"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
@@ -56,10 +57,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
+    from ._events import SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
-    from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
+    from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import Closure, ClosureSpec
 
 __all__ = [
@@ -72,14 +74,19 @@ __all__ = [
     "ForwardDynamics",
     "ForwardDynamicsError",
     "InverseDynamics",
+    "METHODS",
     "Mechanism",
     "MobilityReport",
     "ParameterError",
     "ClosedLoopError",
+    "SINGULARITY_TOLERANCE",
     "STABILISATIONS",
     "Simulation",
     "SimulationError",
     "SingularConfigurationError",
+    "SingularityError",
+    "SingularityEvent",
+    "SingularityWatch",
     "TorqueLaw",
     "TrajectoryInverseDynamics",
     "actuation_bases",

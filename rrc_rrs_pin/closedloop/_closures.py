@@ -307,14 +307,20 @@ class MobilityReport:
         return text
 
 
+def velocity_owners(model: pin.Model) -> list[str]:
+    """The joint name of each velocity index, length nv."""
+    owners = [""] * model.nv
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        owners[joint.idx_v : joint.idx_v + joint.nv] = [model.names[jid]] * joint.nv
+    return owners
+
+
 def mobility_report(mech: Mechanism, q: np.ndarray) -> MobilityReport:
     """nq, nv, closure rows, their rank, the mobility and the internal modes at an assembled q."""
     J = closure_jacobian(mech, mech.create_data(), q)
     N = internal_modes(mech, J)
-    owners = [""] * mech.model.nv  # the joint name of each velocity index
-    for jid in range(1, mech.model.njoints):
-        joint = mech.model.joints[jid]
-        owners[joint.idx_v : joint.idx_v + joint.nv] = [mech.model.names[jid]] * joint.nv
+    owners = velocity_owners(mech.model)
     internal = []
     for mode in N.T:
         share = np.abs(mode) / np.abs(mode).max()

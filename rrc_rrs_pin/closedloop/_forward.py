@@ -17,7 +17,10 @@ a, is redone by the exact null-space solve of the KKT system:
     a = a_p + Z y,   J a_p = -Jdot v,   (Z^T M Z) y = Z^T (S^T tau - h - M a_p),
 
 with Z an orthonormal basis of null(J). It needs no mu and handles redundant
-rows and massless bodies alike.
+rows and massless bodies alike, and it is a smooth function of the state
+(lcaba's iteration count and fallback are not), which an error-controlled
+integrator needs. With Baumgarte gains (Kp, Kd) it enforces
+J a + Jdot v = -Kd J v - Kp r instead, r the closure residual.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from ._closures import RANK_TOLERANCE, closure_drift, closure_jacobian
+from ._closures import RANK_TOLERANCE, _residual_of_placements, closure_drift, closure_jacobian
 from ._errors import ForwardDynamicsError, ParameterError
 from ._mechanism import Mechanism
 
@@ -57,8 +60,19 @@ def _dense_inertia(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarra
     return np.triu(M) + np.triu(M, 1).T
 
 
-def kkt_acceleration(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray, tau_generalized: np.ndarray) -> np.ndarray:
+def kkt_acceleration(
+    mech: Mechanism,
+    data: pin.Data,
+    q: np.ndarray,
+    v: np.ndarray,
+    tau_generalized: np.ndarray,
+    *,
+    baumgarte: tuple[float, float] | None = None,
+) -> np.ndarray:
     """The exact constrained acceleration by the null-space KKT solve (module docstring), shape (nv,).
+
+    Args:
+        baumgarte: (Kp [1/s^2], Kd [1/s]) closure-error feedback, or None.
 
     Raises:
         ForwardDynamicsError: when the reduced inertia Z^T M Z is singular and
@@ -67,6 +81,9 @@ def kkt_acceleration(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarr
     model = mech.model
     J = closure_jacobian(mech, data, q)
     gamma = closure_drift(mech, data, q, v)
+    if baumgarte is not None:
+        kp, kd = baumgarte
+        gamma = gamma + kd * (J @ v) + kp * _residual_of_placements(mech)  # closure_drift's calc left the placements of q
     M = _dense_inertia(model, data, q)
     h = pin.nonLinearEffects(model, data, q, v).copy()
     U, s, Vt = np.linalg.svd(J)
@@ -181,6 +198,10 @@ class DynamicsSolver:
         else:
             log.debug("lcaba mu = %.3g (%d iterations, error %.2g; sigma_max %.3g)", mu, iterations, error, sigma)
         return mu
+
+    def kkt(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *, baumgarte: tuple[float, float] | None = None) -> np.ndarray:
+        """Tree acceleration a, shape (nv,), by the exact KKT solve (see :func:`kkt_acceleration`)."""
+        return kkt_acceleration(self.mech, self._kkt_data, q, v, self._S_T @ tau, baumgarte=baumgarte)
 
     def lcaba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Tree acceleration a, shape (nv,), under actuator torques tau: lcaba, or the exact solve if it fails.

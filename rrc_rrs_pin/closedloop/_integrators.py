@@ -14,7 +14,10 @@ on a configuration manifold). On a Lie group whose rates live in the
 tangent space at the stage point, ``pullback(y, delta, k)`` maps a stage
 rate back to the tangent space at ``y`` (Runge-Kutta-Munthe-Kaas), which
 keeps the method's order. An embedded pair (``b_error`` set) also returns
-the local error estimate ``h sum_i (b_i - b*_i) k_i``.
+the local error estimate ``h sum_i (b_i - b*_i) k_i``, which
+:func:`error_ratio` and :func:`next_step` turn into step-size control;
+a tableau with a continuous extension (``dense`` set) gives states inside
+the step by :func:`dense_increment`: y(t + s h) = y (+) h sum_i b_i(s) k_i.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class Tableau:
         order: the order of the propagated solution.
         b_error: b - b_hat of an embedded pair, shape (s,), or None.
         fsal: True when the last stage is the next step's first (first same as last).
+        dense: the continuous extension, b_i(s) = sum_j dense[i, j] s^(j+1),
+            shape (s, p), or None.
     """
 
     name: str
@@ -55,6 +60,7 @@ class Tableau:
     order: int
     b_error: np.ndarray | None = None
     fsal: bool = False
+    dense: np.ndarray | None = None
 
     @property
     def stages(self) -> int:
@@ -65,10 +71,10 @@ class Tableau:
         return self.b_error is not None
 
 
-def _tableau(name, a, b, c, order, b_hat=None, fsal=False) -> Tableau:
+def _tableau(name, a, b, c, order, b_hat=None, fsal=False, dense=None) -> Tableau:
     a, b, c = np.array(a, dtype=float), np.array(b, dtype=float), np.array(c, dtype=float)
     error = None if b_hat is None else b - np.array(b_hat, dtype=float)
-    return Tableau(name, a, b, c, order, error, fsal)
+    return Tableau(name, a, b, c, order, error, fsal, None if dense is None else np.array(dense, dtype=float))
 
 
 EULER = _tableau("euler", [[0.0]], [1.0], [0.0], 1)
@@ -99,8 +105,19 @@ DOPRI5 = _tableau(
     5,
     b_hat=[5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40],
     fsal=True,
+    # Dormand and Prince's fourth-order continuous extension (Hairer, Norsett and
+    # Wanner, Solving ODEs I, II.6; the coefficients SciPy's RK45 uses): b_i(1) = b_i.
+    dense=[
+        [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+        [0, 0, 0, 0],
+        [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+        [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+        [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+    ],
 )
-"""Dormand-Prince 5(4): fifth-order solution, fourth-order embedded error estimate, FSAL."""
+"""Dormand-Prince 5(4): fifth-order solution, fourth-order embedded error estimate, FSAL, dense output."""
 
 TABLEAUS = {t.name: t for t in (EULER, RK4, DOPRI5)}
 """Every tableau by name."""
@@ -159,3 +176,41 @@ def rk_step(
     y_next = retract(y, h * (tableau.b @ k))
     error = None if tableau.b_error is None else h * (tableau.b_error @ k)
     return Step(y_next, error, k)
+
+
+def dense_increment(tableau: Tableau, step: Step, h: float, s: float) -> np.ndarray:
+    """The tangent increment h sum_i b_i(s) k_i at y0 of the state at t + s h, 0 <= s <= 1.
+
+    Raises:
+        ValueError: when the tableau has no continuous extension.
+    """
+    if tableau.dense is None:
+        raise ValueError(f"the {tableau.name} tableau has no continuous extension")
+    powers = s ** np.arange(1, tableau.dense.shape[1] + 1)
+    return h * ((tableau.dense @ powers) @ step.rates)
+
+
+def error_ratio(error: np.ndarray, scale: np.ndarray) -> float:
+    """max_i |error_i| / scale_i: <= 1 accepts the step (scale_i = atol + rtol |y_i|)."""
+    ratio = float(np.max(np.abs(error) / scale, initial=0.0))
+    return ratio if np.isfinite(ratio) else np.inf
+
+
+SAFETY = 0.9
+"""Fraction of the step the error estimate allows that the next step takes [-]."""
+
+MIN_FACTOR, MAX_FACTOR = 0.2, 5.0
+"""Bounds on the change of the step from one try to the next [-]."""
+
+
+def next_step(h: float, ratio: float, order: int, *, after_rejection: bool = False) -> float:
+    """The next step from the error ratio of this one: h (SAFETY / ratio)^(1/order), bounded.
+
+    ``order`` is the power of h in the error estimate: one more than the
+    embedded method's order, i.e. 5 for Dormand-Prince 5(4) (its
+    ``Tableau.order``). After a rejection the step may not grow.
+    """
+    if not np.isfinite(ratio):
+        return MIN_FACTOR * h
+    factor = MAX_FACTOR if ratio == 0.0 else SAFETY * ratio ** (-1.0 / order)
+    return h * min(1.0 if after_rejection else MAX_FACTOR, max(MIN_FACTOR, factor))

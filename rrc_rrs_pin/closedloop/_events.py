@@ -1,0 +1,148 @@
+"""Singularities as events of a simulation: watched at every step, located in time, then stop or pass.
+
+Two measures of the closure Jacobian J = [J_a | J_p] (actuated and passive
+columns), both relative, in [0, 1]:
+
+- **direct**: the passive Jacobian with the actuators held, J_p, loses rank.
+  Its internal modes (rod spins, see ``_closures.internal_modes``) make it
+  rank-deficient everywhere, so the measure is s_r / s_1, r the rank of J_p
+  at the start: the smallest of the singular values that were nonzero.
+  Near zero the actuators no longer hold the passive joints.
+- **inverse**: the actuated map loses rank: with Z an orthonormal basis of
+  null(J) (every motion the closures allow), the actuator rates S Z cover
+  fewer than na directions. The measure is the na-th singular value of
+  S Z. Near zero some actuator rate is no longer possible (the closures
+  lock the actuators, e.g. a four-bar driven by its rocker at a dead point).
+
+A direct singularity where J keeps its rank also drops the actuated map;
+it is reported as direct. A measure below ``tolerance`` is an event; the
+step that crosses it is searched by bisection on the integrator's dense
+output for the crossing time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from ._closures import RANK_TOLERANCE, closure_jacobian, velocity_owners
+from ._errors import SingularConfigurationError
+from ._mechanism import Mechanism
+
+SINGULARITY_TOLERANCE = 1e-3
+"""Relative singular value below which a simulation meets a singularity [-]: about 2 mrad from
+alignment for a planar pair of links of similar lengths."""
+
+SINGULARITY_POLICIES = ("stop", "continue")
+
+LOCATION_ITERATIONS = 40
+"""Bisection steps that locate a crossing: the step length / 2^40 [s]."""
+
+SHARE = 0.3
+"""A joint takes part in a singular direction when its share of it exceeds this [-]."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SingularityEvent:
+    """A simulation's pass below the singularity tolerance.
+
+    Attributes:
+        kind: "direct", "inverse" or "gimbal" (three revolutes as a ball, see _simplify).
+        time: when the measure crossed the tolerance [s].
+        singular_value: the relative measure there (the smallest reached, for a stop) [-].
+        joints: the joints of the singular direction.
+    """
+
+    kind: str
+    time: float
+    singular_value: float
+    joints: tuple[str, ...]
+
+    def __str__(self) -> str:
+        what = {
+            "direct": "the passive Jacobian with the actuators held",
+            "inverse": "the actuated map (actuator rates of the motions the closures allow)",
+            "gimbal": "the three revolute axes of a ball made of revolutes",
+        }[self.kind]
+        return (
+            f"{self.kind} singularity at t = {self.time:.6g} s: {what} has relative smallest singular value "
+            f"{self.singular_value:.3g}, along {', '.join(self.joints)}"
+        )
+
+
+class SingularityError(SingularConfigurationError):
+    """A simulation reached a singularity; ``event`` says which, when and where."""
+
+    event: SingularityEvent
+
+    def __init__(self, message: str, *, event: SingularityEvent):
+        super().__init__(message)
+        self.event = event
+
+
+Measure = Callable[[np.ndarray], tuple[float, tuple[str, ...]]]
+"""(relative singular value, joints of its direction) = measure(q)."""
+
+
+def _joints(owners: list[str], indices: np.ndarray, direction: np.ndarray) -> tuple[str, ...]:
+    share = np.abs(direction) / max(float(np.abs(direction).max()), 1e-300)
+    return tuple(dict.fromkeys(owners[i] for i, s in zip(indices, share) if s > SHARE))
+
+
+class SingularityWatch:
+    """The direct and inverse measures of one mechanism, plus any extra ones (gimbal locks)."""
+
+    def __init__(self, mech: Mechanism, q0: np.ndarray, extra: dict[str, Measure] | None = None):
+        self.mech = mech
+        self.data = mech.create_data()
+        self.owners = velocity_owners(mech.model)
+        J = closure_jacobian(mech, self.data, q0)
+        s = np.linalg.svd(J[:, mech.passive_v], compute_uv=False)
+        self.direct_rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        self.extra = dict(extra or {})
+
+    def _direct_and_inverse(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
+        mech = self.mech
+        J = closure_jacobian(mech, self.data, q)
+        out = {}
+        if self.direct_rank:
+            _, s, Vt = np.linalg.svd(J[:, mech.passive_v])
+            r = self.direct_rank - 1
+            out["direct"] = (float(s[r] / s[0]), _joints(self.owners, mech.passive_v, Vt[r]))
+        _, s, Vt = np.linalg.svd(J)
+        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        SZ = Vt[rank:][:, mech.actuated_v].T  # (na, nv - rank)
+        na = len(mech.actuated_v)
+        if na:
+            U, s_act, _ = np.linalg.svd(SZ)
+            value = float(s_act[na - 1]) if len(s_act) >= na else 0.0
+            out["inverse"] = (value, _joints(self.owners, mech.actuated_v, U[:, na - 1]))
+        return out
+
+    def measures(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
+        """Every measure at q: kind -> (relative singular value, joints)."""
+        out = self._direct_and_inverse(q)
+        for kind, measure in self.extra.items():
+            out[kind] = measure(q)
+        return out
+
+    def below(self, q: np.ndarray, tolerance: float) -> tuple[str, float, tuple[str, ...]] | None:
+        """The first kind (direct before inverse) whose measure is below ``tolerance`` at q, or None."""
+        for kind, (value, joints) in self.measures(q).items():
+            if value < tolerance:
+                return kind, value, joints
+        return None
+
+
+def locate(below: Callable[[float], bool], iterations: int = LOCATION_ITERATIONS) -> float:
+    """The fraction s in (0, 1] of a step where ``below(s)`` first turns True, by bisection (below(0) False, below(1) True)."""
+    low, high = 0.0, 1.0
+    for _ in range(iterations):
+        middle = 0.5 * (low + high)
+        if below(middle):
+            high = middle
+        else:
+            low = middle
+    return high
