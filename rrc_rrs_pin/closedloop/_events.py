@@ -15,9 +15,14 @@ columns), both relative, in [0, 1]:
   lock the actuators, e.g. a four-bar driven by its rocker at a dead point).
 
 A direct singularity where J keeps its rank also drops the actuated map;
-it is reported as direct. A measure below ``tolerance`` is an event; the
-step that crosses it is searched by bisection on the integrator's dense
-output for the crossing time.
+it is reported as direct. A measure below ``tolerance`` at a step's end is
+an event. A passage through a direct singularity is often far shorter
+than a step (a five-bar's distal links swing through alignment in
+microseconds), so each step is also checked for a sign change of
+det(U^T J_p V), U and V the leading singular vectors of J_p at the step's
+start (there the determinant is the product of the singular values, > 0).
+Either event is located in time by bisection on the integrator's dense
+output.
 """
 
 from __future__ import annotations
@@ -120,6 +125,19 @@ class SingularityWatch:
             value = float(s_act[na - 1]) if len(s_act) >= na else 0.0
             out["inverse"] = (value, _joints(self.owners, mech.actuated_v, U[:, na - 1]))
         return out
+
+    def anchor(self, q: np.ndarray) -> None:
+        """Take J_p's leading singular vectors at q as the frame of :meth:`direct_determinant`."""
+        J_p = closure_jacobian(self.mech, self.data, q)[:, self.mech.passive_v]
+        U, _, Vt = np.linalg.svd(J_p)
+        self._U, self._V = U[:, : self.direct_rank], Vt[: self.direct_rank].T
+
+    def direct_determinant(self, q: np.ndarray) -> float:
+        """det(U^T J_p(q) V) in the anchored frame: > 0 near the anchor, < 0 past a direct singularity."""
+        if not self.direct_rank:
+            return 1.0
+        J_p = closure_jacobian(self.mech, self.data, q)[:, self.mech.passive_v]
+        return float(np.linalg.det(self._U.T @ J_p @ self._V))
 
     def measures(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
         """Every measure at q: kind -> (relative singular value, joints)."""

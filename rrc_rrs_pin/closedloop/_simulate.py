@@ -322,6 +322,7 @@ def simulate(
     run = _Run(mech, law, solver, forward, baumgarte if use_baumgarte else None, stabilisation in ("projection", "both"), projection_tolerance)
     _check_start(run, q, v)
     watch = singularity_watch if singularity_watch is not None else SingularityWatch(mech, q)
+    watch.anchor(q)
     return _integrate(run, watch, q, v, dt, steps, method, rtol, atol, law_timing == "sampled", period, on_singularity, singularity_tolerance)
 
 
@@ -440,9 +441,15 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                 if value < closest.get(kind, (math.inf,))[0]:
                     closest[kind] = (value, t1)
             hit = next(((kind, *m) for kind, m in measures.items() if m[0] < tolerance), None)
-            if hit is not None and hit[0] != below:
-                kind = hit[0]
-                s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < tolerance) if adaptive else 1.0
+            # A crossing from a state already below the tolerance is the passage already reported.
+            crossed = watch.direct_rank > 0 and below != "direct" and watch.direct_determinant(step.y[:nq]) <= 0.0
+            if crossed or (hit is not None and hit[0] != below):
+                if crossed:  # through a direct singularity within the step: where the determinant changes sign
+                    kind = "direct"
+                    s = locate(lambda s: watch.direct_determinant(state_at(s)[:nq]) <= 0.0) if adaptive else 1.0
+                else:  # below the tolerance at the step's end: where it went below
+                    kind = hit[0]
+                    s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < tolerance) if adaptive else 1.0
                 value, joints = watch.measures(state_at(s)[:nq])[kind]
                 events.append(SingularityEvent(kind, t + s * h_try, value, joints))
                 log.warning("%s (on_singularity=%r)", events[-1], on_singularity)
@@ -451,6 +458,7 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                         store(state_at((stored * dt - t) / h_try))
                     raise SingularityError(f"{events[-1]}; pass on_singularity='continue' to integrate through it", event=events[-1])
             below = None if hit is None else hit[0]
+            watch.anchor(step.y[:nq])
             residual = run.residual(step.y[:nq])
             drift["step"] = max(drift["step"], residual)
             y_next, _, changed = run.stabilise(step.y, residual)
