@@ -446,7 +446,11 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
             if crossed or (hit is not None and hit[0] != below):
                 if crossed:  # through a direct singularity within the step: where the determinant changes sign
                     kind = "direct"
-                    s = locate(lambda s: watch.direct_determinant(state_at(s)[:nq]) <= 0.0) if adaptive else 1.0
+                    if adaptive:
+                        s = locate(lambda s: watch.direct_determinant(state_at(s)[:nq]) <= 0.0)
+                    else:  # no dense output: the determinant's zero, linear between the step's ends
+                        start, end = watch.direct_determinant(y[:nq]), watch.direct_determinant(step.y[:nq])
+                        s = start / (start - end)
                 else:  # below the tolerance at the step's end: where it went below
                     kind = hit[0]
                     s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < tolerance) if adaptive else 1.0
