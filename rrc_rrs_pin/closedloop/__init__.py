@@ -22,10 +22,11 @@ _EXPORTS = {
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
-    "_events": ("SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
+    "_events": ("GIMBAL_TOLERANCE", "SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
+    "_simplify": ("RevoluteBall", "merge_revolute_balls", "revolute_balls"),
     "_simulate": ("BAUMGARTE_GAINS", "METHODS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
     "_spec": ("Closure", "ClosureSpec"),
 }  # fmt: skip
@@ -57,10 +58,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
-    from ._events import SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
+    from ._events import GIMBAL_TOLERANCE, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
+    from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
     from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import Closure, ClosureSpec
 
@@ -73,11 +75,13 @@ __all__ = [
     "DynamicsSolver",
     "ForwardDynamics",
     "ForwardDynamicsError",
+    "GIMBAL_TOLERANCE",
     "InverseDynamics",
     "METHODS",
     "Mechanism",
     "MobilityReport",
     "ParameterError",
+    "RevoluteBall",
     "ClosedLoopError",
     "SINGULARITY_TOLERANCE",
     "STABILISATIONS",
@@ -105,10 +109,12 @@ __all__ = [
     "kkt_acceleration",
     "load_mechanism",
     "mechanical_energy",
+    "merge_revolute_balls",
     "mobility_report",
     "numerical_rank",
     "project_configuration",
     "residual_and_jacobian",
+    "revolute_balls",
     "simulate",
     "solver_for",
     "trajectory_inverse_dynamics",

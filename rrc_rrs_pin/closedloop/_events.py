@@ -35,12 +35,17 @@ import numpy as np
 from ._closures import RANK_TOLERANCE, closure_jacobian, velocity_owners
 from ._errors import SingularConfigurationError
 from ._mechanism import Mechanism
+from ._simplify import gimbal_measures
 
 SINGULARITY_TOLERANCE = 1e-3
 """Relative singular value below which a simulation meets a singularity [-]: about 2 mrad from
 alignment for a planar pair of links of similar lengths."""
 
-SINGULARITY_POLICIES = ("stop", "continue")
+GIMBAL_TOLERANCE = 0.1
+"""Smallest singular value of a three-revolute ball's unit axes that is an event [-]: about 6 degrees
+from gimbal lock, where its joint rates are already ten times the body's angular velocity."""
+
+SINGULARITY_POLICIES = ("continue", "stop")
 
 LOCATION_ITERATIONS = 40
 """Bisection steps that locate a crossing: the step length / 2^40 [s]."""
@@ -69,12 +74,15 @@ class SingularityEvent:
         what = {
             "direct": "the passive Jacobian with the actuators held",
             "inverse": "the actuated map (actuator rates of the motions the closures allow)",
-            "gimbal": "the three revolute axes of a ball made of revolutes",
+            "gimbal": "the matrix of the three unit axes of revolutes that act as a ball",
         }[self.kind]
-        return (
+        text = (
             f"{self.kind} singularity at t = {self.time:.6g} s: {what} has relative smallest singular value "
             f"{self.singular_value:.3g}, along {', '.join(self.joints)}"
         )
+        if self.kind == "gimbal":
+            text += "; load_mechanism(..., merge_ball_joints=True) makes them one spherical joint, which has no gimbal lock"
+        return text
 
 
 class SingularityError(SingularConfigurationError):
@@ -97,16 +105,30 @@ def _joints(owners: list[str], indices: np.ndarray, direction: np.ndarray) -> tu
 
 
 class SingularityWatch:
-    """The direct and inverse measures of one mechanism, plus any extra ones (gimbal locks)."""
+    """The direct and inverse measures of one mechanism, and the gimbal lock of each three-revolute ball.
+
+    Measures are keyed by kind ("direct", "inverse") or "gimbal <joint>"; the
+    kind of a key is its first word.
+    """
 
     def __init__(self, mech: Mechanism, q0: np.ndarray, extra: dict[str, Measure] | None = None):
+        """Args:
+            mech: the mechanism.
+            q0: the start (it fixes the passive Jacobian's rank, internal modes aside).
+            extra: more measures by key; default the gimbal locks (``_simplify.gimbal_measures``).
+        """
         self.mech = mech
         self.data = mech.create_data()
         self.owners = velocity_owners(mech.model)
         J = closure_jacobian(mech, self.data, q0)
         s = np.linalg.svd(J[:, mech.passive_v], compute_uv=False)
         self.direct_rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
-        self.extra = dict(extra or {})
+        self.extra = gimbal_measures(mech) if extra is None else dict(extra)
+
+    @staticmethod
+    def tolerance_of(key: str, tolerance: float) -> float:
+        """The event threshold of a measure: GIMBAL_TOLERANCE for gimbal locks, else ``tolerance``."""
+        return GIMBAL_TOLERANCE if key.startswith("gimbal") else tolerance
 
     def _direct_and_inverse(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
         mech = self.mech
@@ -146,12 +168,6 @@ class SingularityWatch:
             out[kind] = measure(q)
         return out
 
-    def below(self, q: np.ndarray, tolerance: float) -> tuple[str, float, tuple[str, ...]] | None:
-        """The first kind (direct before inverse) whose measure is below ``tolerance`` at q, or None."""
-        for kind, (value, joints) in self.measures(q).items():
-            if value < tolerance:
-                return kind, value, joints
-        return None
 
 
 def locate(below: Callable[[float], bool], iterations: int = LOCATION_ITERATIONS) -> float:

@@ -235,7 +235,7 @@ def build_mechanism(
 
 
 def load_mechanism(
-    urdf: str | Path, closures: str | Path, *, package_dirs: list[str] | None = None, visuals: bool = True
+    urdf: str | Path, closures: str | Path, *, package_dirs: list[str] | None = None, visuals: bool = True, merge_ball_joints: bool = False
 ) -> Mechanism:
     """Load a mechanism from a URDF file and a closures file (TOML or Gepetto's robot.yaml).
 
@@ -245,6 +245,7 @@ def load_mechanism(
         package_dirs: folders to resolve ``package://`` meshes in (default:
             the URDF's folder and its parent).
         visuals: load the visuals; False needs no meshes.
+        merge_ball_joints: merge three concurrent revolutes through massless links into one spherical joint (see _simplify).
 
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
@@ -256,4 +257,7 @@ def load_mechanism(
         raise ParameterError(f"cannot read URDF {urdf}: {error.strerror or error}") from None
     if package_dirs is None:
         package_dirs = [str(urdf.resolve().parent), str(urdf.resolve().parent.parent)]
-    return build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals)
+    mech = build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals)
+    from ._simplify import merge_revolute_balls  # here: _simplify builds on this module
+
+    return merge_revolute_balls(mech) if merge_ball_joints else mech

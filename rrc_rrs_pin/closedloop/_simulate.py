@@ -437,10 +437,10 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                 return run.retract(y, dense_increment(tableau, step, h_try, s))
 
             measures = watch.measures(step.y[:nq])
-            for kind, (value, _) in measures.items():
-                if value < closest.get(kind, (math.inf,))[0]:
-                    closest[kind] = (value, t1)
-            hit = next(((kind, *m) for kind, m in measures.items() if m[0] < tolerance), None)
+            for key, (value, _) in measures.items():
+                if value < closest.get(key, (math.inf,))[0]:
+                    closest[key] = (value, t1)
+            hit = next(((key, *m) for key, m in measures.items() if m[0] < watch.tolerance_of(key, tolerance)), None)
             # A crossing from a state already below the tolerance is the passage already reported.
             crossed = watch.direct_rank > 0 and below != "direct" and watch.direct_determinant(step.y[:nq]) <= 0.0
             if crossed or (hit is not None and hit[0] != below):
@@ -453,9 +453,10 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                         s = start / (start - end)
                 else:  # below the tolerance at the step's end: where it went below
                     kind = hit[0]
-                    s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < tolerance) if adaptive else 1.0
+                    bound = watch.tolerance_of(kind, tolerance)
+                    s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < bound) if adaptive else 1.0
                 value, joints = watch.measures(state_at(s)[:nq])[kind]
-                events.append(SingularityEvent(kind, t + s * h_try, value, joints))
+                events.append(SingularityEvent(kind.split()[0], t + s * h_try, value, joints))
                 log.warning("%s (on_singularity=%r)", events[-1], on_singularity)
                 if on_singularity == "stop":
                     while stored <= steps and stored * dt <= events[-1].time:
