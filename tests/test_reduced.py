@@ -96,7 +96,7 @@ def constrained_run(mech, perturbed_start):
     law = dynamics.computed_torque(mech, trajectory, DT, duration=2.0)
     q0 = kinematics.inverse_kinematics(mech, x0).q
     v0 = reduced.velocity_map(mech, x0) @ xd0
-    return law, dynamics.simulate(mech, q0, v0, law, dt=DT, duration=2.0)
+    return law, dynamics.simulate(mech, q0, v0, law, dt=DT, duration=2.0, method="rk4")  # the same fixed-step method
 
 
 @pytest.mark.parametrize("route", reduced.ROUTES)

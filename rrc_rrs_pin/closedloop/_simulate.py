@@ -40,8 +40,8 @@ the samples. ``Simulation.tau`` holds the torque applied at each stored time.
 
 Singularities (``on_singularity=``, see ``_events``): each accepted step is
 checked; a step that goes below ``singularity_tolerance`` is bisected for
-the crossing time. ``"continue"`` (default) logs a warning, records the
-event in ``Simulation.events`` and goes on, with the error control
+the crossing time. ``"continue"`` (default) logs it (a warning for a
+gimbal lock, info otherwise), records the event in ``Simulation.events`` and goes on, with the error control
 shortening the steps as the motion needs; ``"stop"`` raises a
 SimulationError naming the kind, time, joints and smallest singular value,
 with the motion up to there. The default goes on because an unactuated or
@@ -457,7 +457,8 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                     s = locate(lambda s: watch.measures(state_at(s)[:nq])[kind][0] < bound) if adaptive else 1.0
                 value, joints = watch.measures(state_at(s)[:nq])[kind]
                 events.append(SingularityEvent(kind.split()[0], t + s * h_try, value, joints))
-                log.warning("%s (on_singularity=%r)", events[-1], on_singularity)
+                # A gimbal lock costs accuracy and time and has a remedy: a warning. The others are routine passes.
+                log.log(logging.WARNING if events[-1].kind == "gimbal" else logging.INFO, "%s (on_singularity=%r)", events[-1], on_singularity)
                 if on_singularity == "stop":
                     while stored <= steps and stored * dt <= events[-1].time:
                         store(state_at((stored * dt - t) / h_try))
