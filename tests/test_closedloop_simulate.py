@@ -238,10 +238,37 @@ def test_an_error_controlled_run_that_fails_keeps_the_motion_before_the_failing_
     def law(t, q, v):
         return np.array([math.nan, 0.0]) if t >= 0.05 else np.zeros(2)
 
-    with pytest.raises(SimulationError, match=r"in the step from t = .* s \(output sample \d+ of 200\): the torque law returned") as error:
+    with pytest.raises(SimulationError, match=r"in the step from t = .* s \(output sample \d+ of 200, .* s long\): the torque law returned") as error:
         closedloop.simulate(mech, q0, np.zeros(4), law, dt=1e-3, duration=0.2)
     partial = error.value.partial
     assert isinstance(error.value.cause, ParameterError)
     assert error.value.time < 0.05 and partial.t[-1] <= error.value.time + 1e-12
     assert len(partial.t) == int(error.value.time / 1e-3 + 1e-9) + 1  # every sample up to the failing step's start
     assert partial.steps > 0 and partial.closure_drift <= DRIFT_TOLERANCE
+
+
+def test_dopri5_continuous_extension_is_fourth_order():
+    """dense_increment(s = 1) is the step itself; at s = 0.5 on y' = y its error falls like h^5 (local, 4th order)."""
+    from rrc_rrs_pin.closedloop._integrators import DOPRI5, dense_increment, rk_step
+
+    errors = []
+    for h in (0.1, 0.05):
+        step = rk_step(DOPRI5, lambda t, y: y, 0.0, np.array([1.0]), h)
+        assert abs(1.0 + dense_increment(DOPRI5, step, h, 1.0)[0] - step.y[0]) < 1e-15
+        errors.append(abs(1.0 + dense_increment(DOPRI5, step, h, 0.5)[0] - math.exp(0.5 * h)))
+    assert 2**4.5 < errors[0] / errors[1] < 2**5.5
+
+
+def test_a_step_that_cannot_be_solved_at_any_length_is_a_simulation_error(five_bar):
+    """Torques of 1e300 N m after t = 5 ms make every later stage unsolvable: dopri5 shortens its steps up to 5 ms, then stops there."""
+    _, mech, q0 = five_bar
+
+    def law(t, q, v):
+        return np.array([1e300, -1e300]) if t > 0.005 else np.zeros(2)
+
+    with pytest.raises(SimulationError, match=r"in the step from t = 0\.005 s .* long\): the state or the torques are not finite") as error:
+        closedloop.simulate(mech, q0, np.zeros(4), law, dt=1e-3, duration=0.01)
+    partial = error.value.partial
+    assert isinstance(error.value.cause, closedloop.ForwardDynamicsError)
+    assert 0.005 - 1e-9 < error.value.time <= 0.005
+    assert partial.rejected > 10 and len(partial.t) == int(error.value.time / 1e-3 + 1e-9) + 1

@@ -405,7 +405,8 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
                         f"(fastest joint {run.fastest_joint(y)})"
                     )
             try:
-                step = rk_step(tableau, run.rate, t, y, h_try, retract=run.retract, pullback=pullback, first_rate=first_rate)
+                with np.errstate(over="ignore", invalid="ignore"):  # non-finite stages are caught below, not warned about
+                    step = rk_step(tableau, run.rate, t, y, h_try, retract=run.retract, pullback=pullback, first_rate=first_rate)
             except (ParameterError, SingularityError):
                 raise  # the law's fault, or an event: a shorter step will not help
             except (ClosedLoopError, np.linalg.LinAlgError, FloatingPointError, ValueError, RuntimeError):
@@ -487,7 +488,8 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
         if isinstance(error, SingularityError):
             raise SimulationError(f"the simulation stopped: {error}", time=error.event.time, cause=error, partial=result(stored)) from error
         kind = "" if isinstance(error, ClosedLoopError) else f"{type(error).__name__}: "
-        where = f"in the step from t = {t:.6g} s to {t + h_try:.6g} s (output sample {stored} of {steps})" if stored else "at the start"
+        length = f", {h_try:.3g} s long" if adaptive else ""
+        where = f"in the step from t = {t:.6g} s to {t + h_try:.6g} s (output sample {stored} of {steps}{length})" if stored else "at the start"
         raise SimulationError(f"the simulation stopped {where}: {kind}{error}", time=t, cause=error, partial=result(stored)) from error
     return result(steps + 1)
 
