@@ -124,6 +124,7 @@ class SingularityWatch:
         s = np.linalg.svd(J[:, mech.passive_v], compute_uv=False)
         self.direct_rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
         self.extra = gimbal_measures(mech) if extra is None else dict(extra)
+        self._last = None
 
     @staticmethod
     def tolerance_of(key: str, tolerance: float) -> float:
@@ -132,10 +133,9 @@ class SingularityWatch:
 
     def _direct_and_inverse(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
         mech = self.mech
-        J = closure_jacobian(mech, self.data, q)
+        J, _, _, s, Vt = self._passive(q)
         out = {}
         if self.direct_rank:
-            _, s, Vt = np.linalg.svd(J[:, mech.passive_v])
             r = self.direct_rank - 1
             out["direct"] = (float(s[r] / s[0]), _joints(self.owners, mech.passive_v, Vt[r]))
         _, s, Vt = np.linalg.svd(J)
@@ -148,18 +148,25 @@ class SingularityWatch:
             out["inverse"] = (value, _joints(self.owners, mech.actuated_v, U[:, na - 1]))
         return out
 
+    def _passive(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J, J_p, U, Vt) at q, the last one cached: a step's end is measured, tested and anchored at once."""
+        if self._last is None or not np.array_equal(self._last[0], q):
+            J = closure_jacobian(self.mech, self.data, q)
+            J_p = J[:, self.mech.passive_v]
+            U, s, Vt = np.linalg.svd(J_p)
+            self._last = (q.copy(), J, J_p, U, s, Vt)
+        return self._last[1:]
+
     def anchor(self, q: np.ndarray) -> None:
         """Take J_p's leading singular vectors at q as the frame of :meth:`direct_determinant`."""
-        J_p = closure_jacobian(self.mech, self.data, q)[:, self.mech.passive_v]
-        U, _, Vt = np.linalg.svd(J_p)
+        _, _, U, _, Vt = self._passive(q)
         self._U, self._V = U[:, : self.direct_rank], Vt[: self.direct_rank].T
 
     def direct_determinant(self, q: np.ndarray) -> float:
         """det(U^T J_p(q) V) in the anchored frame: > 0 near the anchor, < 0 past a direct singularity."""
         if not self.direct_rank:
             return 1.0
-        J_p = closure_jacobian(self.mech, self.data, q)[:, self.mech.passive_v]
-        return float(np.linalg.det(self._U.T @ J_p @ self._V))
+        return float(np.linalg.det(self._U.T @ self._passive(q)[1] @ self._V))
 
     def measures(self, q: np.ndarray) -> dict[str, tuple[float, tuple[str, ...]]]:
         """Every measure at q: kind -> (relative singular value, joints)."""
