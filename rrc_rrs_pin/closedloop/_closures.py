@@ -32,12 +32,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from ._errors import SingularConfigurationError
 from ._mechanism import Mechanism
+from ._spec import Closure
 
 RANK_TOLERANCE = 1e-9
 """Relative singular-value threshold for the rank of a closure Jacobian [-]."""
@@ -46,16 +48,32 @@ MODE_COMPONENT_TOLERANCE = 1e-6
 """A joint takes part in an internal mode when its share of the mode exceeds this [-]."""
 
 
+_ITEMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _items(mech: Mechanism) -> tuple[tuple[Closure, pin.RigidConstraintModel, pin.RigidConstraintData], ...]:
+    """(closure, constraint model, scratch data) of each closure, as a Python tuple built once per mechanism.
+
+    Iterating Pinocchio's StdVec containers from Python costs about 20 us per
+    pass (measured in pin 4.1); their elements are references, so a tuple of
+    them is the same objects, read at Python speed.
+    """
+    items = _ITEMS.get(mech)
+    if items is None:
+        items = _ITEMS[mech] = tuple(zip(mech.closures, list(mech.constraint_models), list(mech._scratch)))
+    return items
+
+
 def _update(mech: Mechanism, data: pin.Data) -> None:
     """Closure placements oMc1, oMc2 into the scratch datas (data.oMi must be current)."""
     model = mech.model
-    for cm, cd in zip(mech.constraint_models, mech._scratch):
+    for _, cm, cd in _items(mech):
         cm.calc(model, data, cd)
 
 
 def _residual_of_placements(mech: Mechanism) -> np.ndarray:
     parts = []
-    for closure, cd in zip(mech.closures, mech._scratch):
+    for closure, _, cd in _items(mech):
         oMc1, oMc2 = cd.oMc1, cd.oMc2
         parts.append(oMc1.translation - oMc2.translation)
         if closure.rows == 6:
@@ -110,7 +128,7 @@ def _rows(mech: Mechanism, data: pin.Data) -> np.ndarray:
     """The exact derivative of the residual (module docstring), from current joint Jacobians and placements."""
     model = mech.model
     blocks = []
-    for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
+    for closure, cm, cd in _items(mech):
         J1 = _frame_jacobian(model, data, cm.joint1_id, cm.joint1_placement)
         J2 = _frame_jacobian(model, data, cm.joint2_id, cm.joint2_placement)
         blocks.append(J1[:3] - J2[:3])
@@ -142,14 +160,13 @@ def residual_and_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray) -> tup
     return _residual_of_placements(mech), _rows(mech, data)
 
 
-def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndarray) -> tuple[np.ndarray, ...]:
+def _classical(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> tuple[np.ndarray, ...]:
     """World-axes (classical linear acceleration, angular velocity, angular acceleration) of a frame on ``joint``."""
     if joint == 0:
         return np.zeros(3), np.zeros(3), np.zeros(3)
-    v = placement.actInv(data.v[joint])
-    a = placement.actInv(data.a[joint])
-    linear = a.linear + pin.skew(v.angular) @ v.linear  # omega x v; np.cross costs 10x more here
-    return rotation @ linear, rotation @ v.angular, rotation @ a.angular
+    a = pin.getFrameClassicalAcceleration(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    v = pin.getFrameVelocity(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    return a.linear, v.angular, a.angular
 
 
 def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -164,9 +181,9 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
     pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
     _update(mech, data)
     parts = []
-    for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
-        lin1, w1, alpha1 = _classical(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation)
-        lin2, w2, alpha2 = _classical(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation)
+    for closure, cm, cd in _items(mech):
+        lin1, w1, alpha1 = _classical(model, data, cm.joint1_id, cm.joint1_placement)
+        lin2, w2, alpha2 = _classical(model, data, cm.joint2_id, cm.joint2_placement)
         parts.append(lin1 - lin2)
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T
