@@ -20,7 +20,7 @@ from .models.mujoco_reference import MujocoReference
 from .models.reference_ode import ReferenceMotion
 from .test_closedloop_mechanisms import CASES
 
-DRIFT_TOLERANCE = 1e-8  # [m, rad]: the acceptance bound; measured 5e-10 to 1e-9
+DRIFT_TOLERANCE = 1e-8  # [m, rad]: the acceptance bound; measured 5e-10 to 6e-9
 ENERGY_TOLERANCE = 1e-6  # of the peak kinetic energy: the acceptance bound; measured 1e-8 to 7e-8
 PATH_TOLERANCE = 1e-6  # [rad]: the acceptance bound on every joint; measured 8e-9 to 2.3e-7
 

@@ -28,7 +28,9 @@ same tolerance [1/s] by the smallest change of kinetic energy::
 
     v+ = v - M^-1 J^T (J M^-1 J^T)^+ J v,
 
-solved as one KKT system (M may be singular, the rows redundant).
+solved as one KKT system (M may be singular, the rows redundant). Stored
+states inside a step come from the continuous extension and are held the
+same way to within ``max(projection_tolerance, atol)``, its own accuracy.
 ``"baumgarte"`` feeds the closure error back in the exact solve
 (J a + Jdot v = -Kd J v - Kp r), ``"both"`` does both, ``"none"`` neither.
 
@@ -203,20 +205,24 @@ class _Run:
     def residual(self, q) -> float:
         return float(np.abs(closure_residual(self.mech, self.kdata, q)).max(initial=0.0))
 
-    def stabilise(self, y, residual):
-        """y held on the closures (module docstring); returns (y, residual after, changed)."""
+    def stabilise(self, y, residual, tolerance=None):
+        """y held on the closures (module docstring); returns (y, residual after, changed).
+
+        ``tolerance`` replaces the run's projection tolerance (for stored states between steps).
+        """
         if not self.project:
             return y, residual, False
+        tolerance = self.tolerance if tolerance is None else tolerance
         q, v = y[: self.nq], y[self.nq :]
         changed = False
-        if residual > self.tolerance:
+        if residual > tolerance:
             q = project_configuration(self.mech, q, tol=0.01 * self.tolerance, data=self.kdata).q
             residual = self.residual(q)
             self.projections += 1
             changed = True
         J = closure_jacobian(self.mech, self.kdata, q)
         Jv = J @ v
-        if float(np.abs(Jv).max(initial=0.0)) > self.tolerance:
+        if float(np.abs(Jv).max(initial=0.0)) > tolerance:
             M = _dense_inertia(self.model, self.kdata, q)
             m = len(Jv)
             K = np.block([[M, J.T], [J, np.zeros((m, m))]])
@@ -354,6 +360,7 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
     drift = {"stored": run.residual(q), "step": 0.0}
     events: list[SingularityEvent] = []
     pullback = run.pullback if run.lie_group else None
+    output_tolerance = max(run.tolerance, atol)
     stored = 0  # output samples written
     next_sample = 0  # index of the next control sample
     t, y, h, h_try = 0.0, np.concatenate([q, v]), dt, dt
@@ -369,8 +376,8 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
     def store(y_k: np.ndarray, held_on_closures: bool = False) -> None:
         nonlocal stored
         residual = run.residual(y_k[:nq])
-        if not held_on_closures:
-            y_k, residual, _ = run.stabilise(y_k, residual)
+        if not held_on_closures:  # a state of the continuous extension: held within its own error, atol
+            y_k, residual, _ = run.stabilise(y_k, residual, output_tolerance)
         T[stored], Q[stored], V[stored] = stored * dt, y_k[:nq], y_k[nq:]
         TAU[stored] = run.held if sampled else run.torque(stored * dt, y_k[:nq], y_k[nq:])
         drift["stored"] = max(drift["stored"], residual)
