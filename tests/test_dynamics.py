@@ -206,8 +206,8 @@ def test_unstabilised_rk4_drifts_and_projection_removes_it(mech):
     dt = 2e-3
     law = dynamics.computed_torque(mech, trajectory, dt, duration=0.4)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
-    free = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, stabilisation="none")
-    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, projection_tolerance=1e-12)
+    free = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, stabilisation="none", method="rk4")
+    held = dynamics.simulate(mech, q0, v0, law, dt=dt, duration=0.4, projection_tolerance=1e-12, method="rk4")
     assert free.closure_drift > 1e-13 and held.closure_drift < 1e-12
 
 
