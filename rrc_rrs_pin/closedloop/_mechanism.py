@@ -113,33 +113,58 @@ def joint_id(model: pin.Model, name: str) -> int:
     return model.getJointId(name)
 
 
+_PER_CONFIGURATION = ("lowerPositionLimit", "upperPositionLimit", "positionLimitMargin")
+"""Per-configuration joint data that a rewrite carries over for the joints it keeps."""
+
 _PER_VELOCITY = (
-    "effortLimit", "velocityLimit", "armature", "damping", "friction", "rotorInertia", "rotorGearRatio",
-    "lowerDryFrictionLimit", "upperDryFrictionLimit",
+    "lowerVelocityLimit", "upperVelocityLimit", "lowerEffortLimit", "upperEffortLimit", "armature", "damping",
+    "friction", "rotorInertia", "rotorGearRatio", "lowerDryFrictionLimit", "upperDryFrictionLimit",
 )  # fmt: skip
-"""Per-velocity joint data that a rewrite carries over for the joints it keeps."""
+"""Per-velocity joint data that a rewrite carries over for the joints it keeps (pin 4.1 names:
+``velocityLimit`` and ``effortLimit`` are the upper limits)."""
+
+_UNIT = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 
 
-def _rewrite_spherical(model: pin.Model, names: set[str]) -> pin.Model:
-    """A copy of ``model`` whose joints in ``names`` are pin.JointModelSpherical.
+def _joint_for(kind: str) -> pin.JointModel:
+    """The Pinocchio joint of a rewrite: a ball, or a universal joint about a then the turned b."""
+    if kind == "spherical":
+        return pin.JointModelSpherical()
+    return pin.JointModelUniversal(_UNIT[kind[-2]], _UNIT[kind[-1]])
+
+
+def _rewrite_joints(model: pin.Model, kinds: dict[str, str]) -> pin.Model:
+    """A copy of ``model`` whose joints named in ``kinds`` become balls or universal joints.
 
     The joints keep their ids, placements and bodies, and the frames are
-    copied in order, so frame ids and the visual model stay valid.
+    copied in order, so frame ids and the visual model stay valid. The kept
+    joints keep their limits and dynamic data; the new ones get the bounds
+    pin 4.1's URDF parser writes for an unlimited joint (lower velocity bound
+    = upper, lower effort bound = -upper): addJoint leaves both lower bounds
+    at +max, which buildReducedModel then refuses against copied upper bounds.
     """
     new = pin.Model()
     new.name = model.name
     for jid in range(1, model.njoints):
         name = model.names[jid]
-        joint = pin.JointModelSpherical() if name in names else model.joints[jid]
+        joint = _joint_for(kinds[name]) if name in kinds else model.joints[jid]
         new_id = new.addJoint(model.parents[jid], joint, model.jointPlacements[jid], name)
         new.appendBodyToJoint(new_id, model.inertias[jid], pin.SE3.Identity())
-        if name not in names:
-            old, fresh = model.joints[jid], new.joints[new_id]
-            for limits in ("lowerPositionLimit", "upperPositionLimit"):
-                getattr(new, limits)[fresh.idx_q : fresh.idx_q + fresh.nq] = getattr(model, limits)[old.idx_q : old.idx_q + old.nq]
-            for per_velocity in _PER_VELOCITY:
-                if hasattr(model, per_velocity):  # names of pin 4.1; older wheels lack some
-                    getattr(new, per_velocity)[fresh.idx_v : fresh.idx_v + fresh.nv] = getattr(model, per_velocity)[old.idx_v : old.idx_v + old.nv]
+        old, fresh = model.joints[jid], new.joints[new_id]
+        q_new, v_new = slice(fresh.idx_q, fresh.idx_q + fresh.nq), slice(fresh.idx_v, fresh.idx_v + fresh.nv)
+        if name in kinds:
+            for lower, upper, sign in (("lowerVelocityLimit", "upperVelocityLimit", 1.0), ("lowerEffortLimit", "upperEffortLimit", -1.0)):
+                bound = getattr(new, lower)
+                bound[v_new] = sign * getattr(new, upper)[v_new]
+                setattr(new, lower, bound)
+            continue
+        q_old, v_old = slice(old.idx_q, old.idx_q + old.nq), slice(old.idx_v, old.idx_v + old.nv)
+        for names, fresh_slice, old_slice in ((_PER_CONFIGURATION, q_new, q_old), (_PER_VELOCITY, v_new, v_old)):
+            for attribute in names:
+                if hasattr(model, attribute):  # names of pin 4.1; older wheels lack some
+                    values = getattr(new, attribute)
+                    values[fresh_slice] = getattr(model, attribute)[old_slice]
+                    setattr(new, attribute, values)
     for frame in list(model.frames)[1:]:
         new.addFrame(pin.Frame(frame), False)
     new.gravity = model.gravity
@@ -149,10 +174,10 @@ def _rewrite_spherical(model: pin.Model, names: set[str]) -> pin.Model:
 def _apply_rewrites(model: pin.Model, visual_model, rewrites: tuple[tuple[str, str], ...]):
     for name, _ in rewrites:
         joint_id(model, name)
-    spherical = {name for name, kind in rewrites if kind == "spherical"}
+    rebuilt = {name: kind for name, kind in rewrites if kind != "fixed"}
+    if rebuilt:
+        model = _rewrite_joints(model, rebuilt)
     fixed = [joint_id(model, name) for name, kind in rewrites if kind == "fixed"]
-    if spherical:
-        model = _rewrite_spherical(model, spherical)
     if fixed:
         reference = pin.neutral(model)
         if visual_model is None:
