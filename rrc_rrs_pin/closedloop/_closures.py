@@ -26,6 +26,9 @@ used before, agrees there but is off by the order of the residual at the
 states an integrator's stages visit. The reaction lam conjugate to these
 rows is the force (3d) or wrench (6d, force then moment) that c2's body
 exerts on c1's body, in world axes at the closure point [N, N m].
+
+The partial kinds (hinge, cylinder, planar, distance) take their rows from
+``_partial`` on the same placements and frame Jacobians.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ._errors import SingularConfigurationError
+from . import _partial
+from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
 RANK_TOLERANCE = 1e-9
@@ -57,6 +61,9 @@ def _residual_of_placements(mech: Mechanism) -> np.ndarray:
     parts = []
     for closure, cd in zip(mech.closures, mech._scratch):
         oMc1, oMc2 = cd.oMc1, cd.oMc2
+        if closure.partial:
+            parts.append(_partial.residual(closure, oMc1, oMc2))
+            continue
         parts.append(oMc1.translation - oMc2.translation)
         if closure.rows == 6:
             parts.append(pin.log3(oMc1.rotation @ oMc2.rotation.T))
@@ -113,6 +120,9 @@ def _rows(mech: Mechanism, data: pin.Data) -> np.ndarray:
     for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
         J1 = _frame_jacobian(model, data, cm.joint1_id, cm.joint1_placement)
         J2 = _frame_jacobian(model, data, cm.joint2_id, cm.joint2_placement)
+        if closure.partial:
+            blocks.append(_partial.jacobian(closure, cd.oMc1, cd.oMc2, J1, J2))
+            continue
         blocks.append(J1[:3] - J2[:3])
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T
@@ -131,6 +141,8 @@ def closure_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray, *, world: b
     pin.computeJointJacobians(model, data, q)
     _update(mech, data)
     if not world:
+        if any(closure.partial for closure in mech.closures):
+            raise ParameterError("a partial closure (hinge, cylinder, planar, distance) has no Pinocchio constraint Jacobian: use world=True")
         return pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
     return _rows(mech, data)
 
@@ -152,6 +164,11 @@ def _classical(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndar
     return rotation @ linear, rotation @ v.angular, rotation @ a.angular
 
 
+def _point_velocity(data: pin.Data, joint: int, placement: pin.SE3, rotation: np.ndarray) -> np.ndarray:
+    """World-axes velocity of a point fixed on ``joint`` [m/s]."""
+    return np.zeros(3) if joint == 0 else rotation @ placement.actInv(data.v[joint]).linear
+
+
 def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Jdot v in world axes, shape (m,): r's second time derivative at a = 0 [m/s^2, rad/s^2].
 
@@ -167,6 +184,11 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
     for closure, cm, cd in zip(mech.closures, mech.constraint_models, mech._scratch):
         lin1, w1, alpha1 = _classical(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation)
         lin2, w2, alpha2 = _classical(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation)
+        if closure.partial:
+            motion1 = (_point_velocity(data, cm.joint1_id, cm.joint1_placement, cd.oMc1.rotation), w1, lin1, alpha1)
+            motion2 = (_point_velocity(data, cm.joint2_id, cm.joint2_placement, cd.oMc2.rotation), w2, lin2, alpha2)
+            parts.append(_partial.drift(closure, cd.oMc1, cd.oMc2, motion1, motion2))
+            continue
         parts.append(lin1 - lin2)
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T

@@ -129,7 +129,8 @@ class DynamicsSolver:
         self._kkt_data = mech.create_data()
         self._cd_data = self._cd_cdatas = None
         self.fallbacks = 0
-        self.exact = False  # set when no mu is accurate enough: then every call is the exact solve
+        # Set when no mu is accurate enough, or lcaba cannot hold a closure (a partial kind): then every call is the exact solve.
+        self.exact = mech.partial_closures
         # pin 4.1's lcaba, reusing one Data, alternates between right and wrong
         # accelerations when a closure is attached to the universe (seen on a
         # welded xArm7: 4e-12, then 26 rad/s^2 off, then 4e-12 ...). A fresh
@@ -189,7 +190,7 @@ class DynamicsSolver:
             ForwardDynamicsError: when neither lcaba nor the exact solve gives a trustworthy a.
         """
         tau_generalized = self._S_T @ tau
-        if self.mu is None:
+        if self.mu is None and not self.exact:
             self.mu = self._choose_mu(q, v, tau_generalized)
         if self.exact:
             return kkt_acceleration(self.mech, self._kkt_data, q, v, tau_generalized)
@@ -208,6 +209,8 @@ class DynamicsSolver:
         computeJointMinimalOrdering set, gives wrong accelerations. It needs a
         non-singular M (massless bodies make it NaN).
         """
+        if self.mech.partial_closures:
+            raise ParameterError("constraintDynamics cannot hold a partial closure (hinge, cylinder, planar, distance): stabilise by projection")
         if self._cd_data is None:
             self._cd_data = self.mech.create_data()
             self._cd_cdatas = pin.StdVec_RigidConstraintData([cm.createData() for cm in self.cmodels])

@@ -27,7 +27,8 @@ class Mechanism:
         closures: the loop closures, in the order of the constraint rows.
         frame_pairs: (frame1_id, frame2_id) of each closure.
         constraint_models: the closures as Pinocchio RigidConstraintModels in
-            LOCAL axes (frame1's), for lcaba, constraintDynamics and the Jacobian.
+            LOCAL axes (frame1's), for lcaba, constraintDynamics and the Jacobian;
+            a partial closure's (6D, or 3D for a distance) gives only its placements.
         actuated: the actuated joint names, in the order of tau.
         actuated_v: their velocity indices, shape (na,).
         actuated_q: their configuration indices, shape (na,).
@@ -61,6 +62,11 @@ class Mechanism:
     def constraint_rows(self) -> int:
         """Total closure rows m."""
         return sum(c.rows for c in self.closures)
+
+    @property
+    def partial_closures(self) -> bool:
+        """True when a closure is a hinge, cylinder, planar or distance: lcaba cannot take it."""
+        return any(c.partial for c in self.closures)
 
     @property
     def attached_to_world(self) -> bool:
@@ -227,7 +233,8 @@ def build_mechanism(
         frame1, frame2 = model.frames[f1], model.frames[f2]
         if frame1.parentJoint == frame2.parentJoint:
             raise ParameterError(f"closure '{closure.name}' joins two frames of the same body; it closes no loop")
-        kind = pin.ContactType.CONTACT_3D if closure.kind == "3d" else pin.ContactType.CONTACT_6D
+        # A partial closure's constraint model gives only its placements (see _partial).
+        kind = pin.ContactType.CONTACT_3D if closure.kind in ("3d", "distance") else pin.ContactType.CONTACT_6D
         cm = pin.RigidConstraintModel(
             kind, model, frame1.parentJoint, frame1.placement, frame2.parentJoint, frame2.placement, pin.ReferenceFrame.LOCAL
         )

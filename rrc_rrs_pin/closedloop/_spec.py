@@ -156,7 +156,7 @@ class ClosureSpec:
                 raise ParameterError(f"{source}: closure #{k + 1} lacks {', '.join(missing)}")
             unknown = sorted(set(entry) - {"name", "kind", "frame1", "frame2", "axis", "distance"})
             if unknown:
-                raise ParameterError(f"{source}: closure #{k + 1} has unknown key(s) {', '.join(unknown)} (valid: name, kind, frame1, frame2, axis, distance)")
+                raise ParameterError(f"{source}: closure '{entry['name']}' has unknown key(s) {', '.join(unknown)} (valid: name, kind, frame1, frame2, axis, distance)")
             closures.append(
                 _closure(str(entry["name"]), entry["kind"], entry["frame1"], entry["frame2"], source, entry.get("axis"), entry.get("distance"))
             )
