@@ -169,3 +169,63 @@ def test_rewrite_keeps_the_other_joints_data(rssr_files):
     assert plain.damping[i_old] == 0.25
     assert (mech.model.damping[i_new], mech.model.friction[i_new]) == (0.25, 0.5)
     assert mech.model.upperPositionLimit[mech.joint_index_q("rocker")] == plain.upperPositionLimit[plain.joints[plain.getJointId("rocker")].idx_q]
+
+
+def test_robot_yaml_with_fixed_and_spherical_rewrites_loads(tmp_path):
+    """FIXED and SPHERICAL together (pin 4.1's reduction refused the copied limits before) keep every kept joint's limits."""
+    spec = mechanisms.leg()
+    urdf, yaml = spec.write(tmp_path, yaml=True)
+    yaml.write_text(spec.robot_yaml().replace("joint_name: [", "joint_name: [ankle_roll, ").replace("joint_type: [", "joint_type: [FIXED, "))
+    mech = closedloop.load_mechanism(urdf, yaml, visuals=False)
+    plain = pin.buildModelFromUrdf(str(urdf))
+    assert not mech.model.existJointName("ankle_roll") and mech.model.nv == plain.nv - 1 + 2 * 2  # two balls of 3 for 1 each
+    for name in ("hip_pitch", "knee", "left_motor", "ankle_pitch"):
+        old, new = plain.joints[plain.getJointId(name)].idx_v, mech.joint_index_v(name)
+        for limit in ("lowerVelocityLimit", "upperVelocityLimit", "lowerEffortLimit", "upperEffortLimit"):
+            assert getattr(mech.model, limit)[new] == getattr(plain, limit)[old] != 0.0, (name, limit)
+    assert mech.model.joints[mech.model.getJointId("left_rod_top")].shortname() == "JointModelSpherical"
+
+
+def test_ujoint_rewrite_is_a_two_axis_joint(tmp_path):
+    """UJOINT_XY makes a pin.JointModelUniversal: x, then the turned y, as Gepetto's RX + RY pair; the rods lose their spin."""
+    spec = mechanisms.leg()
+    urdf, yaml = spec.write(tmp_path, yaml=True)
+    yaml.write_text(spec.robot_yaml().replace("SPHERICAL", "UJOINT_XY"))
+    mech = closedloop.load_mechanism(urdf, yaml, visuals=False)
+    joint = mech.model.joints[mech.model.getJointId("left_rod_top")]
+    assert (joint.shortname(), joint.nq, joint.nv) == ("JointModelUniversal", 2, 2)
+    # Gepetto's loader: an RX joint at the URDF joint's placement, then an RY at the identity.
+    plain = pin.buildModelFromUrdf(str(urdf))
+    pair = pin.Model()
+    jid = plain.getJointId("left_rod_top")
+    chain = []
+    j = jid
+    while j:
+        chain.insert(0, j)
+        j = plain.parents[j]
+    parent = 0
+    for k in chain[:-1]:
+        parent = pair.addJoint(parent, plain.joints[k], plain.jointPlacements[k], plain.names[k])
+    parent = pair.addJoint(parent, pin.JointModelRX(), plain.jointPlacements[jid], "x")
+    parent = pair.addJoint(parent, pin.JointModelRY(), pin.SE3.Identity(), "y")
+    rng = np.random.default_rng(7)
+    data, pair_data = mech.create_data(), pair.createData()
+    for _ in range(5):
+        angles = rng.uniform(-1.0, 1.0, size=len(chain) + 1)
+        q = pin.neutral(mech.model)
+        for k, value in zip(chain[:-1], angles):
+            q[mech.joint_index_q(plain.names[k])] = value
+        q[joint.idx_q : joint.idx_q + 2] = angles[-2:]
+        pin.forwardKinematics(mech.model, data, q)
+        pin.forwardKinematics(pair, pair_data, angles)
+        assert data.oMi[joint.id].isApprox(pair_data.oMi[pair.njoints - 1], 1e-14)
+    theta, guess = np.array([0.1, 0.2, 0.0, 0.0]), pin.neutral(mech.model)
+    report = closedloop.mobility_report(mech, closedloop.assemble(mech, theta, guess).q)
+    assert (report.mobility, report.internal) == (4, ())  # with ball tops: 4 + 2 spin modes
+
+
+def test_ujoint_rewrite_names_its_axes():
+    """A UJOINT needs two different axes: UJOINT or UJOINT_XX is one line listing the valid forms."""
+    for kind in ("UJOINT", "UJOINT_XX", "UJOINT_XW"):
+        with pytest.raises(ParameterError, match=r"valid: SPHERICAL, FIXED, UJOINT_<a><b>"):
+            ClosureSpec.from_mapping({"actuated": ["a"], "joint_types": {"j": kind}})
