@@ -2,7 +2,8 @@
 
 Every joint and frame named in the closures file is looked up once, here;
 the rest of the layer works with the ids and index arrays this builds.
-Only a fixed base is supported: the URDF's root link is the world.
+The URDF's root link is the world, or (``root="free_flyer"``) a floating
+base on a free-flyer joint; an MJCF goes through ``_mjcf_import``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ class Mechanism:
         actuated_v: their velocity indices, shape (na,).
         actuated_q: their configuration indices, shape (na,).
         passive_v: the other velocity indices, shape (nv - na,).
-        urdf: the URDF text of the tree.
+        urdf: the URDF text of the tree ("" when it came from an MJCF).
+        mjcf: the MJCF text it came from, or "".
+        base_joint: the free-flyer joint of a floating base, or None (fixed base).
 
     The closure functions write their placements into scratch constraint
     datas held here, so one Mechanism serves one thread at a time; build one
@@ -50,6 +53,8 @@ class Mechanism:
     actuated_q: np.ndarray
     passive_v: np.ndarray
     urdf: str
+    mjcf: str = ""
+    base_joint: str | None = None
     # Scratch constraint datas for the closure kinematics (cm.calc writes only
     # placements into them), so that a residual does not allocate.
     _scratch: pin.StdVec_RigidConstraintData = dataclasses.field(default=None, repr=False)
@@ -62,6 +67,14 @@ class Mechanism:
     def constraint_rows(self) -> int:
         """Total closure rows m."""
         return sum(c.rows for c in self.closures)
+
+    @property
+    def base_v(self) -> np.ndarray:
+        """Velocity indices of the floating base's free-flyer, shape (6,), or (0,) for a fixed base."""
+        if self.base_joint is None:
+            return np.zeros(0, dtype=int)
+        joint = self.model.joints[self.model.getJointId(self.base_joint)]
+        return np.arange(joint.idx_v, joint.idx_v + joint.nv)
 
     @property
     def partial_closures(self) -> bool:
@@ -193,12 +206,29 @@ def _apply_rewrites(model: pin.Model, visual_model, rewrites: tuple[tuple[str, s
     return model, visual_model
 
 
+ROOTS = ("fixed", "free_flyer")
+"""How the tree's root link meets the world: welded, or a free-flying base (pin.JointModelFreeFlyer)."""
+
+FREE_FLYER = "JointModelFreeFlyer"
+
+
+def _parse_urdf(urdf: str, root: str | None) -> pin.Model:
+    """The URDF's tree, its root link welded or on a free-flyer named ``root_joint``."""
+    try:
+        if root == "free_flyer":
+            return pin.buildModelFromXML(urdf, pin.JointModelFreeFlyer())
+        return pin.buildModelFromXML(urdf)
+    except (RuntimeError, ValueError) as error:
+        raise ParameterError(f"the URDF does not parse: {error}") from None
+
+
 def build_mechanism(
     urdf: str,
     spec: ClosureSpec,
     *,
     package_dirs: list[str] | None = None,
     visuals: bool = True,
+    root: str | None = None,
     mechanism_class: type[Mechanism] = Mechanism,
     **extra,
 ) -> Mechanism:
@@ -209,17 +239,23 @@ def build_mechanism(
         spec: the closures, actuated joints and joint rewrites.
         package_dirs: folders to resolve ``package://`` meshes in.
         visuals: load the URDF visuals (meshes must then be found).
+        root: None or "fixed" welds the URDF's root link to the world;
+            "free_flyer" puts it on a free-flyer joint, the floating base
+            (a URDF whose root link is already "world" with one floating
+            joint below keeps that joint as the base instead).
         mechanism_class: a Mechanism subclass to build, for a specialisation.
         **extra: its extra fields.
 
     Raises:
         ParameterError: when a frame or joint named in ``spec`` is missing, an
-            actuated joint is not one-dimensional, or a mesh cannot be found.
+            actuated joint is not one-dimensional, a mesh cannot be found, or
+            a floating joint would make a free-flying base that ``root`` does not declare.
     """
-    try:
-        model = pin.buildModelFromXML(urdf)
-    except (RuntimeError, ValueError) as error:
-        raise ParameterError(f"the URDF does not parse: {error}") from None
+    if root not in (None, *ROOTS):
+        raise ParameterError(f"root {root!r} is not one of {', '.join(ROOTS)}")
+    model = _parse_urdf(urdf, None)
+    if root == "free_flyer" and not _untied_free_flyers(model, _joint_pairs(model, spec.closures)):
+        model = _parse_urdf(urdf, root)
     visual_model = None
     if visuals:
         try:
@@ -227,8 +263,13 @@ def build_mechanism(
         except ValueError as error:
             raise ParameterError(f"{error} (pass package_dirs=[...] to find meshes, or visuals=False)") from None
     model, visual_model = _apply_rewrites(model, visual_model, spec.joint_types)
+    return mechanism_from_model(model, spec, visual_model=visual_model, floating=root == "free_flyer", urdf=urdf,
+                                mechanism_class=mechanism_class, **extra)  # fmt: skip
+
+
+def _constraint_models(model: pin.Model, closures) -> tuple[list[tuple[int, int]], list[pin.RigidConstraintModel]]:
     pairs, cmodels = [], []
-    for closure in spec.closures:
+    for closure in closures:
         f1, f2 = frame_id(model, closure.frame1), frame_id(model, closure.frame2)
         frame1, frame2 = model.frames[f1], model.frames[f2]
         if frame1.parentJoint == frame2.parentJoint:
@@ -241,6 +282,68 @@ def build_mechanism(
         cm.name = closure.name
         pairs.append((f1, f2))
         cmodels.append(cm)
+    return pairs, cmodels
+
+
+def _joint_pairs(model: pin.Model, closures) -> list[tuple[int, int]]:
+    """The parent joints of each closure's two frames."""
+    return [(model.frames[frame_id(model, c.frame1)].parentJoint, model.frames[frame_id(model, c.frame2)].parentJoint) for c in closures]
+
+
+def _untied_free_flyers(model: pin.Model, joint_pairs: list[tuple[int, int]]) -> list[int]:
+    """Free-flyer joints whose subtree no closure ties to the rest: free-flying bases, not closed-loop bodies.
+
+    A delta's platform on a free-flyer, held by rods to the arms, is tied; a
+    robot's floating base, whose loops all close inside its own subtree, is not.
+    """
+    out = []
+    for jid in range(1, model.njoints):
+        if model.joints[jid].shortname() != FREE_FLYER:
+            continue
+        subtree = set(model.subtrees[jid])
+        tied = any((j1 in subtree) != (j2 in subtree) for j1, j2 in joint_pairs)
+        if not tied:
+            out.append(jid)
+    return out
+
+
+def mechanism_from_model(
+    model: pin.Model,
+    spec: ClosureSpec,
+    *,
+    visual_model: pin.GeometryModel | None = None,
+    floating: bool = False,
+    urdf: str = "",
+    mjcf: str = "",
+    mechanism_class: type[Mechanism] = Mechanism,
+    **extra,
+) -> Mechanism:
+    """A Mechanism from a Pinocchio tree whose frames carry the closures of ``spec`` (joint rewrites done).
+
+    Args:
+        model: the tree.
+        spec: its closures and actuated joints (``spec.joint_types`` is not read).
+        visual_model: its visuals, or None.
+        floating: the tree has a free-flying base (one free-flyer joint that
+            no closure ties to the rest); False refuses such a joint.
+        urdf, mjcf: the text it came from, if any.
+        mechanism_class: a Mechanism subclass to build.
+        **extra: its extra fields.
+
+    Raises:
+        ParameterError: on unknown names, an actuated joint that is not 1-DOF,
+            or a free-flyer joint that ``floating`` does not match.
+    """
+    pairs, cmodels = _constraint_models(model, spec.closures)
+    free = _untied_free_flyers(model, [(cm.joint1_id, cm.joint2_id) for cm in cmodels])
+    names = ", ".join(f"'{model.names[j]}'" for j in free)
+    if free and not floating:
+        raise ParameterError(
+            f"joint {names} is a free-flyer that no closure ties to the rest: a floating base, whose 6 motions would pass "
+            "for internal modes; load with root='free_flyer' to treat it as the base"
+        )
+    if floating and len(free) != 1:
+        raise ParameterError(f"a floating base needs exactly one free-flyer joint that no closure ties to the rest; found {len(free)} ({names or 'none'})")
     actuated_v, actuated_q = [], []
     for name in spec.actuated:
         joint = model.joints[joint_id(model, name)]
@@ -262,30 +365,55 @@ def build_mechanism(
         actuated_q=np.array(actuated_q, dtype=int),
         passive_v=np.setdiff1d(np.arange(model.nv), actuated_v),
         urdf=urdf,
+        mjcf=mjcf,
+        base_joint=model.names[free[0]] if floating else None,
         **extra,
     )
 
 
+MJCF_SUFFIXES = (".xml", ".mjcf")
+"""Files read as MuJoCo's MJCF by load_mechanism."""
+
+
 def load_mechanism(
-    urdf: str | Path, closures: str | Path, *, package_dirs: list[str] | None = None, visuals: bool = True
+    description: str | Path,
+    closures: str | Path | None = None,
+    *,
+    package_dirs: list[str] | None = None,
+    visuals: bool = True,
+    root: str | None = None,
 ) -> Mechanism:
-    """Load a mechanism from a URDF file and a closures file (TOML or Gepetto's robot.yaml).
+    """Load a mechanism from a URDF and a closures file (TOML or Gepetto's robot.yaml), or from one MJCF file.
 
     Args:
-        urdf: path to the URDF of the spanning tree.
-        closures: path to the closures TOML, or to a ``robot.yaml``.
+        description: path to the URDF of the spanning tree, or to an MJCF
+            (``.xml``/``.mjcf``: see :func:`load_mjcf`).
+        closures: path to the closures TOML, or to a ``robot.yaml``; None
+            for an MJCF, whose ``<equality>`` and ``<actuator>`` say it.
         package_dirs: folders to resolve ``package://`` meshes in (default:
             the URDF's folder and its parent).
         visuals: load the visuals; False needs no meshes.
+        root: the URDF's root: None/"fixed", or "free_flyer" (see
+            :func:`build_mechanism`); an MJCF's ``free`` joint is its own.
 
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
     """
-    urdf = Path(urdf)
+    path = Path(description)
+    if path.suffix.lower() in MJCF_SUFFIXES:
+        from ._mjcf_import import load_mjcf  # MJCF needs MuJoCo, which a URDF user need not have
+
+        if closures is not None:
+            raise ParameterError(f"{path} is an MJCF: its <equality> and <actuator> give the closures and actuation; pass closures=None")
+        if root not in (None, "fixed"):
+            raise ParameterError(f"root={root!r} is for a URDF; an MJCF's floating base is a <freejoint> in the file")
+        return load_mjcf(path)
     try:
-        text = urdf.read_text()
+        text = path.read_text()
     except OSError as error:
-        raise ParameterError(f"cannot read URDF {urdf}: {error.strerror or error}") from None
+        raise ParameterError(f"cannot read URDF {path}: {error.strerror or error}") from None
+    if closures is None:
+        raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
     if package_dirs is None:
-        package_dirs = [str(urdf.resolve().parent), str(urdf.resolve().parent.parent)]
-    return build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals)
+        package_dirs = [str(path.resolve().parent), str(path.resolve().parent.parent)]
+    return build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals, root=root)
