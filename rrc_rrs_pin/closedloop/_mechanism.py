@@ -254,7 +254,7 @@ def build_mechanism(
     if root not in (None, *ROOTS):
         raise ParameterError(f"root {root!r} is not one of {', '.join(ROOTS)}")
     model = _parse_urdf(urdf, None)
-    if root == "free_flyer" and not _untied_free_flyers(model, _joint_pairs(model, spec.closures)):
+    if root == "free_flyer" and not free_bases(model, spec.closures):
         model = _parse_urdf(urdf, root)
     visual_model = None
     if visuals:
@@ -288,6 +288,11 @@ def _constraint_models(model: pin.Model, closures) -> tuple[list[tuple[int, int]
 def _joint_pairs(model: pin.Model, closures) -> list[tuple[int, int]]:
     """The parent joints of each closure's two frames."""
     return [(model.frames[frame_id(model, c.frame1)].parentJoint, model.frames[frame_id(model, c.frame2)].parentJoint) for c in closures]
+
+
+def free_bases(model: pin.Model, closures) -> list[int]:
+    """Joint ids of the free-flyers that none of ``closures`` ties to the rest: the floating bases."""
+    return _untied_free_flyers(model, _joint_pairs(model, closures))
 
 
 def _untied_free_flyers(model: pin.Model, joint_pairs: list[tuple[int, int]]) -> list[int]:
