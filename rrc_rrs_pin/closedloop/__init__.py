@@ -1,7 +1,8 @@
 """A generic closed-loop layer: load a URDF + closures file, assemble, and compute constrained dynamics.
 
 It knows nothing of any particular mechanism (the 2-RRC/1-RRS is built on it,
-in ``rrc_rrs_pin.model``). Only a fixed base is supported.
+in ``rrc_rrs_pin.model``). A mechanism comes from a URDF + closures file or
+from an MJCF, on a fixed or a floating base.
 
 Each name is imported on first use (PEP 562), so that importing the
 exception family (``_errors``, which ``rrc_rrs_pin.errors`` re-exports)
@@ -22,11 +23,13 @@ _EXPORTS = {
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
+    "_floating": ("BASE_COMPONENTS", "FloatingInverseDynamics", "assemble_floating", "base_prescribed", "floating_inverse_dynamics"),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
-    "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
+    "_mechanism": ("Mechanism", "ROOTS", "build_mechanism", "frame_id", "joint_id", "load_mechanism", "mechanism_from_model"),
+    "_mjcf_import": ("MjcfMechanism", "MujocoCoordinates", "load_mjcf"),
     "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
-    "_spec": ("Closure", "ClosureSpec"),
+    "_spec": ("CLOSURE_KINDS", "Closure", "ClosureSpec"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
 
@@ -56,25 +59,33 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
+    from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
-    from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
+    from ._mechanism import ROOTS, Mechanism, build_mechanism, frame_id, joint_id, load_mechanism, mechanism_from_model
+    from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
     from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
-    from ._spec import Closure, ClosureSpec
+    from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
 
 __all__ = [
     "Assembly",
+    "BASE_COMPONENTS",
     "BAUMGARTE_GAINS",
+    "CLOSURE_KINDS",
     "Closure",
     "ClosureError",
     "ClosureSpec",
     "DynamicsSolver",
+    "FloatingInverseDynamics",
     "ForwardDynamics",
     "ForwardDynamicsError",
     "InverseDynamics",
     "Mechanism",
+    "MjcfMechanism",
     "MobilityReport",
+    "MujocoCoordinates",
     "ParameterError",
+    "ROOTS",
     "ClosedLoopError",
     "STABILISATIONS",
     "Simulation",
@@ -84,12 +95,15 @@ __all__ = [
     "TrajectoryInverseDynamics",
     "actuation_bases",
     "assemble",
+    "assemble_floating",
+    "base_prescribed",
     "build_mechanism",
     "closure_drift",
     "closure_jacobian",
     "closure_residual",
     "consistent_acceleration",
     "consistent_velocity",
+    "floating_inverse_dynamics",
     "forward_dynamics",
     "frame_id",
     "internal_modes",
@@ -97,7 +111,9 @@ __all__ = [
     "joint_id",
     "kkt_acceleration",
     "load_mechanism",
+    "load_mjcf",
     "mechanical_energy",
+    "mechanism_from_model",
     "mobility_report",
     "numerical_rank",
     "project_configuration",

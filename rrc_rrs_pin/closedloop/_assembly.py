@@ -159,6 +159,8 @@ def assemble(mech: Mechanism, theta, q_guess=None, *, tol: float = ASSEMBLY_TOLE
         ClosureError: when no assembly is reached (see :func:`project_configuration`).
     """
     model = mech.model
+    if mech.base_joint is not None:
+        raise ParameterError(f"'{mech.base_joint}' is a floating base: give its pose with closedloop.assemble_floating(mech, theta, base_pose)")
     theta = np.asarray(theta, dtype=float)
     if theta.shape != (len(mech.actuated),) or not np.all(np.isfinite(theta)):
         raise ParameterError(f"theta must be {len(mech.actuated)} finite values for {', '.join(mech.actuated)}, got {theta!r}")

@@ -256,6 +256,11 @@ def actuation_bases(mech: Mechanism, J: np.ndarray) -> tuple[np.ndarray, np.ndar
             actuators are not independent, e.g. a four-bar driven at a dead point);
             or, for stacked J, when the rank changes between samples.
     """
+    if mech.base_joint is not None and not np.isin(mech.base_v, mech.actuated_v).all():
+        raise ParameterError(
+            f"'{mech.base_joint}' is a floating base: its 6 motions are neither actuated nor internal modes here; "
+            "use closedloop.base_prescribed(mech) for this route (and assemble_floating, floating_inverse_dynamics)"
+        )
     single = J.ndim == 2
     Js = J[None] if single else J
     J_a, J_p = Js[:, :, mech.actuated_v], Js[:, :, mech.passive_v]
