@@ -23,12 +23,14 @@ _EXPORTS = {
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
+    "_events": ("GIMBAL_TOLERANCE", "SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
     "_floating": ("BASE_COMPONENTS", "FloatingInverseDynamics", "assemble_floating", "base_prescribed", "floating_inverse_dynamics"),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "ROOTS", "build_mechanism", "frame_id", "joint_id", "load_mechanism", "mechanism_from_model"),
     "_mjcf_import": ("MjcfMechanism", "MujocoCoordinates", "load_mjcf"),
-    "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
+    "_simplify": ("RevoluteBall", "merge_revolute_balls", "revolute_balls"),
+    "_simulate": ("BAUMGARTE_GAINS", "METHODS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
     "_spec": ("CLOSURE_KINDS", "Closure", "ClosureSpec"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
@@ -59,12 +61,14 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
+    from ._events import GIMBAL_TOLERANCE, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import ROOTS, Mechanism, build_mechanism, frame_id, joint_id, load_mechanism, mechanism_from_model
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
-    from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
+    from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
+    from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
 
 __all__ = [
@@ -79,18 +83,28 @@ __all__ = [
     "FloatingInverseDynamics",
     "ForwardDynamics",
     "ForwardDynamicsError",
+    "GIMBAL_TOLERANCE",
     "InverseDynamics",
+    "METHODS",
     "Mechanism",
     "MjcfMechanism",
     "MobilityReport",
     "MujocoCoordinates",
     "ParameterError",
+<<<<<<< HEAD
     "ROOTS",
+=======
+    "RevoluteBall",
+>>>>>>> issue14
     "ClosedLoopError",
+    "SINGULARITY_TOLERANCE",
     "STABILISATIONS",
     "Simulation",
     "SimulationError",
     "SingularConfigurationError",
+    "SingularityError",
+    "SingularityEvent",
+    "SingularityWatch",
     "TorqueLaw",
     "TrajectoryInverseDynamics",
     "actuation_bases",
@@ -113,11 +127,16 @@ __all__ = [
     "load_mechanism",
     "load_mjcf",
     "mechanical_energy",
+<<<<<<< HEAD
     "mechanism_from_model",
+=======
+    "merge_revolute_balls",
+>>>>>>> issue14
     "mobility_report",
     "numerical_rank",
     "project_configuration",
     "residual_and_jacobian",
+    "revolute_balls",
     "simulate",
     "solver_for",
     "trajectory_inverse_dynamics",

@@ -387,6 +387,7 @@ def load_mechanism(
     package_dirs: list[str] | None = None,
     visuals: bool = True,
     root: str | None = None,
+    merge_ball_joints: bool = False,
 ) -> Mechanism:
     """Load a mechanism from a URDF and a closures file (TOML or Gepetto's robot.yaml), or from one MJCF file.
 
@@ -400,6 +401,7 @@ def load_mechanism(
         visuals: load the visuals; False needs no meshes.
         root: the URDF's root: None/"fixed", or "free_flyer" (see
             :func:`build_mechanism`); an MJCF's ``free`` joint is its own.
+        merge_ball_joints: merge three concurrent revolutes through massless links into one spherical joint (see _simplify).
 
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
@@ -412,13 +414,17 @@ def load_mechanism(
             raise ParameterError(f"{path} is an MJCF: its <equality> and <actuator> give the closures and actuation; pass closures=None")
         if root not in (None, "fixed"):
             raise ParameterError(f"root={root!r} is for a URDF; an MJCF's floating base is a <freejoint> in the file")
-        return load_mjcf(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ParameterError(f"cannot read URDF {path}: {error.strerror or error}") from None
-    if closures is None:
-        raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
-    if package_dirs is None:
-        package_dirs = [str(path.resolve().parent), str(path.resolve().parent.parent)]
-    return build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals, root=root)
+        mech = load_mjcf(path)
+    else:
+        try:
+            text = path.read_text()
+        except OSError as error:
+            raise ParameterError(f"cannot read URDF {path}: {error.strerror or error}") from None
+        if closures is None:
+            raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
+        if package_dirs is None:
+            package_dirs = [str(path.resolve().parent), str(path.resolve().parent.parent)]
+        mech = build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals, root=root)
+    from ._simplify import merge_revolute_balls  # here: _simplify builds on this module
+
+    return merge_revolute_balls(mech) if merge_ball_joints else mech
