@@ -91,11 +91,8 @@ __all__ = [
     "MobilityReport",
     "MujocoCoordinates",
     "ParameterError",
-<<<<<<< HEAD
     "ROOTS",
-=======
     "RevoluteBall",
->>>>>>> issue14
     "ClosedLoopError",
     "SINGULARITY_TOLERANCE",
     "STABILISATIONS",
@@ -127,11 +124,8 @@ __all__ = [
     "load_mechanism",
     "load_mjcf",
     "mechanical_energy",
-<<<<<<< HEAD
     "mechanism_from_model",
-=======
     "merge_revolute_balls",
->>>>>>> issue14
     "mobility_report",
     "numerical_rank",
     "project_configuration",
