@@ -29,7 +29,10 @@ ROUND_TRIP_TOLERANCE = 1e-9
 1e-13 on the four-bar and 1.1e-10 on the RSSR's hinge cut, whose rod spins with 5e-6 kg m^2."""
 
 MOTION_TOLERANCE = 1e-8
-"""Agreement of the common joints' angles after 1 s of passive motion [rad] (issue 17's acceptance)."""
+"""Agreement of the common joints' angles over 1 s of passive motion [rad] (issue 17's acceptance)."""
+
+MOTION_RTOL, MOTION_ATOL = 1e-9, 1e-10
+"""Dormand-Prince tolerances of those runs: measured 1.1e-9 rad apart on the RSSR, 7e-11 at 1e-10 and 1e-12."""
 
 DELTA_TOLERANCE = 1e-9
 """Agreement of the delta's actuator torques [N m] and accelerations [rad/s^2] between the two models."""
@@ -100,22 +103,12 @@ CASES = {
 }
 
 
-def _case(request, name):
-    fixture, joints, theta, theta_dot, guess, tau = CASES[name]
-    mechs = request.getfixturevalue(fixture)
-    return name, mechs, joints, _start(mechs, joints, theta, theta_dot, guess), np.array(tau)
-
-
 @pytest.fixture(params=list(CASES))
 def three_ways(request):
     """(name, {cut: mechanism}, common joints, {cut: (q, v)}, tau) of each mechanism cut three ways."""
-    return _case(request, request.param)
-
-
-@pytest.fixture
-def four_bar_three_ways(request):
-    """The same, for the planar four-bar only."""
-    return _case(request, "four_bar")
+    fixture, joints, theta, theta_dot, guess, tau = CASES[request.param]
+    mechs = request.getfixturevalue(fixture)
+    return request.param, mechs, joints, _start(mechs, joints, theta, theta_dot, guess), np.array(tau)
 
 
 @pytest.mark.parametrize("offset", OFFSETS)
@@ -213,29 +206,26 @@ def _angle_error(mechs, sims, joints, reference="point"):
     return worst
 
 
-def test_three_cuts_give_the_same_motion_over_one_second(four_bar_three_ways):
-    """A passive 1 s swing of the four-bar from the same state: the joints' angles agree to 1e-8 rad at every step.
+def test_three_cuts_give_the_same_motion_over_one_second(three_ways):
+    """A passive 1 s swing from the same state: the common joints' angles agree to 1e-8 rad at every output time.
 
-    Every cut is integrated with the exact KKT accelerations: lcaba takes
-    its closure drift from Pinocchio's constraint model, exact only on the
-    closures, which moves the weld cut 4e-5 rad off in 1 s (measured; see
-    the report of issue 17). On the RSSR the cuts have different coordinates
-    (the point cut's rocker is a world revolute, the others' a ball on the
-    rod; the weld adds the pin's angle), so RK4's truncation errors differ:
-    point vs hinge 2.9e-6 rad at 1 ms, 2.4e-7 at 0.5 ms, 1.6e-8 at 0.25 ms,
-    7e-9 at 0.2 ms (fourth order: scripts/check_partial_cuts.py), too slow here.
+    Each cut has its own tree coordinates (the RSSR's point cut has its
+    rocker on a world revolute, the others on a ball on the rod; the weld
+    adds the pin's angle), so each integration has its own truncation error:
+    fixed-step RK4 at 1 ms leaves the RSSR's cuts 2.9e-6 rad apart (2.4e-7 at
+    0.5 ms, 1.6e-8 at 0.25 ms: fourth order). Dormand-Prince at rtol 1e-9,
+    atol 1e-10 brings each within ~1e-10 of the one motion.
     """
-    name, mechs, joints, states, _ = four_bar_three_ways
+    name, mechs, joints, states, _ = three_ways
     sims = {}
     for way, mech in mechs.items():
         q, v = states[way]
-        solver = closedloop.DynamicsSolver(mech)
-        solver.exact = True
-        sims[way] = closedloop.simulate(mech, q, v, lambda t, q, v: np.zeros(1), dt=1e-3, duration=1.0, solver=solver)
+        sims[way] = closedloop.simulate(mech, q, v, lambda t, q, v: np.zeros(1), dt=0.01, duration=1.0, rtol=MOTION_RTOL, atol=MOTION_ATOL)
         assert sims[way].closure_drift < 1e-9
     worst = _angle_error(mechs, sims, joints)
     swing = float(np.ptp(sims["point"].q[:, mechs["point"].actuated_q]))
-    print(f"{name}: the crank swings through {swing:.2f} rad; largest angle difference from the point cut {worst}")
+    steps = {way: sim.steps for way, sim in sims.items()}
+    print(f"{name}: the crank swings through {swing:.2f} rad; largest angle difference from the point cut {worst}; steps {steps}")
     assert swing > 0.1  # the motion is not trivial
     assert max(worst.values()) < MOTION_TOLERANCE
 
