@@ -43,11 +43,16 @@ def axis_basis(axis: tuple[float, float, float]) -> np.ndarray:
     """(a, u, w), shape (3, 3): the unit axis and two unit vectors across it, a right-handed basis."""
     a = np.asarray(axis, dtype=float)
     helper = np.eye(3)[int(np.argmin(np.abs(a)))]  # the world axis least aligned with a
-    u = np.cross(a, helper)
+    u = _cross(a, helper)
     u /= np.linalg.norm(u)
-    basis = np.array([a, u, np.cross(a, u)])
+    basis = np.array([a, u, _cross(a, u)])
     basis.flags.writeable = False
     return basis
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of 3-vectors: pin.skew costs a tenth of np.cross on these sizes."""
+    return pin.skew(a) @ b
 
 
 def _tilt_vectors(closure: Closure, R1: np.ndarray, R2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -90,16 +95,16 @@ def jacobian(closure: Closure, oMc1: pin.SE3, oMc2: pin.SE3, J1: np.ndarray, J2:
     if closure.kind == "distance":
         return _direction(closure, d)[0][None, :] @ J_d
     b_a, b_u, b_w, f = _tilt_vectors(closure, oMc1.rotation, oMc2.rotation)
-    rows = [J_d] if closure.kind == "hinge" else [np.cross(b, d) @ J1[3:] + b @ J_d for b in _across(closure, b_a, b_u, b_w)]
+    rows = [J_d] if closure.kind == "hinge" else [_cross(b, d) @ J1[3:] + b @ J_d for b in _across(closure, b_a, b_u, b_w)]
     J_w = J1[3:] - J2[3:]
-    rows += [np.cross(b_u, f) @ J_w, np.cross(b_w, f) @ J_w]
+    rows += [_cross(b_u, f) @ J_w, _cross(b_w, f) @ J_w]
     return np.vstack(rows)
 
 
 def _rates(x: np.ndarray, w: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(x', x'') of a world vector fixed in a body turning at w with angular acceleration alpha."""
-    x_dot = np.cross(w, x)
-    return x_dot, np.cross(alpha, x) + np.cross(w, x_dot)
+    x_dot = _cross(w, x)
+    return x_dot, _cross(alpha, x) + _cross(w, x_dot)
 
 
 def drift(closure: Closure, oMc1: pin.SE3, oMc2: pin.SE3, motion1: tuple, motion2: tuple) -> np.ndarray:
