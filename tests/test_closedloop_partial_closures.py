@@ -53,20 +53,22 @@ def rssrs(tmp_path_factory):
     return {way: closedloop.load_mechanism(*paths, visuals=False) for way, paths in files.items()}
 
 
-def _common_v(mech, joints):
+def _indices(mech, joints, space):
+    """The velocity ("v") or configuration ("q") indices of ``joints``, in order."""
     out = []
     for name in joints:
         joint = mech.model.joints[closedloop.joint_id(mech.model, name)]
-        out += range(joint.idx_v, joint.idx_v + joint.nv)
+        start, size = (joint.idx_v, joint.nv) if space == "v" else (joint.idx_q, joint.nq)
+        out += range(start, start + size)
     return np.array(out)
+
+
+def _common_v(mech, joints):
+    return _indices(mech, joints, "v")
 
 
 def _common_q(mech, joints):
-    out = []
-    for name in joints:
-        joint = mech.model.joints[closedloop.joint_id(mech.model, name)]
-        out += range(joint.idx_q, joint.idx_q + joint.nq)
-    return np.array(out)
+    return _indices(mech, joints, "q")
 
 
 def _transfer(source, q, v, target, joints):

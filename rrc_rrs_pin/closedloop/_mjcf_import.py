@@ -81,34 +81,26 @@ class MujocoCoordinates:
     model: object
     joints: tuple[tuple[int, int, int, int, int], ...]
 
-    def qpos(self, q: np.ndarray) -> np.ndarray:
-        """MuJoCo qpos of a Pinocchio configuration q."""
+    def _copy(self, source: np.ndarray, out: np.ndarray, to_mujoco: bool) -> np.ndarray:
         mujoco = _mujoco()
-        out = np.array(self.model.qpos0, dtype=float)
         for iq, _, aq, _, kind in self.joints:
+            (src, dst), turn = ((iq, aq), _wxyz) if to_mujoco else ((aq, iq), _xyzw)
             if kind == mujoco.mjtJoint.mjJNT_FREE:
-                out[aq : aq + 3] = q[iq : iq + 3]
-                out[aq + 3 : aq + 7] = _wxyz(q[iq + 3 : iq + 7])
+                out[dst : dst + 3] = source[src : src + 3]
+                out[dst + 3 : dst + 7] = turn(source[src + 3 : src + 7])
             elif kind == mujoco.mjtJoint.mjJNT_BALL:
-                out[aq : aq + 4] = _wxyz(q[iq : iq + 4])
+                out[dst : dst + 4] = turn(source[src : src + 4])
             else:
-                out[aq] = q[iq]
+                out[dst] = source[src]
         return out
 
+    def qpos(self, q: np.ndarray) -> np.ndarray:
+        """MuJoCo qpos of a Pinocchio configuration q."""
+        return self._copy(np.asarray(q, dtype=float), np.array(self.model.qpos0, dtype=float), True)
+
     def q(self, qpos: np.ndarray) -> np.ndarray:
-        """The Pinocchio configuration of a MuJoCo qpos."""
-        mujoco = _mujoco()
-        nq = max((iq + (7 if k == mujoco.mjtJoint.mjJNT_FREE else 4 if k == mujoco.mjtJoint.mjJNT_BALL else 1)) for iq, _, _, _, k in self.joints)
-        out = np.zeros(nq)
-        for iq, _, aq, _, kind in self.joints:
-            if kind == mujoco.mjtJoint.mjJNT_FREE:
-                out[iq : iq + 3] = qpos[aq : aq + 3]
-                out[iq + 3 : iq + 7] = _xyzw(qpos[aq + 3 : aq + 7])
-            elif kind == mujoco.mjtJoint.mjJNT_BALL:
-                out[iq : iq + 4] = _xyzw(qpos[aq : aq + 4])
-            else:
-                out[iq] = qpos[aq]
-        return out
+        """The Pinocchio configuration of a MuJoCo qpos (same size: a quaternion is 4 numbers in both)."""
+        return self._copy(np.asarray(qpos, dtype=float), np.zeros(self.model.nq), False)
 
     def velocity_map(self, q: np.ndarray) -> np.ndarray:
         """T, shape (nv, nv), with qvel = T v: a free joint's linear velocity turns from body to world axes."""
