@@ -14,10 +14,11 @@ geoms, and the Pinocchio tree is built from the compiled ``MjModel``:
 - the body inertia (``body_mass``, ``body_ipos``, ``body_iquat``, ``body_inertia``),
   the dofs' armature and damping, and the gravity;
 - a frame per body and per site, named as in the file;
-- ``<connect>`` as a 3D closure and ``<weld>`` as a 6D one, with the anchors
+- each active (``eq_active0``) ``<connect>`` as a 3D closure and ``<weld>`` as a 6D one, with the anchors
   and relative pose of the compiled ``eq_data`` (MuJoCo's own reading of
   ``anchor``/``relpose``, which it completes at ``qpos0``); site-based ones
-  close the two sites;
+  close the two sites; ``solref``, ``solimp`` and ``torquescale`` shape
+  MuJoCo's soft constraint and have no meaning for an exact closure;
 - the actuated joints from ``<actuator>``, in order (joint transmissions only).
 
 Coordinates match MuJoCo's joint by joint (hinge/slide angles, ``ref``
@@ -68,7 +69,7 @@ def _joint_model(mujoco, kind: int, axis: np.ndarray):
     return pin.JointModelFreeFlyer(), None
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class MujocoCoordinates:
     """The map between a Mechanism loaded from an MJCF and the MjModel of the same file.
 
@@ -163,7 +164,7 @@ def tree_from_mjmodel(m, source: str = "MJCF") -> tuple[pin.Model, MujocoCoordin
     """
     mujoco = _mujoco()
     model = pin.Model()
-    model.name = m.names[: m.names.index(b"\0")].decode() if m.names else "mjcf"
+    model.name = m.names[: m.names.index(b"\0")].decode() or "mjcf"
     attached = {0: (0, pin.SE3.Identity())}
     joints = []
     dof_data = []
