@@ -233,3 +233,27 @@ def test_mjcf_takes_no_closures_file(tmp_path):
     path = mjcf_models.write("four_bar", tmp_path)
     with pytest.raises(ParameterError, match="pass closures=None"):
         closedloop.load_mechanism(path, tmp_path / "x.toml")
+
+
+def test_geoms_become_visuals_where_mujoco_puts_them(tmp_path, rng):
+    """Primitive geoms are the visual model, placed by Pinocchio where MuJoCo's geom_xpos/geom_xmat put them."""
+    text = mjcf_models.MODELS["weld_leg"]()[1]
+    text = text.replace('<body name="shin" pos="0.0 0.0 -0.4">', '<body name="shin" pos="0.0 0.0 -0.4"><geom name="shin_bar" type="capsule"'
+                        ' fromto="0 0 0 0.02 0 -0.4" size="0.02" rgba="0.2 0.4 0.8 1" mass="0"/>')  # fmt: skip
+    text = text.replace('<body name="foot" pos="0.0 0.0 0.0">', '<body name="foot" pos="0.0 0.0 0.0"><geom name="sole" type="box"'
+                        ' pos="0.03 0 -0.02" euler="0 0.2 0" size="0.08 0.04 0.01" mass="0"/>')  # fmt: skip
+    path = tmp_path / "leg.xml"
+    path.write_text(text)
+    mech = closedloop.load_mechanism(path)
+    assert [g.name for g in mech.visual_model.geometryObjects] == ["shin_bar", "sole"]
+    assert np.abs(mech.visual_model.geometryObjects[0].meshColor - [0.2, 0.4, 0.8, 1.0]).max() < 1e-7  # MuJoCo keeps float32
+    m = mech.mujoco_coordinates.model
+    q, v = _random_state(mech, rng)
+    d = _mj_state(mech, m, q, v)
+    data, gdata = mech.create_data(), mech.visual_model.createData()
+    pin.forwardKinematics(mech.model, data, q)
+    pin.updateGeometryPlacements(mech.model, data, mech.visual_model, gdata)
+    for k, name in enumerate(("shin_bar", "sole")):
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        assert np.abs(gdata.oMg[k].translation - d.geom_xpos[g]).max() < 1e-14
+        assert np.abs(gdata.oMg[k].rotation - d.geom_xmat[g].reshape(3, 3)).max() < 1e-14

@@ -414,7 +414,7 @@ def load_mechanism(
             raise ParameterError(f"{path} is an MJCF: its <equality> and <actuator> give the closures and actuation; pass closures=None")
         if root not in (None, "fixed"):
             raise ParameterError(f"root={root!r} is for a URDF; an MJCF's floating base is a <freejoint> in the file")
-        mech = load_mjcf(path)
+        mech = load_mjcf(path, visuals=visuals)
     else:
         try:
             text = path.read_text()

@@ -19,7 +19,8 @@ geoms, and the Pinocchio tree is built from the compiled ``MjModel``:
   ``anchor``/``relpose``, which it completes at ``qpos0``); site-based ones
   close the two sites; ``solref``, ``solimp`` and ``torquescale`` shape
   MuJoCo's soft constraint and have no meaning for an exact closure;
-- the actuated joints from ``<actuator>``, in order (joint transmissions only).
+- the actuated joints from ``<actuator>``, in order (joint transmissions only);
+- the primitive geoms as the visual model.
 
 Coordinates match MuJoCo's joint by joint (hinge/slide angles, ``ref``
 included), except that quaternions are (x, y, z, w) in Pinocchio and
@@ -30,6 +31,7 @@ axes in Pinocchio, in the world's in MuJoCo: see :class:`MujocoCoordinates`.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,8 @@ import pinocchio as pin
 from ._errors import ParameterError, unknown_name_message
 from ._mechanism import Mechanism, free_bases, mechanism_from_model
 from ._spec import Closure, ClosureSpec
+
+log = logging.getLogger(__name__)
 
 
 def _mujoco():
@@ -240,6 +244,41 @@ def _closures(mujoco, m, model: pin.Model, attached: dict[int, tuple[int, pin.SE
     return closures
 
 
+def _visuals(mujoco, m, model: pin.Model, attached: dict[int, tuple[int, pin.SE3]]) -> pin.GeometryModel:
+    """The geoms as a Pinocchio GeometryModel of primitive shapes, coloured by ``geom_rgba``.
+
+    Planes and meshes are left out (a viewer draws the world's floor itself;
+    mesh geoms need their files, which MuJoCo has already read into its own
+    arrays): the count left out is logged.
+    """
+    import coal
+
+    kinds = mujoco.mjtGeom
+    shapes = {
+        kinds.mjGEOM_SPHERE: lambda size: coal.Sphere(size[0]),
+        kinds.mjGEOM_CAPSULE: lambda size: coal.Capsule(size[0], 2.0 * size[1]),  # both along the geom's z
+        kinds.mjGEOM_CYLINDER: lambda size: coal.Cylinder(size[0], 2.0 * size[1]),
+        kinds.mjGEOM_ELLIPSOID: lambda size: coal.Ellipsoid(*size),
+        kinds.mjGEOM_BOX: lambda size: coal.Box(*(2.0 * np.asarray(size))),
+    }
+    visuals = pin.GeometryModel()
+    skipped = 0
+    for g in range(m.ngeom):
+        shape = shapes.get(int(m.geom_type[g]))
+        if shape is None:
+            skipped += 1
+            continue
+        joint_id, body_in_joint = attached[int(m.geom_bodyid[g])]
+        name = _name(mujoco, m, mujoco.mjtObj.mjOBJ_GEOM, g, f"geom{g}")
+        placement = body_in_joint * _se3(m.geom_pos[g], m.geom_quat[g])
+        geometry = pin.GeometryObject(name, joint_id, placement, shape(np.asarray(m.geom_size[g], dtype=float)))
+        geometry.meshColor = np.asarray(m.geom_rgba[g], dtype=float)
+        visuals.addGeometryObject(geometry)
+    if skipped:
+        log.info("%d plane or mesh geom(s) are not in the visual model", skipped)
+    return visuals
+
+
 def _actuated(mujoco, m, source: str) -> tuple[str, ...]:
     names = []
     for a in range(m.nu):
@@ -263,11 +302,12 @@ class MjcfMechanism(Mechanism):
     mujoco_coordinates: MujocoCoordinates | None = None
 
 
-def load_mjcf(path: str | Path) -> MjcfMechanism:
+def load_mjcf(path: str | Path, *, visuals: bool = True) -> MjcfMechanism:
     """Load a closed-loop mechanism from one MJCF file (module docstring).
 
     A top-level body on a free joint that no equality ties to the rest is
-    the floating base.
+    the floating base. With ``visuals``, the primitive geoms (spheres,
+    capsules, cylinders, ellipsoids, boxes) are the visual model.
 
     Raises:
         ParameterError: an unreadable file, an equality naming a missing body
@@ -280,6 +320,7 @@ def load_mjcf(path: str | Path) -> MjcfMechanism:
     closures = _closures(mujoco, m, model, attached)
     spec = ClosureSpec(tuple(closures), _actuated(mujoco, m, str(path)))
     return mechanism_from_model(
-        model, spec, floating=bool(free_bases(model, closures)), mjcf=path.read_text(),
+        model, spec, visual_model=_visuals(mujoco, m, model, attached) if visuals else None,
+        floating=bool(free_bases(model, closures)), mjcf=path.read_text(),
         mechanism_class=MjcfMechanism, mujoco_coordinates=coordinates,
     )  # fmt: skip
