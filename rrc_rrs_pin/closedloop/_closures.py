@@ -26,6 +26,9 @@ used before, agrees there but is off by the order of the residual at the
 states an integrator's stages visit. The reaction lam conjugate to these
 rows is the force (3d) or wrench (6d, force then moment) that c2's body
 exerts on c1's body, in world axes at the closure point [N, N m].
+
+The partial kinds (hinge, cylinder, planar, distance) take their rows from
+``_partial`` on the same placements and frame Jacobians.
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from ._errors import SingularConfigurationError
+from . import _partial
+from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 from ._spec import Closure
 
@@ -75,6 +79,9 @@ def _residual_of_placements(mech: Mechanism) -> np.ndarray:
     parts = []
     for closure, _, cd in _items(mech):
         oMc1, oMc2 = cd.oMc1, cd.oMc2
+        if closure.partial:
+            parts.append(_partial.residual(closure, oMc1, oMc2))
+            continue
         parts.append(oMc1.translation - oMc2.translation)
         if closure.rows == 6:
             parts.append(pin.log3(oMc1.rotation @ oMc2.rotation.T))
@@ -131,6 +138,9 @@ def _rows(mech: Mechanism, data: pin.Data) -> np.ndarray:
     for closure, cm, cd in _items(mech):
         J1 = _frame_jacobian(model, data, cm.joint1_id, cm.joint1_placement)
         J2 = _frame_jacobian(model, data, cm.joint2_id, cm.joint2_placement)
+        if closure.partial:
+            blocks.append(_partial.jacobian(closure, cd.oMc1, cd.oMc2, J1, J2))
+            continue
         blocks.append(J1[:3] - J2[:3])
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T
@@ -149,6 +159,8 @@ def closure_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray, *, world: b
     pin.computeJointJacobians(model, data, q)
     _update(mech, data)
     if not world:
+        if any(closure.partial for closure in mech.closures):
+            raise ParameterError("a partial closure (hinge, cylinder, planar, distance) has no Pinocchio constraint Jacobian: use world=True")
         return pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
     return _rows(mech, data)
 
@@ -169,6 +181,13 @@ def _classical(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3)
     return a.linear, v.angular, a.angular
 
 
+def _point_velocity(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> np.ndarray:
+    """World-axes velocity of a point fixed on ``joint`` [m/s]."""
+    if joint == 0:
+        return np.zeros(3)
+    return pin.getFrameVelocity(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+
+
 def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Jdot v in world axes, shape (m,): r's second time derivative at a = 0 [m/s^2, rad/s^2].
 
@@ -184,6 +203,11 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
     for closure, cm, cd in _items(mech):
         lin1, w1, alpha1 = _classical(model, data, cm.joint1_id, cm.joint1_placement)
         lin2, w2, alpha2 = _classical(model, data, cm.joint2_id, cm.joint2_placement)
+        if closure.partial:
+            motion1 = (_point_velocity(model, data, cm.joint1_id, cm.joint1_placement), w1, lin1, alpha1)
+            motion2 = (_point_velocity(model, data, cm.joint2_id, cm.joint2_placement), w2, lin2, alpha2)
+            parts.append(_partial.drift(closure, cd.oMc1, cd.oMc2, motion1, motion2))
+            continue
         parts.append(lin1 - lin2)
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T
@@ -251,6 +275,11 @@ def actuation_bases(mech: Mechanism, J: np.ndarray) -> tuple[np.ndarray, np.ndar
             actuators are not independent, e.g. a four-bar driven at a dead point);
             or, for stacked J, when the rank changes between samples.
     """
+    if mech.base_joint is not None and not np.isin(mech.base_v, mech.actuated_v).all():
+        raise ParameterError(
+            f"'{mech.base_joint}' is a floating base: its 6 motions are neither actuated nor internal modes here; "
+            "use closedloop.base_prescribed(mech) for this route (and assemble_floating, floating_inverse_dynamics)"
+        )
     single = J.ndim == 2
     Js = J[None] if single else J
     J_a, J_p = Js[:, :, mech.actuated_v], Js[:, :, mech.passive_v]
