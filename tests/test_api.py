@@ -88,8 +88,12 @@ def test_the_readme_documents_every_export():
     assert missing == []
 
 
-SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
-"""Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default."""
+SAME_MEANING = {
+    "load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"},
+    "generalized_inertia": {"rrc_rrs_pin/rrc_rrs/dynamics.py", "rrc_rrs_pin/closedloop/_batched.py"},
+}
+"""Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default;
+dynamics.generalized_inertia is closedloop's, taking platform poses for the closed-form motion."""
 
 COMMAND_ENTRY_POINTS = {"main", "build_parser"}
 """Every command-line module has its own ``main`` and ``build_parser``: one meaning, one per command."""

@@ -17,13 +17,15 @@ from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.
 from ._lazy import lazy_attributes as _lazy_attributes
 
 _EXPORTS = {
+    "_batched": ("DynamicsWorkspace", "default_threads", "generalized_inertia"),
     "_assembly": ("Assembly", "assemble", "consistent_acceleration", "consistent_velocity", "project_configuration"),
     "_closures": (
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
-    "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
+    "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "batched_inverse_dynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
+    "_motion": ("Motion", "actuated_motion"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
     "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
     "_spec": ("Closure", "ClosureSpec"),
@@ -56,8 +58,16 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
+    from ._batched import DynamicsWorkspace, default_threads, generalized_inertia
+    from ._motion import Motion, actuated_motion
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
-    from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
+    from ._inverse import (
+        InverseDynamics,
+        TrajectoryInverseDynamics,
+        batched_inverse_dynamics,
+        inverse_dynamics,
+        trajectory_inverse_dynamics,
+    )
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
     from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import Closure, ClosureSpec
@@ -69,11 +79,13 @@ __all__ = [
     "ClosureError",
     "ClosureSpec",
     "DynamicsSolver",
+    "DynamicsWorkspace",
     "ForwardDynamics",
     "ForwardDynamicsError",
     "InverseDynamics",
     "Mechanism",
     "MobilityReport",
+    "Motion",
     "ParameterError",
     "ClosedLoopError",
     "STABILISATIONS",
@@ -82,16 +94,20 @@ __all__ = [
     "SingularConfigurationError",
     "TorqueLaw",
     "TrajectoryInverseDynamics",
+    "actuated_motion",
     "actuation_bases",
     "assemble",
+    "batched_inverse_dynamics",
     "build_mechanism",
     "closure_drift",
     "closure_jacobian",
     "closure_residual",
     "consistent_acceleration",
     "consistent_velocity",
+    "default_threads",
     "forward_dynamics",
     "frame_id",
+    "generalized_inertia",
     "internal_modes",
     "inverse_dynamics",
     "joint_id",

@@ -14,6 +14,17 @@ Internal modes N (J N = 0, S N = 0: a rod spinning between two ball joints)
 are driven by no actuator, so their acceleration is not the caller's to
 choose: N^T (M a + h) = 0 fixes it. The given a is corrected along N to
 satisfy this before the torques are formed, and the corrected a is returned.
+
+Two routes compute this:
+
+- :func:`inverse_dynamics` from bare states (q, v, a): a closure Jacobian,
+  an SVD and a pseudo-inverse per sample; it needs nothing but the state.
+- :func:`batched_inverse_dynamics` along a :class:`~._motion.Motion`, which
+  already holds G and N: one batched rnea (``_batched``) and stacked solves,
+  about one bare rnea per sample. The reactions then solve the passive rows
+  J_p^T lam = rnea_p (the actuated rows hold by construction of tau) as
+  lam = J_p A^-1 rnea_p with A = J_p^T J_p + N_p N_p^T, the minimum-norm
+  solution (see ``passive_normal_matrix``).
 """
 
 from __future__ import annotations
@@ -23,10 +34,11 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._assembly import assemble, consistent_acceleration, project_configuration
-from ._closures import actuation_bases, closure_drift, closure_jacobian, velocity_basis
-from ._errors import ClosureError, ParameterError
+from ._batched import DynamicsWorkspace, _check_motion, _mode_inertia, _mode_solve, _workspace_for
+from ._closures import actuation_bases, closure_drift, closure_jacobian
+from ._errors import ParameterError
 from ._mechanism import Mechanism
+from ._motion import Motion, actuated_motion, passive_normal_matrix
 
 CONSISTENCY_TOLERANCE = 1e-7
 """|J v| and |J a + Jdot v| allowed, relative to the size of their terms [-]."""
@@ -39,14 +51,14 @@ class InverseDynamics:
     Attributes:
         tau: actuator torques, shape (na,) or (N, na) [N m or N].
         reactions: minimum-norm closure reactions lam, shape (m,) or (N, m),
-            in world axes (see ``_closures``) [N, N m].
+            in world axes (see ``_closures``) [N, N m]; None when not asked for.
         a: the tree acceleration used: the given one, corrected along the
             internal modes, shape (nv,) or (N, nv).
         internal_modes: how many internal modes the state has (see ``mobility_report``).
     """
 
     tau: np.ndarray
-    reactions: np.ndarray
+    reactions: np.ndarray | None
     a: np.ndarray
     internal_modes: int
 
@@ -136,15 +148,75 @@ def inverse_dynamics(mech: Mechanism, q, v, a) -> InverseDynamics:
     return InverseDynamics(tau[0], lam[0], a[0], modes) if single else InverseDynamics(tau, lam, a, modes)
 
 
+def batched_inverse_dynamics(
+    mech: Mechanism, motion: Motion, *, workspace: DynamicsWorkspace | None = None, reactions: bool = False
+) -> InverseDynamics:
+    """Driving torques (and closure reactions) of any mechanism along a Motion, batched.
+
+    Args:
+        mech: the mechanism.
+        motion: its motion at N samples (``actuated_motion``, or a closed form
+            such as the 2-RRC/1-RRS's ``TreeMotion``).
+        workspace: the pools to compute in (default: built for this call; keep
+            one to save its 0.1 ms).
+        reactions: also compute the minimum-norm closure reactions (needs the
+            closure Jacobians: the motion's own, or one per sample here).
+
+    Returns:
+        tau (N, na) [N m or N]; reactions (N, m) [N, N m] or None; the a used
+        (corrected along the internal modes); the number of internal modes.
+
+    Raises:
+        ParameterError: when the motion or workspace does not fit the mechanism.
+        SingularConfigurationError: when an internal mode carries no inertia.
+    """
+    _check_motion(mech, motion)
+    workspace = _workspace_for(mech, workspace)
+    a = motion.a
+    generalized = workspace.rnea(motion.q, motion.v, a)
+    if motion.internal_modes:
+        MN, NMN = _mode_inertia(workspace, motion)
+        delta = -_mode_solve(NMN, np.einsum("nvk,nv->nk", motion.modes, generalized)[..., None])[..., 0]
+        a = a + np.einsum("nvk,nk->nv", motion.modes, delta)
+        generalized = generalized + np.einsum("nvk,nk->nv", MN, delta)
+    tau = np.einsum("nvj,nv->nj", motion.G, generalized)
+    lam = _reactions(mech, motion, generalized) if reactions else None
+    return InverseDynamics(tau, lam, a, motion.internal_modes)
+
+
+def _reactions(mech: Mechanism, motion: Motion, generalized: np.ndarray) -> np.ndarray:
+    """Minimum-norm closure reactions at N samples, shape (N, m) [N, N m].
+
+    The passive rows of the tree's equations, J_p^T lam = rnea_p, fix lam;
+    the actuated rows then hold by construction of tau = G^T rnea. The
+    minimum-norm solution is lam = J_p x with x the minimum-norm solution of
+    J_p^T J_p x = rnea_p, one stacked solve (see ``passive_normal_matrix``).
+
+    Args:
+        mech: the mechanism.
+        motion: the samples (their J is used, or computed here per sample).
+        generalized: rnea(q, v, a) with a corrected along the internal modes,
+            shape (N, nv).
+    """
+    J = motion.J
+    if J is None:
+        data = mech.create_data()
+        J = np.array([closure_jacobian(mech, data, q) for q in motion.q])
+    J_p, A = passive_normal_matrix(mech, J, motion.modes)
+    return (J_p @ np.linalg.solve(A, generalized[:, mech.passive_v, None]))[..., 0]
+
+
 @dataclasses.dataclass(frozen=True)
 class TrajectoryInverseDynamics:
     """Inverse dynamics along an actuator trajectory.
 
     Attributes:
-        q, v, a: the tree's motion, shape (N, nq), (N, nv), (N, nv).
+        q, v, a: the tree's motion, shape (N, nq), (N, nv), (N, nv); a is
+            corrected along the internal modes.
         tau: actuator torques, shape (N, na) [N m or N].
         reactions: minimum-norm closure reactions, shape (N, m).
         residual: the largest assembly residual along the samples [m, rad].
+        motion: the Motion it was computed on (its a before the correction).
     """
 
     q: np.ndarray
@@ -153,50 +225,34 @@ class TrajectoryInverseDynamics:
     tau: np.ndarray
     reactions: np.ndarray
     residual: float
+    motion: Motion
 
 
-def trajectory_inverse_dynamics(mech: Mechanism, theta, theta_dot, theta_ddot, q_guess=None) -> TrajectoryInverseDynamics:
+def trajectory_inverse_dynamics(
+    mech: Mechanism, theta, theta_dot, theta_ddot, q_guess=None, *, workspace: DynamicsWorkspace | None = None
+) -> TrajectoryInverseDynamics:
     """Inverse dynamics of any mechanism along theta(t), given theta_dot and theta_ddot.
 
-    Each sample is assembled by damped Newton from the previous one (the first
-    from ``q_guess``), so the motion stays on one assembly branch; then
-    v = G theta_dot and a = G theta_ddot + a_0 follow from the closures, with
-    the internal modes at rest in v (their accelerations come from their own
-    dynamics, see :func:`inverse_dynamics`).
+    :func:`~._motion.actuated_motion` assembles each sample from the previous
+    one (the first from ``q_guess``), so the motion stays on one assembly
+    branch, and forms v and a with one factorisation per sample; then
+    :func:`batched_inverse_dynamics` gives the torques and reactions in one
+    batched pass.
 
     Args:
         mech: the mechanism.
         theta, theta_dot, theta_ddot: actuator positions, rates and
             accelerations, shape (N, na) each.
         q_guess: a configuration near the first sample's assembly, shape (nq,).
+        workspace: the pools to compute in (default: built for this call).
 
     Raises:
         ParameterError: on wrong shapes.
         ClosureError: when a sample does not assemble (the message gives its index).
+        SingularConfigurationError: at a singularity along the samples.
     """
-    theta, theta_dot, theta_ddot = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (theta, theta_dot, theta_ddot))
-    na = len(mech.actuated)
-    if not theta.shape == theta_dot.shape == theta_ddot.shape or theta.shape[1] != na:
-        raise ParameterError(f"theta, theta_dot and theta_ddot must all have shape (N, {na}); got {theta.shape}, {theta_dot.shape}, {theta_ddot.shape}")
-    model, data = mech.model, mech.create_data()
-    Q, V, A = np.empty((len(theta), model.nq)), np.empty((len(theta), model.nv)), np.empty((len(theta), model.nv))
-    worst = 0.0
-    previous = q_guess
-    for k, (th, thd, thdd) in enumerate(zip(theta, theta_dot, theta_ddot)):
-        try:
-            if k == 0:
-                assembly = assemble(mech, th, previous)
-            else:
-                start = previous.copy()
-                start[mech.actuated_q] = th
-                assembly = project_configuration(mech, start, fixed_v=mech.actuated_v, data=data)
-        except ClosureError as error:
-            raise ClosureError(f"sample {k} (theta = {np.round(th, 6).tolist()}): {error}", residual=error.residual, tolerance=error.tolerance) from None
-        q = assembly.q
-        worst = max(worst, assembly.residual)
-        J = closure_jacobian(mech, data, q)
-        v = velocity_basis(mech, J) @ thd
-        Q[k], V[k], A[k] = q, v, consistent_acceleration(mech, data, q, v, thdd)
-        previous = q
-    inverse = inverse_dynamics(mech, Q, V, A)
-    return TrajectoryInverseDynamics(Q, V, inverse.a, inverse.tau, inverse.reactions, worst)
+    motion = actuated_motion(mech, theta, theta_dot, theta_ddot, q_guess=q_guess)
+    inverse = batched_inverse_dynamics(mech, motion, workspace=workspace, reactions=True)
+    return TrajectoryInverseDynamics(motion.q, motion.v, inverse.a, inverse.tau, inverse.reactions, motion.residual, motion)
+
+

@@ -1,13 +1,18 @@
-"""The 2-RRC/1-RRS's fast dynamics routes: closed-form motion, batched rnea, and the generic layer for the rest.
+"""The 2-RRC/1-RRS's dynamics: its closed-form motion plugged into the generic layer's batched routines.
 
 Equations of motion and conventions: see ``rrc_rrs_pin.closedloop`` (_inverse,
-_closures). Here the velocity basis G (v = G theta_dot, J_c G = 0, S G = I)
-comes from the closed-form kinematics instead of the closure Jacobian, and
-the N samples' rnea runs in one batched C++ call, so that
+_batched, _closures). The maths is the generic layer's
+(``closedloop.batched_inverse_dynamics``, ``closedloop.generalized_inertia``):
 
-    tau = G^T rnea(q, v, a)
+    tau = G^T rnea(q, v, a),    J-hat = G^T M G,
 
-costs about one bare rnea per sample. The closure rows are 9 of rank 7: the
+with the N samples' rnea in one batched C++ call. What is specific here is
+the fast specialisation: the motion (q, v, a and the velocity basis G,
+v = G theta_dot, J_c G = 0, S G = I) comes from the closed-form kinematics
+as a ``TreeMotion`` instead of assembly and closure Jacobians, and the
+reactions from the closed-form J_c (``reactions``). Any other mechanism's
+``closedloop.Motion`` is accepted too, so tau costs about one bare rnea
+per sample for every mechanism. The closure rows are 9 of rank 7: the
 weld's moments about Y and Z are statically indeterminate (no joint of the
 tree turns about those axes), and the minimum-norm reactions report them as 0.
 
@@ -18,12 +23,10 @@ Forward dynamics and simulation are the generic layer's: ``simulate``,
 from __future__ import annotations
 
 import dataclasses
-import os
-import weakref
 
 import numpy as np
-import pinocchio as pin
 
+from .. import closedloop
 from . import kinematics
 from ..closedloop import (
     BAUMGARTE_GAINS,
@@ -32,6 +35,7 @@ from ..closedloop import (
     Mechanism,
     Simulation,
     TorqueLaw,
+    default_threads,
     mechanical_energy,
     simulate,
 )
@@ -49,63 +53,36 @@ class DrivingTorques:
         tau: actuator torques, shape (N, 3) [N m].
         reactions: minimum-norm closure reactions lam, shape (N, 9), or None
             when not asked for (world axes, see ``closedloop._closures``).
-        motion: the tree's q, v, a, G and the legs' motion.
+        motion: the tree's q, v, a, G (and, from the closed form, the legs' motion).
     """
 
     tau: np.ndarray
     reactions: np.ndarray | None
-    motion: kinematics.TreeMotion
-
-
-def default_threads() -> int:
-    """The cores this process may use: the default thread count of batched calls."""
-    return max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else max(1, os.cpu_count() or 1)
-
-
-class _BatchedRnea:
-    """Pinocchio's batched rnea for one model: its ModelPool, built once (it costs ~0.1 ms)."""
-
-    def __init__(self, model: pin.Model):
-        self.model = model
-        self.gravity = model.gravity.vector.copy()
-        self.pools: dict[int, pin.ModelPool] = {}
-
-    def __call__(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, threads: int) -> np.ndarray:
-        """rnea at N samples, shape (N, nv); the batch runs in C++ over ``threads`` threads."""
-        pool = self.pools.get(threads)
-        if pool is None:
-            pool = self.pools[threads] = pin.ModelPool(self.model, threads)
-        out = np.zeros((self.model.nv, len(q)), order="F")
-        pin.rneaInParallel(threads, pool, np.asfortranarray(q.T), np.asfortranarray(v.T), np.asfortranarray(a.T), out)
-        return out.T
-
-
-_BATCHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _batches(mech: Mechanism) -> tuple[_BatchedRnea, _BatchedRnea]:
-    """(with gravity, without gravity) batched rnea of the mechanism's tree, built once per mechanism."""
-    batches = _BATCHES.get(mech)
-    # A pool copies the model: rebuild it if the caller has changed gravity since.
-    if batches is None or not np.array_equal(batches[0].gravity, mech.model.gravity.vector):
-        weightless = pin.Model(mech.model)
-        weightless.gravity = pin.Motion.Zero()
-        batches = _BATCHES[mech] = (_BatchedRnea(mech.model), _BatchedRnea(weightless))
-    return batches
+    motion: closedloop.Motion
 
 
 def _require_rrc_rrs(mech: Mechanism, what: str) -> None:
-    """A one-line error, not an AttributeError, when a closed-form route gets another mechanism."""
+    """A one-line error, not an AttributeError, when a closed-form route gets another mechanism without its motion."""
     if getattr(mech, "params", None) is None:
         raise ParameterError(
             f"{what} is the 2-RRC/1-RRS's closed-form route and needs its parameters (rrc_rrs_mechanism); for "
-            "another mechanism use rrc_rrs_pin.closedloop (inverse_dynamics, trajectory_inverse_dynamics, simulate)"
+            "another mechanism pass a closedloop.Motion (closedloop.actuated_motion), or use rrc_rrs_pin.closedloop "
+            "(batched_inverse_dynamics, generalized_inertia, trajectory_inverse_dynamics, simulate)"
         )
 
 
-def _motion_of(mech: Mechanism, samples, mode: WorkingMode) -> kinematics.TreeMotion:
-    if isinstance(samples, kinematics.TreeMotion):
+def _workspace(mech: Mechanism, workspace: closedloop.DynamicsWorkspace | None, threads: int | None) -> closedloop.DynamicsWorkspace:
+    if workspace is not None:
+        if threads is not None and threads != workspace.threads:
+            raise ParameterError(f"threads={threads} contradicts the workspace's {workspace.threads}; pass one of them")
+        return workspace
+    return closedloop.DynamicsWorkspace(mech, threads)
+
+
+def _motion_of(mech: Mechanism, samples, mode: WorkingMode, what: str) -> closedloop.Motion:
+    if isinstance(samples, closedloop.Motion):
         return samples
+    _require_rrc_rrs(mech, what)
     return kinematics.motion(mech, samples, mode)
 
 
@@ -116,34 +93,40 @@ def driving_torques(
     *,
     reactions: bool = False,
     threads: int | None = None,
+    workspace: closedloop.DynamicsWorkspace | None = None,
 ) -> DrivingTorques:
-    """Constrained inverse dynamics of the 2-RRC/1-RRS along a platform trajectory.
+    """Constrained inverse dynamics along a trajectory: tau = G^T rnea(q, v, a), batched.
 
     Args:
-        mech: the 2-RRC/1-RRS mechanism (``rrc_rrs_pin.rrc_rrs.model.rrc_rrs_mechanism``).
+        mech: the mechanism: the 2-RRC/1-RRS (``rrc_rrs_mechanism``) for
+            platform samples; any mechanism for a ``closedloop.Motion``.
         samples: platform pose, rate and acceleration at N instants
-            (PoseSamples), or the TreeMotion the kinematics already computed.
-        mode: the working mode (ignored for a TreeMotion, which has one).
-        reactions: also compute the minimum-norm closure reactions (costs a
-            closure Jacobian per sample).
+            (PoseSamples), or a motion already computed (the TreeMotion of the
+            closed-form kinematics, or any ``closedloop.Motion``).
+        mode: the working mode (ignored for a motion, which has one).
+        reactions: also compute the minimum-norm closure reactions (closed-form
+            J_c for a TreeMotion; the generic route otherwise).
         threads: threads of the batched rnea; default: every core available.
+        workspace: a ``closedloop.DynamicsWorkspace`` of ``mech`` to compute in
+            (keep one to save building its pools, about 0.1 ms per call).
 
     Returns:
-        tau (N, 3) [N m], and lam (N, 9) if asked.
+        tau (N, na) [N m], and lam (N, m) if asked.
 
     Raises:
-        ParameterError: for a mechanism that is not the 2-RRC/1-RRS (use
-            ``closedloop.inverse_dynamics`` for any other).
+        ParameterError: for platform samples on a mechanism that is not the
+            2-RRC/1-RRS (pass its ``closedloop.Motion`` instead).
         UnreachablePoseError, SingularConfigurationError: from the kinematics.
     """
-    _require_rrc_rrs(mech, "driving_torques")
-    motion = _motion_of(mech, samples, mode)
-    generalized = _batches(mech)[0](motion.q, motion.v, motion.a, threads or default_threads())
-    tau = np.einsum("nvj,nv->nj", motion.G, generalized)
-    lam = None
-    if reactions:
-        lam = closure_reactions(mech, motion, generalized, tau)
-    return DrivingTorques(tau, lam, motion)
+    motion = _motion_of(mech, samples, mode, "driving_torques")
+    workspace = _workspace(mech, workspace, threads)
+    if reactions and isinstance(motion, kinematics.TreeMotion):
+        # The closed-form J_c's square solve; a TreeMotion has no internal modes, so a needs no correction.
+        generalized = workspace.rnea(motion.q, motion.v, motion.a)
+        tau = np.einsum("nvj,nv->nj", motion.G, generalized)
+        return DrivingTorques(tau, closure_reactions(mech, motion, generalized, tau), motion)
+    inverse = closedloop.batched_inverse_dynamics(mech, motion, workspace=workspace, reactions=reactions)
+    return DrivingTorques(inverse.tau, inverse.reactions, motion)
 
 
 def driving_torques_from_actuators(
@@ -162,33 +145,39 @@ def driving_torques_from_actuators(
     return driving_torques(mech, samples, mode, reactions=True)
 
 
-def generalized_inertia(mech: Mechanism, pose, mode: WorkingMode = PAPER_MODE, threads: int | None = None) -> np.ndarray:
+def generalized_inertia(
+    mech: Mechanism,
+    pose,
+    mode: WorkingMode = PAPER_MODE,
+    threads: int | None = None,
+    *,
+    workspace: closedloop.DynamicsWorkspace | None = None,
+) -> np.ndarray:
     """J-hat = G^T M G, the inertia in theta coordinates (Eq. 25), shape (3, 3) or (N, 3, 3) [kg m^2].
 
+    The generic ``closedloop.generalized_inertia`` on the closed-form q and G:
     M G is formed column by column as rnea(q, 0, G e_j) on a gravity-free
     copy of the model, which equals M(q) G e_j exactly and runs batched in C++.
 
     Args:
-        mech: the 2-RRC/1-RRS mechanism.
-        pose: platform poses, shape (3,) or (N, 3); or the TreeMotion the
-            kinematics already computed (its q and G are used, nothing is re-solved).
-        mode: the working mode (ignored for a TreeMotion).
+        mech: the 2-RRC/1-RRS mechanism (any mechanism for a ``closedloop.Motion``).
+        pose: platform poses, shape (3,) or (N, 3); or a motion already
+            computed (its q and G are used, nothing is re-solved).
+        mode: the working mode (ignored for a motion).
         threads: threads of the batched rnea; default: every core available.
+        workspace: a ``closedloop.DynamicsWorkspace`` of ``mech`` to compute in.
     """
-    _require_rrc_rrs(mech, "generalized_inertia")
-    if isinstance(pose, kinematics.TreeMotion):
-        single, q, G = False, pose.q, pose.G
+    single = False
+    if isinstance(pose, closedloop.Motion):
+        motion = pose
     else:
+        _require_rrc_rrs(mech, "generalized_inertia")
         single = np.asarray(pose).ndim == 1
         pose = np.atleast_2d(np.asarray(pose, dtype=float))
         q = kinematics.inverse_kinematics(mech, pose, mode).q
         G = kinematics.closed_form_velocity_basis(mech, pose, mode)
-    weightless = _batches(mech)[1]
-    zero = np.zeros_like(q)
-    threads = threads or default_threads()
-    MG = np.stack([weightless(q, zero, G[:, :, j], threads) for j in range(G.shape[2])], axis=-1)
-    J_hat = np.einsum("nvi,nvj->nij", G, MG)
-    J_hat = 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # exact in theory; remove rounding asymmetry
+        motion = closedloop.Motion(q, np.zeros(G.shape[:2]), np.zeros(G.shape[:2]), G)
+    J_hat = closedloop.generalized_inertia(mech, motion, workspace=_workspace(mech, workspace, threads))
     return J_hat[0] if single else J_hat
 
 
@@ -262,14 +251,22 @@ def computed_torque(
     The defaults Kp = 400 N m/rad and Kd = 20 N m s/rad dominate the
     mechanism's gravity stiffness along the paper's example (about -150 N m/rad),
     which makes open-loop feed-forward diverge within seconds.
+
+    Args:
+        mech: the mechanism.
+        trajectory: has ``duration`` [s] and ``sample(t)``, which returns
+            platform samples (the 2-RRC/1-RRS) or any mechanism's
+            ``closedloop.Motion`` at the times t.
+        dt: the simulation step [s].
+        mode: the working mode of platform samples.
+        kp, kd: PD gains on the actuated joints [N m/rad], [N m s/rad].
+        duration: the tabulated span [s]; default the trajectory's.
     """
-    _require_rrc_rrs(mech, "computed_torque")
     duration = trajectory.duration if duration is None else duration
     t = np.linspace(0.0, duration, 2 * int(round(duration / dt)) + 1)
-    samples = trajectory.sample(t)
-    inverse = driving_torques(mech, samples, mode)
-    legs = inverse.motion.legs
-    return TabulatedTorqueLaw(mech, t, inverse.tau, legs.theta, legs.theta_dot, kp, kd)
+    motion = _motion_of(mech, trajectory.sample(t), mode, "computed_torque")
+    tau = driving_torques(mech, motion).tau
+    return TabulatedTorqueLaw(mech, t, tau, mech.actuator_angles(motion.q), motion.v[:, mech.actuated_v], kp, kd)
 
 
 __all__ = [

@@ -42,7 +42,7 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
-from ..closedloop import closure_residual
+from ..closedloop import Motion, closure_residual
 from ..errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError, WorkingModeError
 from .model import RrcRrsMechanism
 from .parameters import Parameters
@@ -417,8 +417,12 @@ def inverse_kinematics(mech: RrcRrsMechanism, pose, mode: WorkingMode = PAPER_MO
 
 
 @dataclasses.dataclass(frozen=True)
-class TreeMotion:
+class TreeMotion(Motion):
     """The mechanism's motion along N samples, solved once: what the dynamics and analysis take.
+
+    The generic layer's :class:`~rrc_rrs_pin.closedloop.Motion` (q, v, a, G,
+    t), from the closed form, with the legs, pose and working mode; it has no
+    internal modes and no closure Jacobians.
 
     Attributes:
         q, v, a: the tree's configuration, velocity and acceleration, shape (N, nv) each.
@@ -426,17 +430,12 @@ class TreeMotion:
         legs: the links' angles, rates and accelerations (theta, alpha, ...), (N, 3) each.
         pose: the platform pose (x_p, z_p, gamma) at each sample, shape (N, 3) [m, m, rad].
         mode: the working mode the motion was solved in.
-        t: the samples' times, shape (N,) [s], when known.
+        t: the samples' times, shape (N,) [s], when known (keyword).
     """
 
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    G: np.ndarray
     legs: LegMotion
     pose: np.ndarray
     mode: WorkingMode
-    t: np.ndarray | None = None
 
     @property
     def theta(self) -> np.ndarray:
@@ -453,16 +452,9 @@ class TreeMotion:
         """Actuator accelerations, shape (N, 3) [rad/s^2]."""
         return self.legs.theta_ddot
 
-    def __len__(self) -> int:
-        return len(self.q)
-
-    def __getitem__(self, index) -> TreeMotion:
-        """The motion at some samples: a slice or an index array of the N (a batch, a chunk)."""
-        if isinstance(index, (int, np.integer)):
-            index = slice(index, index + 1 or None)  # keep the leading sample axis
+    def _sliced(self, index) -> dict:
         legs = LegMotion(*(getattr(self.legs, f.name)[index] for f in dataclasses.fields(LegMotion)))
-        t = None if self.t is None else self.t[index]
-        return TreeMotion(self.q[index], self.v[index], self.a[index], self.G[index], legs, self.pose[index], self.mode, t)
+        return super()._sliced(index) | {"legs": legs, "pose": self.pose[index]}
 
 
 def _velocity_basis(mech: RrcRrsMechanism, legs: _Legs, pose: np.ndarray) -> np.ndarray:
@@ -520,7 +512,7 @@ def tree_motion(mech: RrcRrsMechanism, pose, pose_dot, pose_ddot, mode: WorkingM
     v = tree_vector(mech, motion.theta_dot, motion.alpha_dot, xd)
     a = tree_vector(mech, motion.theta_ddot, motion.alpha_ddot, xdd)
     times = None if t is None else np.atleast_1d(np.asarray(t, dtype=float))
-    return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion, x, mode, times)
+    return TreeMotion(q, v, a, _velocity_basis(mech, legs, x), motion, x, mode, t=times)
 
 
 def motion(mech: RrcRrsMechanism, samples, mode: WorkingMode = PAPER_MODE) -> TreeMotion:
