@@ -26,6 +26,7 @@ _EXPORTS = {
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "batched_inverse_dynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_motion": ("Motion", "actuated_motion"),
+    "_mjcf_export": ("MjcfTwin", "mjcf_twin"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
     "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
     "_spec": ("Closure", "ClosureSpec"),
@@ -60,6 +61,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     )
     from ._batched import DynamicsWorkspace, default_threads, generalized_inertia
     from ._motion import Motion, actuated_motion
+    from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._inverse import (
         InverseDynamics,
@@ -84,6 +86,7 @@ __all__ = [
     "ForwardDynamicsError",
     "InverseDynamics",
     "Mechanism",
+    "MjcfTwin",
     "MobilityReport",
     "Motion",
     "ParameterError",
@@ -114,6 +117,7 @@ __all__ = [
     "kkt_acceleration",
     "load_mechanism",
     "mechanical_energy",
+    "mjcf_twin",
     "mobility_report",
     "numerical_rank",
     "project_configuration",
