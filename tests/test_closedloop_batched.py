@@ -124,18 +124,29 @@ def test_batched_torques_equal_mujocos_kkt_route(case, motion):  # noqa: F811
     assert worst <= MUJOCO_TOLERANCE
 
 
-def test_the_corrected_acceleration_obeys_the_internal_modes_dynamics(case, motion):  # noqa: F811
-    """N^T (M a + h) = 0 at the corrected a, with rnea per sample: no actuator drives the internal modes."""
+def test_the_motion_and_the_correction_obey_the_internal_modes_dynamics(case, motion):  # noqa: F811
+    """N^T (M a + h) = 0 (rnea per sample) at actuated_motion's a, and at the a batched_inverse_dynamics corrects.
+
+    The correction runs on a Motion whose modes are not resolved: the
+    minimum-norm consistent accelerations, which break the modes' equation.
+    """
     name, _, mech, _ = case
-    a = closedloop.batched_inverse_dynamics(mech, motion).a
     data = mech.create_data()
     modes = motion.modes if motion.modes is not None else np.zeros((len(motion), mech.model.nv, 0))
-    assert modes.shape[2] == INTERNAL_MODES[name]
-    for q, v, ak, N in zip(motion.q, motion.v, a, modes):
-        generalized = pin.rnea(mech.model, data, q, v, ak)
-        assert np.abs(N.T @ generalized).max(initial=0.0) <= MODE_TOLERANCE * np.abs(generalized).max()
-    if modes.shape[2]:  # the uncorrected a breaks it (by 5e-7 on the light delta rods): the check can fail
-        generalized = pin.rnea(mech.model, data, motion.q[0], motion.v[0], motion.a[0])
+    assert modes.shape[2] == INTERNAL_MODES[name] and motion.modes_resolved == bool(INTERNAL_MODES[name])
+    theta_ddot = _trajectory(mech, CASES[name][2], motion.t)[2]
+    plain = np.array([closedloop.consistent_acceleration(mech, data, q, v, dd) for q, v, dd in zip(motion.q, motion.v, theta_ddot)])
+    unresolved = dataclasses.replace(motion, a=plain, modes_resolved=False)
+    corrected = closedloop.batched_inverse_dynamics(mech, unresolved)
+    for a in (motion.a, corrected.a):
+        for q, v, ak, N in zip(motion.q, motion.v, a, modes):
+            generalized = pin.rnea(mech.model, data, q, v, ak)
+            assert np.abs(N.T @ generalized).max(initial=0.0) <= MODE_TOLERANCE * np.abs(generalized).max()
+    assert np.abs(corrected.a - motion.a).max() <= SAME_ROUTE_TOLERANCE * np.abs(motion.a).max()
+    resolved_tau = closedloop.batched_inverse_dynamics(mech, motion).tau
+    assert np.abs(corrected.tau - resolved_tau).max() <= SAME_ROUTE_TOLERANCE * np.abs(resolved_tau).max()
+    if modes.shape[2]:  # the minimum-norm a breaks it (by 5e-7 on the light delta rods): the check can fail
+        generalized = pin.rnea(mech.model, data, motion.q[0], motion.v[0], plain[0])
         assert np.abs(modes[0].T @ generalized).max() > 100 * MODE_TOLERANCE * np.abs(generalized).max()
 
 

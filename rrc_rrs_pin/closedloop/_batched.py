@@ -26,9 +26,9 @@ import os
 import numpy as np
 import pinocchio as pin
 
-from ._errors import ParameterError, SingularConfigurationError
+from ._errors import ParameterError
 from ._mechanism import Mechanism
-from ._motion import Motion
+from ._motion import Motion, mode_solve
 
 
 def default_threads() -> int:
@@ -132,15 +132,6 @@ def _mode_inertia(workspace: DynamicsWorkspace, motion: Motion) -> tuple[np.ndar
     return MN, np.swapaxes(N, 1, 2) @ MN
 
 
-def _mode_solve(NMN: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    try:
-        return np.linalg.solve(NMN, rhs)
-    except np.linalg.LinAlgError:
-        raise SingularConfigurationError(
-            "N^T M N is singular at a sample: an internal mode carries no inertia, so its acceleration is not determined"
-        ) from None
-
-
 def generalized_inertia(mech: Mechanism, motion: Motion, *, workspace: DynamicsWorkspace | None = None) -> np.ndarray:
     """J-hat, the inertia the actuators see, at N samples, shape (N, na, na) [kg m^2, kg].
 
@@ -164,7 +155,7 @@ def generalized_inertia(mech: Mechanism, motion: Motion, *, workspace: DynamicsW
         MG, MN = both[:, :, :na], both[:, :, na:]
         N_T = np.swapaxes(motion.modes, 1, 2)
         NMG = N_T @ MG
-        J_hat = np.swapaxes(G, 1, 2) @ MG - np.swapaxes(NMG, 1, 2) @ _mode_solve(N_T @ MN, NMG)
+        J_hat = np.swapaxes(G, 1, 2) @ MG - np.swapaxes(NMG, 1, 2) @ mode_solve(N_T @ MN, NMG)
     else:
         J_hat = np.swapaxes(G, 1, 2) @ workspace.mass_times(motion.q, G)
     return 0.5 * (J_hat + np.swapaxes(J_hat, 1, 2))  # exact in theory; remove rounding asymmetry

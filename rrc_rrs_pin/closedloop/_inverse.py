@@ -34,11 +34,11 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._batched import DynamicsWorkspace, _check_motion, _mode_inertia, _mode_solve, _workspace_for
+from ._batched import DynamicsWorkspace, _check_motion, _mode_inertia, _workspace_for
 from ._closures import actuation_bases, closure_drift, closure_jacobian
 from ._errors import ParameterError
 from ._mechanism import Mechanism
-from ._motion import Motion, actuated_motion, passive_normal_matrix
+from ._motion import Motion, actuated_motion, mode_solve, passive_normal_matrix
 
 CONSISTENCY_TOLERANCE = 1e-7
 """|J v| and |J a + Jdot v| allowed, relative to the size of their terms [-]."""
@@ -156,7 +156,9 @@ def batched_inverse_dynamics(
     Args:
         mech: the mechanism.
         motion: its motion at N samples (``actuated_motion``, or a closed form
-            such as the 2-RRC/1-RRS's ``TreeMotion``).
+            such as the 2-RRC/1-RRS's ``TreeMotion``). With internal modes
+            not yet resolved (``modes_resolved``), a is corrected along
+            them first, at k batched rnea columns per sample.
         workspace: the pools to compute in (default: built for this call; keep
             one to save its 0.1 ms).
         reactions: also compute the minimum-norm closure reactions (needs the
@@ -174,9 +176,9 @@ def batched_inverse_dynamics(
     workspace = _workspace_for(mech, workspace)
     a = motion.a
     generalized = workspace.rnea(motion.q, motion.v, a)
-    if motion.internal_modes:
+    if motion.internal_modes and not motion.modes_resolved:
         MN, NMN = _mode_inertia(workspace, motion)
-        delta = -_mode_solve(NMN, np.einsum("nvk,nv->nk", motion.modes, generalized)[..., None])[..., 0]
+        delta = -mode_solve(NMN, np.einsum("nvk,nv->nk", motion.modes, generalized)[..., None])[..., 0]
         a = a + np.einsum("nvk,nk->nv", motion.modes, delta)
         generalized = generalized + np.einsum("nvk,nk->nv", MN, delta)
     tau = np.einsum("nvj,nv->nj", motion.G, generalized)

@@ -10,7 +10,7 @@ re-solve an assembly.
 trajectory theta(t):
 
 - each sample is assembled by damped Newton from a first-order prediction
-  of the previous one, q_k ~ q_{k-1} (+) G_{k-1} (theta_k - theta_{k-1}),
+  of the previous one, q_k ~ q_{k-1} (+) dq with J_{k-1} dq = 0 and S dq = theta_k - theta_{k-1},
   which keeps the motion on one assembly branch;
 - v = G theta_dot and a = G theta_ddot + a_0, where the passive part of a_0
   is the minimum-norm solution of J_p a_0p = -Jdot v;
@@ -20,8 +20,15 @@ trajectory theta(t):
 
 Internal modes (a rod spinning between two ball joints) are handled, not
 refused: v keeps them at rest (G is minimum-norm), and their acceleration,
-which no actuator chooses, is set by the dynamics (``batched_inverse_dynamics``
-corrects a along N so that N^T (M a + h) = 0). The 2-RRC/1-RRS's
+which no actuator chooses, is the one the dynamics dictates,
+
+    N^T (M a + h) = 0,   so   a += N delta,   (N^T M N) delta = -N^T rnea(q, v, a),
+
+with M from crba and rnea at each sample (a few microseconds beside the
+assembly). The motion is then the tree's true motion when the modes start
+at rest, and says so (``modes_resolved``): the batched dynamics need no
+correction, which would cost k batched rnea columns per sample. A Motion
+built elsewhere with modes but ``modes_resolved=False`` is corrected there. The 2-RRC/1-RRS's
 ``TreeMotion`` extends Motion with its legs, pose and working mode, all
 from its closed form.
 """
@@ -35,7 +42,7 @@ import pinocchio as pin
 
 from ._assembly import assemble, project_configuration
 from ._closures import actuation_bases, closure_drift, closure_jacobian
-from ._errors import ClosureError, ParameterError
+from ._errors import ClosureError, ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
 
@@ -51,6 +58,9 @@ class Motion:
         t: the samples' times, shape (N,) [s], or None when not known.
         modes: internal-mode bases N (J N = 0, S N = 0), shape (N, nv, k);
             None when the mechanism has none (k = 0).
+        modes_resolved: True when a's part along ``modes`` already obeys the
+            modes' dynamics N^T (M a + h) = 0 (module docstring; it then
+            depends on the model's gravity and inertias at build time).
         J: closure Jacobians in world axes, shape (N, m, nv), when the
             motion was built from them (None for a closed form); the
             reactions reuse them.
@@ -65,6 +75,7 @@ class Motion:
     _: dataclasses.KW_ONLY
     t: np.ndarray | None = None
     modes: np.ndarray | None = None
+    modes_resolved: bool = False
     J: np.ndarray | None = None
     residual: float | None = None
 
@@ -175,8 +186,11 @@ def actuated_motion(mech: Mechanism, theta, theta_dot, theta_ddot, *, q_guess=No
             if k == 0:
                 assembly = assemble(mech, theta[0], q_guess)
             else:
-                G_prev = actuation_bases(mech, J[k - 1])[0]
-                start = pin.integrate(model, Q[k - 1], G_prev @ (theta[k] - theta[k - 1]))
+                # First-order prediction along the closures: dq_a = dtheta, J_p dq_p = -J_a dtheta.
+                step = np.zeros(nv)
+                step[mech.actuated_v] = theta[k] - theta[k - 1]
+                step[mech.passive_v] = np.linalg.lstsq(J[k - 1][:, mech.passive_v], -J[k - 1] @ step, rcond=None)[0]
+                start = pin.integrate(model, Q[k - 1], step)
                 start[mech.actuated_q] = theta[k]
                 assembly = project_configuration(mech, start, fixed_v=mech.actuated_v, data=data)
         except ClosureError as error:
@@ -193,4 +207,26 @@ def actuated_motion(mech: Mechanism, theta, theta_dot, theta_ddot, *, q_guess=No
     J_p, normal = passive_normal_matrix(mech, J, modes)
     A = np.einsum("nvj,nj->nv", G, theta_ddot)
     A[:, mech.passive_v] -= np.linalg.solve(normal, np.swapaxes(J_p, 1, 2) @ drift[..., None])[..., 0]
-    return Motion(Q, V, A, G, t=times, modes=modes, J=J, residual=worst)
+    if modes is not None:
+        _resolve_modes(mech, data, Q, V, A, modes)
+    return Motion(Q, V, A, G, t=times, modes=modes, modes_resolved=modes is not None, J=J, residual=worst)
+
+
+def _resolve_modes(mech: Mechanism, data: pin.Data, Q: np.ndarray, V: np.ndarray, A: np.ndarray, modes: np.ndarray) -> None:
+    """A += N delta in place, sample by sample, so that N^T (M a + h) = 0 (module docstring)."""
+    model = mech.model
+    for q, v, a, N in zip(Q, V, A, modes):
+        generalized = pin.rnea(model, data, q, v, a)
+        upper = pin.crba(model, data, q)  # crba fills the upper triangle only
+        MN = np.triu(upper) @ N + np.triu(upper, 1).T @ N
+        a += N @ mode_solve(N.T @ MN, -N.T @ generalized)
+
+
+def mode_solve(NMN: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """np.linalg.solve(N^T M N, rhs), stacked or not; SingularConfigurationError when a mode carries no inertia."""
+    try:
+        return np.linalg.solve(NMN, rhs)
+    except np.linalg.LinAlgError:
+        raise SingularConfigurationError(
+            "N^T M N is singular at a sample: an internal mode carries no inertia, so its acceleration is not determined"
+        ) from None
