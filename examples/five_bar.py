@@ -1,4 +1,4 @@
-"""A planar five-bar from its files: load, assemble, inverse and forward dynamics, a short passive fall.
+"""A planar five-bar from its files: load, assemble, inverse (batched) and forward dynamics, a short passive fall.
 
 Run from the repository root:  PYTHONPATH=. python examples/five_bar.py
 """
@@ -33,6 +33,10 @@ def main() -> None:
     theta_ddot = -0.2 * w**2 * np.column_stack([np.sin(w * t), np.cos(w * t)])
     motion = closedloop.trajectory_inverse_dynamics(mech, theta, theta_dot, theta_ddot, assembly.q)
     print(f"max |tau| along the motion: {np.abs(motion.tau).max(axis=0).round(3)} N m")
+
+    # The motion it solved (q, v, a, G), reused: the inertia the motors see, all samples in one batched pass.
+    J_hat = closedloop.generalized_inertia(mech, motion.motion, workspace=closedloop.DynamicsWorkspace(mech))
+    print(f"J-hat at t = 0: {J_hat[0].round(3).tolist()} kg m^2, smallest eigenvalue along the motion {np.linalg.eigvalsh(J_hat).min():.3f}")
 
     # Forward dynamics of those torques gives the motion back.
     k = 40
