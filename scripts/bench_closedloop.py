@@ -31,7 +31,7 @@ from rrc_rrs_pin import closedloop
 from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
 from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
 from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, sample_times
-from tests.models import mechanisms
+from tests.test_closedloop_mechanisms import CASES as TEST_MECHANISMS
 
 FIVE_BAR = Path(__file__).resolve().parents[1] / "examples" / "five_bar"
 
@@ -80,19 +80,9 @@ def rows(name: str, mech, q, v, repeats: int, steps: int):
     ]
 
 
-TEST_MECHANISMS = {
-    # name: (builder, robot.yaml?, theta to assemble at, q_guess entries by joint name), as tests/test_closedloop_mechanisms.py
-    "four-bar": (mechanisms.four_bar, False, [0.7], {"coupler_joint": -0.7, "rocker_joint": 1.2}),
-    "five-bar": (mechanisms.five_bar, False, [1.9, 1.2], {"left_elbow": -1.3, "right_elbow": 1.3}),
-    "delta": (mechanisms.delta, False, [1.1, 1.3, 1.2], {}),
-    "ankle leg": (mechanisms.leg, False, [0.3, -0.6, 0.2, -0.1], {}),
-    "RSSR (robot.yaml)": (mechanisms.rssr, True, [0.4], {}),
-}
-
-
 def _test_mechanism_motion(name: str, folder: Path, samples: int):
     """A test mechanism and its actuated motion along a smooth trajectory of ``samples`` samples over 2 s."""
-    builder, yaml, theta0, guess = TEST_MECHANISMS[name]
+    builder, yaml, theta0, guess = TEST_MECHANISMS[name]  # the tests' assembly cases, listed once
     mech = closedloop.load_mechanism(*builder().write(folder, yaml=yaml), visuals=False)
     q_guess = pin.neutral(mech.model)
     for joint, value in guess.items():
@@ -146,7 +136,7 @@ def main(argv=None) -> None:
     table += rows("five-bar", five_bar, *_five_bar_state(five_bar), args.repeats, args.sim_steps)
     with tempfile.TemporaryDirectory() as folder:
         for name in TEST_MECHANISMS:
-            mech, trajectory = _test_mechanism_motion(name, Path(folder) / name.split()[0], args.samples)
+            mech, trajectory = _test_mechanism_motion(name, Path(folder) / name, args.samples)
             motion = closedloop.actuated_motion(mech, *trajectory[:3], q_guess=trajectory[3])
             table += batched_rows(name, mech, motion, args.repeats, trajectory)
     trajectory = CycloidTrajectory()

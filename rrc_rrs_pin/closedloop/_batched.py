@@ -106,7 +106,8 @@ class DynamicsWorkspace:
         return np.swapaxes(MX.reshape(n, k, nv), 1, 2)
 
 
-def _check_motion(mech: Mechanism, motion: Motion) -> None:
+def _workspace_for(mech: Mechanism, motion: Motion, workspace: DynamicsWorkspace | None) -> DynamicsWorkspace:
+    """The workspace to compute ``motion`` in (a fresh one for None), once both are checked against ``mech``."""
     model, na = mech.model, len(mech.actuated)
     if not isinstance(motion, Motion):
         raise ParameterError(f"motion must be a closedloop.Motion (see actuated_motion), got {type(motion).__name__}")
@@ -115,9 +116,6 @@ def _check_motion(mech: Mechanism, motion: Motion) -> None:
             f"the motion does not fit this mechanism: q, v, G have shapes {motion.q.shape}, {motion.v.shape}, "
             f"{motion.G.shape}, the mechanism needs (N, {model.nq}), (N, {model.nv}), (N, {model.nv}, {na})"
         )
-
-
-def _workspace_for(mech: Mechanism, workspace: DynamicsWorkspace | None) -> DynamicsWorkspace:
     if workspace is None:
         return DynamicsWorkspace(mech)
     if workspace.mech is not mech:
@@ -146,8 +144,7 @@ def generalized_inertia(mech: Mechanism, motion: Motion, *, workspace: DynamicsW
         ParameterError: when the motion or workspace does not fit the mechanism.
         SingularConfigurationError: when an internal mode carries no inertia.
     """
-    _check_motion(mech, motion)
-    workspace = _workspace_for(mech, workspace)
+    workspace = _workspace_for(mech, motion, workspace)
     G = motion.G
     if motion.internal_modes:
         both = workspace.mass_times(motion.q, np.concatenate([G, motion.modes], axis=2))

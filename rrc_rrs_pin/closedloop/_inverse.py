@@ -34,7 +34,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._batched import DynamicsWorkspace, _check_motion, _mode_inertia, _workspace_for
+from ._batched import DynamicsWorkspace, _mode_inertia, _workspace_for
 from ._closures import actuation_bases, closure_drift, closure_jacobian
 from ._errors import ParameterError
 from ._mechanism import Mechanism
@@ -172,8 +172,7 @@ def batched_inverse_dynamics(
         ParameterError: when the motion or workspace does not fit the mechanism.
         SingularConfigurationError: when an internal mode carries no inertia.
     """
-    _check_motion(mech, motion)
-    workspace = _workspace_for(mech, workspace)
+    workspace = _workspace_for(mech, motion, workspace)
     a = motion.a
     generalized = workspace.rnea(motion.q, motion.v, a)
     if motion.internal_modes and not motion.modes_resolved:
