@@ -66,12 +66,19 @@ def test_driving_torques_reactions_along_the_screening_equal_per_sample_least_sq
         assert np.abs(inverse.reactions[k] - expected).max() <= REACTION_TOLERANCE * np.abs(expected).max()
 
 
-def test_dropped_rows_are_the_welds_moments_about_y_and_z(mech):
-    """The two rows left out are the weld's moment rows about Y and Z, and their reactions are 0."""
+def test_dropped_rows_are_the_welds_moments_about_y_and_z(mech, rng):
+    """The two rows left out are the weld's moment rows about Y and Z, exactly zero in Pinocchio's J_c at random poses."""
     kept = reactions._kept_rows(mech)
     weld_start = mech.closures[0].rows
     assert sorted(set(range(mech.constraint_rows)) - set(kept)) == [weld_start + 4, weld_start + 5]
     assert len(kept) == len(mech.passive_v)
+    data = mech.create_data()
+    nonzero = np.zeros(mech.constraint_rows, dtype=bool)
+    for mode in WorkingMode.all():
+        for pose in random_poses(rng, 3):
+            J = closedloop.closure_jacobian(mech, data, kinematics.inverse_kinematics(mech, pose, mode).q)
+            nonzero |= np.abs(J).max(axis=1) > 0.0
+    assert np.array_equal(np.flatnonzero(nonzero), kept)
 
 
 def test_mismatched_shapes_are_rejected(mech):

@@ -21,20 +21,14 @@ is a x (p_frame - p_joint) over a, and a slider's is a over 0.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
-from .. import closedloop
 from ..errors import ParameterError, SingularConfigurationError
-from .kinematics import CENTRE_POSE, TreeMotion, inverse_kinematics
+from .kinematics import TreeMotion
 from .model import Mechanism
 from .working_modes import PAPER_MODE, WorkingMode
 
 _X = np.array([1.0, 0.0, 0.0])
-
-ZERO_ROW_TOLERANCE = 0.0
-"""A closure row counts as identically zero only if Pinocchio gives exactly 0 in it."""
 
 
 def _cross_x(d_y, d_z):
@@ -86,26 +80,28 @@ def closed_form_closure_jacobian(mech: Mechanism, motion: TreeMotion) -> np.ndar
     return J
 
 
-@functools.lru_cache(maxsize=8)
 def _kept_rows(mech: Mechanism) -> np.ndarray:
-    """The closure rows that are not identically zero, found on Pinocchio's J_c at two configurations.
+    """The closure rows that are not identically zero: all but the weld's moment rows about Y and Z.
+
+    Every joint of leg 3 and of the platform's chain turns or slides along X
+    (module docstring), so the weld's angular rows about Y and Z are zero at
+    every configuration; tests/test_reactions.py checks this on Pinocchio's J_c.
 
     Raises:
         ParameterError: when the remaining rows do not number the passive joints
             (the batched square solve would not apply).
     """
-    data = mech.create_data()
-    rows = np.zeros(mech.constraint_rows, dtype=bool)
-    for pose in (CENTRE_POSE, CENTRE_POSE + np.array([0.031, -0.017, 0.13])):
-        q = inverse_kinematics(mech, pose).q
-        rows |= np.abs(closedloop.closure_jacobian(mech, data, q)).max(axis=1) > ZERO_ROW_TOLERANCE
-    kept = np.flatnonzero(rows)
-    if len(kept) != len(mech.passive_v):
+    rows, start = [], 0
+    for closure in mech.closures:
+        kept = range(closure.rows) if closure.rows == 3 else (0, 1, 2, 3)  # a weld: force, then the moment about X
+        rows += [start + r for r in kept]
+        start += closure.rows
+    if len(rows) != len(mech.passive_v):
         raise ParameterError(
-            f"{len(kept)} closure rows are not identically zero, but the mechanism has {len(mech.passive_v)} "
+            f"{len(rows)} closure rows are not identically zero, but the mechanism has {len(mech.passive_v)} "
             "passive joints: the reactions need the generic least-squares route"
         )
-    return kept
+    return np.array(rows)
 
 
 def closure_reactions(mech: Mechanism, motion: TreeMotion, generalized: np.ndarray, tau: np.ndarray) -> np.ndarray:
