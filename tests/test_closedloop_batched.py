@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from rrc_rrs_pin import closedloop
-from rrc_rrs_pin.errors import ClosureError, ParameterError
+from rrc_rrs_pin.errors import ClosureError, ParameterError, SingularConfigurationError
 from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
 from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
 
@@ -225,7 +225,7 @@ def test_workspace_threads_and_gravity(case, motion):  # noqa: F811
 
 
 def test_bad_inputs_are_one_line_errors(case, motion):  # noqa: F811
-    """Wrong shapes, NaN, a bad t, bad threads, a bad Motion and a foreign workspace are one-line ParameterErrors."""
+    """Wrong shapes, NaN, a bad t, bad threads, a bad Motion and a foreign workspace are one-line errors."""
     _, _, mech, _ = case
     na = len(mech.actuated)
     with pytest.raises(ParameterError, match=rf"must all have shape \(N, {na}\)"):
@@ -241,6 +241,9 @@ def test_bad_inputs_are_one_line_errors(case, motion):  # noqa: F811
     other = dataclasses.replace(mech)  # the same tree, another Mechanism
     with pytest.raises(ParameterError, match="workspace was built for another mechanism"):
         closedloop.batched_inverse_dynamics(mech, motion, workspace=closedloop.DynamicsWorkspace(other))
+    if motion.internal_modes:  # a Motion that leaves its internal modes out cannot give determined reactions
+        with pytest.raises(SingularConfigurationError, match="do not balance the passive joints at sample 0"):
+            closedloop.batched_inverse_dynamics(mech, dataclasses.replace(motion, modes=None), reactions=True)
 
 
 def test_a_sample_that_does_not_assemble_is_named(tmp_path):

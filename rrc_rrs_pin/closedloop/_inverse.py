@@ -36,12 +36,15 @@ import pinocchio as pin
 
 from ._batched import DynamicsWorkspace, _mode_inertia, _workspace_for
 from ._closures import actuation_bases, closure_drift, closure_jacobian
-from ._errors import ParameterError
+from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 from ._motion import Motion, actuated_motion, mode_solve, passive_normal_matrix
 
 CONSISTENCY_TOLERANCE = 1e-7
 """|J v| and |J a + Jdot v| allowed, relative to the size of their terms [-]."""
+
+REACTION_TOLERANCE = 1e-8
+"""|J_p^T lam - rnea_p| allowed, relative to rnea_p: far above round-off, far below a missing mode's error [-]."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,7 +173,8 @@ def batched_inverse_dynamics(
 
     Raises:
         ParameterError: when the motion or workspace does not fit the mechanism.
-        SingularConfigurationError: when an internal mode carries no inertia.
+        SingularConfigurationError: when an internal mode carries no inertia,
+            or (reactions) the motion leaves out internal modes.
     """
     workspace = _workspace_for(mech, motion, workspace)
     a = motion.a
@@ -204,7 +208,22 @@ def _reactions(mech: Mechanism, motion: Motion, generalized: np.ndarray) -> np.n
         data = mech.create_data()
         J = np.array([closure_jacobian(mech, data, q) for q in motion.q])
     J_p, A = passive_normal_matrix(mech, J, motion.modes)
-    return (J_p @ np.linalg.solve(A, generalized[:, mech.passive_v, None]))[..., 0]
+    passive = generalized[:, mech.passive_v]
+    try:
+        lam = (J_p @ np.linalg.solve(A, passive[..., None]))[..., 0]
+    except np.linalg.LinAlgError:
+        lam = np.full(J.shape[:2], np.nan)
+    # The passive rows must balance; they do not when A was singular (the motion left out internal modes).
+    unbalanced = np.abs(np.einsum("nmp,nm->np", J_p, lam) - passive).max(axis=1)
+    scale = np.maximum(np.abs(passive).max(axis=1), np.finfo(float).tiny)
+    if not np.all(unbalanced <= REACTION_TOLERANCE * scale):
+        k = int(np.argmax(~(unbalanced <= REACTION_TOLERANCE * scale)))
+        raise SingularConfigurationError(
+            f"the closure reactions do not balance the passive joints at sample {k} (off by {unbalanced[k]:.3g}): the "
+            f"motion lists {motion.internal_modes} internal modes but the closures leave more; give the Motion every "
+            "internal mode (actuated_motion does), or the sample is singular"
+        )
+    return lam
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,7 +236,7 @@ class TrajectoryInverseDynamics:
         tau: actuator torques, shape (N, na) [N m or N].
         reactions: minimum-norm closure reactions, shape (N, m).
         residual: the largest assembly residual along the samples [m, rad].
-        motion: the Motion it was computed on (its a before the correction).
+        motion: the Motion it was computed on (G, internal modes, closure Jacobians).
     """
 
     q: np.ndarray
