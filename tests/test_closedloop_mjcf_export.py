@@ -205,12 +205,48 @@ def test_bad_export_options_are_rejected(case):  # noqa: F811
         closedloop.mjcf_twin(mech, inertias={joint + "x": pin.Inertia.Random()})
 
 
-def test_a_free_flyer_is_refused(tmp_path):
+def _tree_mechanism(model: pin.Model) -> closedloop.Mechanism:
+    """A Mechanism of a bare tree: no closures, no actuators (the export needs neither)."""
+    none = np.zeros(0, int)
+    return closedloop.Mechanism(model, None, (), (), pin.StdVec_RigidConstraintModel(), (), none, none, np.arange(model.nv), "")
+
+
+def test_every_joint_kind_is_written_as_its_counterpart(rng):
+    """Fixed-axis, unaligned and unbounded revolutes, prismatic, ball and universal joints, rotated placements, and a
+    massless body merged into its child across a rotated placement: mj_fullM is crba and qfrc_bias is rnea(q, v, 0)."""
+    model = pin.Model()
+    kinds = [
+        ("hinge_x", pin.JointModelRX()),
+        ("universal", pin.JointModelUniversal(np.array([0.0, 0.0, 1.0]), np.array([0.6, 0.8, 0.0]))),
+        ("unaligned", pin.JointModelRevoluteUnaligned(0.0, 0.6, 0.8)),
+        ("unbounded", pin.JointModelRUBZ()),
+        ("slider", pin.JointModelPrismaticUnaligned(0.0, 0.8, 0.6)),
+        ("ball", pin.JointModelSpherical()),
+        ("slider_y", pin.JointModelPY()),
+    ]
+    parent = 0
+    for k, (name, joint) in enumerate(kinds):
+        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.2)
+        parent = model.addJoint(parent if k != 4 else 1, joint, placement, name)  # the slider branches off the first body
+        if name == "unaligned":
+            continue  # massless: its body is merged into the unbounded joint's
+        body = pin.Inertia.FromBox(rng.uniform(0.5, 2.0), *rng.uniform(0.05, 0.3, 3))
+        model.appendBodyToJoint(parent, body.se3Action(pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.1)), pin.SE3.Identity())
+    mech = _tree_mechanism(model)
+    twin = closedloop.mjcf_twin(mech)
+    mj_model, _ = _mujoco(twin)
+    assert mj_model.joint("universal_2").bodyid[0] == mj_model.joint("universal").bodyid[0]
+    assert mj_model.joint("unbounded").bodyid[0] == mj_model.joint("unaligned").bodyid[0]
+    mass, bias = _mass_and_bias_errors(mech, twin, rng)
+    assert mass <= MASS_TOLERANCE and bias <= BIAS_TOLERANCE
+
+
+def test_a_free_flyer_is_refused():
     """A joint type with no counterpart (a free flyer: only fixed bases are supported) is refused, naming the joint."""
     model = pin.Model()
     jid = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "float")
     model.appendBodyToJoint(jid, pin.Inertia.FromBox(1.0, 0.1, 0.2, 0.3), pin.SE3.Identity())
-    mech = closedloop.Mechanism(model, None, (), (), pin.StdVec_RigidConstraintModel(), (), np.zeros(0, int), np.zeros(0, int), np.arange(6), "")
+    mech = _tree_mechanism(model)
     with pytest.raises(ParameterError, match="joint 'float' is a JointModelFreeFlyer, which the MJCF export does not write"):
         closedloop.mjcf_twin(mech)
 
@@ -221,7 +257,7 @@ def test_a_massless_leaf_is_refused():
     heavy = model.addJoint(0, pin.JointModelRX(), pin.SE3.Identity(), "heavy")
     model.appendBodyToJoint(heavy, pin.Inertia.FromBox(1.0, 0.1, 0.2, 0.3), pin.SE3.Identity())
     model.addJoint(heavy, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.2])), "empty")
-    mech = closedloop.Mechanism(model, None, (), (), pin.StdVec_RigidConstraintModel(), (), np.zeros(0, int), np.zeros(0, int), np.arange(2), "")
+    mech = _tree_mechanism(model)
     with pytest.raises(ParameterError, match="joint 'empty' has no mass and 0 child joints.*give it a mass"):
         closedloop.mjcf_twin(mech)
 

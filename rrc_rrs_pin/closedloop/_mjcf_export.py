@@ -10,7 +10,8 @@ sites, and the closure an ``<equality>``: a ``connect`` for a 3d closure (a
 ball joint), a ``weld`` for a 6d one.
 
 Joints: revolute (bounded or not, any axis) -> ``hinge``, prismatic ->
-``slide``, spherical -> ``ball``. Two departures, neither changes M or the bias:
+``slide``, spherical -> ``ball``, universal -> two ``hinge`` joints of one
+body (the second named ``<joint>_2``). Two departures, neither changes M or the bias:
 
 - MuJoCo rejects a moving body without mass, which a URDF needs between
   two joints at one point (a cylinder's slider and its roll joint). Such a
@@ -65,8 +66,11 @@ _KINDS = {
     "JointModelPX": ("slide", "X"), "JointModelPY": ("slide", "Y"), "JointModelPZ": ("slide", "Z"),
     "JointModelPrismaticUnaligned": ("slide", None),
     "JointModelSpherical": ("ball", None),
+    "JointModelUniversal": ("hinge", None),
 }  # fmt: skip
-"""Pinocchio joint -> (MJCF joint type, fixed axis or None for the joint's own ``axis``)."""
+"""Pinocchio joint -> (MJCF joint type, fixed axis or None for the joint's own axis or axes)."""
+
+_UNBOUNDED = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,19 +99,19 @@ class MjcfTwin:
     @property
     def nq(self) -> int:
         """MuJoCo's qpos size."""
-        return sum(4 if j.shortname() == "JointModelSpherical" else 1 for j, _, _ in self._pairs())
+        return sum(1 if j.shortname() in _UNBOUNDED else j.nq for j, _, _ in self._pairs())
 
     def qpos(self, q: np.ndarray) -> np.ndarray:
         """MuJoCo's qpos of Pinocchio's q, shape (nq_mj,)."""
         out = np.zeros(self.nq)
         for joint, qadr, _ in self._pairs():
             x = q[joint.idx_q : joint.idx_q + joint.nq]
-            if joint.nq == 4:
+            if joint.shortname() == "JointModelSpherical":
                 out[qadr : qadr + 4] = (x[3], x[0], x[1], x[2])  # (x, y, z, w) -> (w, x, y, z)
-            elif joint.nq == 2:
-                out[qadr] = np.arctan2(x[1], x[0])  # unbounded revolute: (cos, sin) -> angle
+            elif joint.shortname() in _UNBOUNDED:
+                out[qadr] = np.arctan2(x[1], x[0])  # (cos, sin) -> angle
             else:
-                out[qadr] = x[0]
+                out[qadr : qadr + joint.nq] = x  # one value per hinge or slide (a universal joint is two hinges)
         return out
 
     def qvel(self, v: np.ndarray) -> np.ndarray:
@@ -140,7 +144,8 @@ def _quat(rotation: np.ndarray) -> str:
     return _fmt(w, x, y, z)
 
 
-def _joint_kind(model: pin.Model, jid: int) -> tuple[str, tuple[float, float, float] | None]:
+def _joint_kind(model: pin.Model, jid: int) -> tuple[str, list]:
+    """(MJCF joint type, the axis of each MJCF joint it becomes: [None] for a ball)."""
     joint = model.joints[jid]
     kind = _KINDS.get(joint.shortname())
     if kind is None:
@@ -150,9 +155,12 @@ def _joint_kind(model: pin.Model, jid: int) -> tuple[str, tuple[float, float, fl
         )
     mj_type, fixed = kind
     if mj_type == "ball":
-        return mj_type, None
-    axis = _FIXED_AXIS[fixed] if fixed else tuple(float(a) for a in joint.extract().axis)
-    return mj_type, axis
+        return mj_type, [None]
+    if fixed:
+        return mj_type, [_FIXED_AXIS[fixed]]
+    shape = joint.extract()
+    # A universal joint turns about axis1, then about axis2 in the turned frame: two hinges of one body, in order.
+    return mj_type, [shape.axis1, shape.axis2] if joint.shortname() == "JointModelUniversal" else [shape.axis]
 
 
 def _check_inertia(name: str, inertia: pin.Inertia) -> None:
@@ -226,25 +234,24 @@ def mjcf_twin(
             ET.SubElement(element, "site", name=site, pos=_fmt(*placed.translation), quat=_quat(placed.rotation))
 
     def add_joint(element, jid: int, offset: pin.SE3) -> None:
-        mj_type, axis = _joint_kind(model, jid)
-        attributes = {"name": model.names[jid], "type": mj_type}
-        if axis is not None:
-            attributes["axis"] = _fmt(*(offset.rotation @ np.asarray(axis)))
-        if offset.translation.any():
-            attributes["pos"] = _fmt(*offset.translation)
+        mj_type, axes = _joint_kind(model, jid)
         joint = model.joints[jid]
         armature = model.armature[joint.idx_v : joint.idx_v + joint.nv]
-        if armature.any():
-            if not np.all(armature == armature[0]):
-                raise ParameterError(f"joint '{model.names[jid]}' has unequal armature {armature.tolist()}; MuJoCo takes one per joint")
-            attributes["armature"] = repr(float(armature[0]))
-        if mj_type == "hinge" and joint.nq == 1:
-            attributes["limited"] = "false"
-        ET.SubElement(element, "joint", attributes)
+        if armature.any() and mj_type == "ball" and not np.all(armature == armature[0]):
+            raise ParameterError(f"ball joint '{model.names[jid]}' has unequal armature {armature.tolist()}; MuJoCo takes one per joint")
         order.append(model.names[jid])
         qpos_index.append(counts[0])
         dof_index.append(counts[1])
-        counts[0] += 4 if mj_type == "ball" else 1
+        for k, axis in enumerate(axes):
+            attributes = {"name": model.names[jid] + (f"_{k + 1}" if k else ""), "type": mj_type}
+            if axis is not None:
+                attributes["axis"] = _fmt(*(offset.rotation @ np.asarray(axis, dtype=float)))
+            if offset.translation.any():
+                attributes["pos"] = _fmt(*offset.translation)
+            if armature[k]:
+                attributes["armature"] = repr(float(armature[k]))
+            ET.SubElement(element, "joint", attributes)
+        counts[0] += 4 if mj_type == "ball" else len(axes)
         counts[1] += joint.nv
 
     def add_body(parent_element, jid: int, parent_offset: pin.SE3) -> None:
