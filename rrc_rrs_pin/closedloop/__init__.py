@@ -18,20 +18,28 @@ from ._errors import *  # noqa: F403 -- the exception family, listed in _errors.
 from ._lazy import lazy_attributes as _lazy_attributes
 
 _EXPORTS = {
-    "_assembly": ("Assembly", "assemble", "consistent_acceleration", "consistent_velocity", "project_configuration"),
+    "_assembly": ("assemble", "Assembly", "consistent_acceleration", "consistent_velocity", "project_configuration"),
+    "_batched": ("default_threads", "DynamicsWorkspace", "generalized_inertia"),
     "_closures": (
-        "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
-        "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
+        "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual", "internal_modes", "mobility_report",
+        "MobilityReport", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
     "_events": ("GIMBAL_TOLERANCE", "SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
-    "_floating": ("BASE_COMPONENTS", "FloatingInverseDynamics", "assemble_floating", "base_prescribed", "floating_inverse_dynamics"),
-    "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
-    "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
-    "_mechanism": ("Mechanism", "ROOTS", "build_mechanism", "frame_id", "joint_id", "load_mechanism", "mechanism_from_model"),
-    "_mjcf_import": ("MjcfMechanism", "MujocoCoordinates", "load_mjcf"),
-    "_simplify": ("RevoluteBall", "merge_revolute_balls", "revolute_balls"),
-    "_simulate": ("BAUMGARTE_GAINS", "METHODS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
-    "_spec": ("CLOSURE_KINDS", "Closure", "ClosureSpec"),
+    "_floating": (
+        "assemble_floating", "BASE_COMPONENTS", "base_prescribed", "floating_inverse_dynamics", "FloatingInverseDynamics",
+    ),
+    "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration", "solver_for"),
+    "_inverse": (
+        "batched_inverse_dynamics", "inverse_dynamics", "InverseDynamics", "trajectory_inverse_dynamics",
+        "TrajectoryInverseDynamics",
+    ),
+    "_mechanism": ("build_mechanism", "frame_id", "joint_id", "load_mechanism", "Mechanism", "mechanism_from_model", "ROOTS"),
+    "_mjcf_export": ("mjcf_twin", "MjcfTwin"),
+    "_mjcf_import": ("load_mjcf", "MjcfMechanism", "MujocoCoordinates"),
+    "_motion": ("actuated_motion", "Motion"),
+    "_simplify": ("merge_revolute_balls", "revolute_balls", "RevoluteBall"),
+    "_simulate": ("BAUMGARTE_GAINS", "mechanical_energy", "METHODS", "simulate", "Simulation", "STABILISATIONS", "TorqueLaw"),
+    "_spec": ("Closure", "CLOSURE_KINDS", "ClosureSpec"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
 
@@ -42,13 +50,8 @@ __getattr__, __dir__ = _lazy_attributes(__name__, _MODULE_OF, globals())
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; never run
-    from ._assembly import (
-        Assembly,
-        assemble,
-        consistent_acceleration,
-        consistent_velocity,
-        project_configuration,
-    )
+    from ._assembly import Assembly, assemble, consistent_acceleration, consistent_velocity, project_configuration
+    from ._batched import DynamicsWorkspace, default_threads, generalized_inertia
     from ._closures import (
         MobilityReport,
         actuation_bases,
@@ -64,75 +67,21 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._events import GIMBAL_TOLERANCE, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
-    from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
+    from ._inverse import (
+        InverseDynamics,
+        TrajectoryInverseDynamics,
+        batched_inverse_dynamics,
+        inverse_dynamics,
+        trajectory_inverse_dynamics,
+    )
     from ._mechanism import ROOTS, Mechanism, build_mechanism, frame_id, joint_id, load_mechanism, mechanism_from_model
+    from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
+    from ._motion import Motion, actuated_motion
     from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
     from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
 
-__all__ = [
-    "Assembly",
-    "BASE_COMPONENTS",
-    "BAUMGARTE_GAINS",
-    "CLOSURE_KINDS",
-    "Closure",
-    "ClosureError",
-    "ClosureSpec",
-    "DynamicsSolver",
-    "FloatingInverseDynamics",
-    "ForwardDynamics",
-    "ForwardDynamicsError",
-    "GIMBAL_TOLERANCE",
-    "InverseDynamics",
-    "METHODS",
-    "Mechanism",
-    "MjcfMechanism",
-    "MobilityReport",
-    "MujocoCoordinates",
-    "ParameterError",
-    "ROOTS",
-    "RevoluteBall",
-    "ClosedLoopError",
-    "SINGULARITY_TOLERANCE",
-    "STABILISATIONS",
-    "Simulation",
-    "SimulationError",
-    "SingularConfigurationError",
-    "SingularityError",
-    "SingularityEvent",
-    "SingularityWatch",
-    "TorqueLaw",
-    "TrajectoryInverseDynamics",
-    "actuation_bases",
-    "assemble",
-    "assemble_floating",
-    "base_prescribed",
-    "build_mechanism",
-    "closure_drift",
-    "closure_jacobian",
-    "closure_residual",
-    "consistent_acceleration",
-    "consistent_velocity",
-    "floating_inverse_dynamics",
-    "forward_dynamics",
-    "frame_id",
-    "internal_modes",
-    "inverse_dynamics",
-    "joint_id",
-    "kkt_acceleration",
-    "load_mechanism",
-    "load_mjcf",
-    "mechanical_energy",
-    "mechanism_from_model",
-    "merge_revolute_balls",
-    "mobility_report",
-    "numerical_rank",
-    "project_configuration",
-    "residual_and_jacobian",
-    "revolute_balls",
-    "simulate",
-    "solver_for",
-    "trajectory_inverse_dynamics",
-    "velocity_basis",
-]
+from ._errors import __all__ as _error_names  # noqa: E402
+
+__all__ = sorted([*_error_names, *_MODULE_OF])
