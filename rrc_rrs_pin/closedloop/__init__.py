@@ -18,11 +18,15 @@ from ._lazy import lazy_attributes as _lazy_attributes
 
 _EXPORTS = {
     "_assembly": ("Assembly", "assemble", "consistent_acceleration", "consistent_velocity", "project_configuration"),
+    "_coordinates": ("ActuatedCoordinates", "Coordinates", "Point"),
     "_closures": (
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
+    "_laws": ("FeedForwardPD",),
+    "_reduced": ("ReducedSimulation", "simulate_reduced"),
+    "_rollout": ("ReducedRollout", "rollout"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
     "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),

@@ -1,0 +1,272 @@
+"""Reduced coordinates of a closed-loop mechanism: x of size n, with q(x), H = dq/dx and a0.
+
+A set of coordinates is what the reduced simulator needs of a mechanism:
+
+    q = configuration(x)          the tree configuration on the closures, (nq,)
+    H = basis(x)                  the tree velocity v = H x_dot, (nv, n)
+    a0 = bias(x, x_dot)           the tree acceleration at x_ddot = 0, (nv,)
+
+so that a = H x_ddot + a0 meets the closures (J H = 0, J a0 + Jdot v = 0),
+plus the actuation map S H (na, n): the actuators' rates are S H x_dot.
+Any object with ``mech``, ``size``, ``create_data()`` and
+``point(data, x, x_dot) -> Point`` is a set of coordinates; subclassing
+:class:`Coordinates` adds the three one-call methods above. Like Pinocchio's
+Model and Data, the coordinates do not change; the scratch space and the
+warm start of an iterative ``configuration`` live in the data object, one
+per thread or run.
+
+:class:`ActuatedCoordinates` serves any mechanism, with x = the actuated
+joints theta: q(theta) by warm-started assembly, H = the velocity basis,
+a0 = ``consistent_acceleration`` at theta_ddot = 0. The 2-RRC/1-RRS supplies
+its platform pose (x_p, z_p, gamma) in closed form instead
+(``rrc_rrs_pin.rrc_rrs.reduced.PlatformCoordinates``).
+
+Internal modes (a ball-jointed rod spinning about its own axis) are motions
+that J and S leave free. They are handled by choosing, among the velocities
+with J v = 0 and S v = theta_dot, the one with zero momentum in the modes,
+N^T M v = 0:
+
+    H = G - N (N^T M N)^-1 N^T M G,
+
+with G the minimum-norm velocity basis and N the modes' basis. An
+axisymmetric rod between two ball joints feels no torque about its axis, so
+its axial momentum is conserved, and a motion started with none keeps none:
+then this H is exact and the reduced equation is the mechanism's own.
+(H^T M N = 0, so which a0 of the family a0 + N beta is used does not change
+x_ddot.) The modes' configuration is whatever the assembly's minimum-norm
+Newton steps leave, which such a rod's mass distribution does not see; only
+that spin angle, and rounding, depend on the warm start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from ._assembly import ASSEMBLY_TOLERANCE, project_configuration
+from ._closures import RANK_TOLERANCE, actuation_bases, closure_jacobian, numerical_rank
+from ._errors import ParameterError, SingularConfigurationError
+from ._mechanism import Mechanism
+
+NEWTON_STEPS = 6
+"""Plain Newton steps tried from the predicted configuration before the damped assembly takes over."""
+
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class _FrameLoops:
+    """The closures' r, J and Jdot v from the closure frames' own placements and Jacobians (world axes).
+
+    The same rows as ``_closures`` (which rotates Pinocchio's constraint
+    Jacobian to world axes), by frame calls that cost a third as much: the
+    reduced simulator evaluates them at every Runge-Kutta stage.
+    tests/test_closedloop_reduced.py checks them against ``_closures``.
+    """
+
+    def __init__(self, mech: Mechanism):
+        self.model = mech.model
+        self.pairs = [(f1, f2, closure.rows == 6) for (f1, f2), closure in zip(mech.frame_pairs, mech.closures)]
+        self.rows = mech.constraint_rows
+
+    def residual_and_jacobian(self, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        model = self.model
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        r, J = np.empty(self.rows), np.empty((self.rows, model.nv))
+        row = 0
+        for f1, f2, weld in self.pairs:
+            o1, o2 = data.oMf[f1], data.oMf[f2]
+            J12 = pin.getFrameJacobian(model, data, f1, _LWA) - pin.getFrameJacobian(model, data, f2, _LWA)
+            r[row:row + 3] = o1.translation - o2.translation
+            J[row:row + 3] = J12[:3]
+            if weld:
+                r[row + 3:row + 6] = pin.log3(o1.rotation @ o2.rotation.T)
+                J[row + 3:row + 6] = J12[3:]
+            row += 6 if weld else 3
+        return r, J
+
+    def drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        model = self.model
+        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+        out = np.empty(self.rows)
+        row = 0
+        for f1, f2, weld in self.pairs:
+            a1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA)
+            a2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA)
+            out[row:row + 3] = a1.linear - a2.linear
+            if weld:
+                out[row + 3:row + 6] = a1.angular - a2.angular
+            row += 6 if weld else 3
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """The tree's state at one reduced state (x, x_dot).
+
+    Attributes:
+        q: configuration, shape (nq,).
+        v: velocity H x_dot, shape (nv,).
+        H: dq/dx, shape (nv, n).
+        a0: tree acceleration at x_ddot = 0, shape (nv,).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    H: np.ndarray
+    a0: np.ndarray
+
+
+class Coordinates:
+    """Base of a set of reduced coordinates (module docstring): the one-call methods over :meth:`point`.
+
+    Attributes:
+        mech: the mechanism.
+        size: n, the number of coordinates.
+        names: a name per coordinate, for messages.
+    """
+
+    mech: Mechanism
+    size: int
+    names: tuple[str, ...]
+
+    def create_data(self):
+        """The scratch space and warm start of one run (None when the coordinates need none)."""
+        return None
+
+    def point(self, data, x: np.ndarray, x_dot: np.ndarray) -> Point:
+        """q, v, H and a0 at (x, x_dot); ``data`` from :meth:`create_data`."""
+        raise NotImplementedError
+
+    def configuration(self, x, data=None) -> np.ndarray:
+        """q(x), shape (nq,)."""
+        x = self.check(x, "x")
+        return self.point(self.create_data() if data is None else data, x, np.zeros(self.size)).q
+
+    def basis(self, x, data=None) -> np.ndarray:
+        """H = dq/dx, shape (nv, n)."""
+        x = self.check(x, "x")
+        return self.point(self.create_data() if data is None else data, x, np.zeros(self.size)).H
+
+    def bias(self, x, x_dot, data=None) -> np.ndarray:
+        """a0, the tree acceleration at x_ddot = 0, shape (nv,)."""
+        x, x_dot = self.check(x, "x"), self.check(x_dot, "x_dot")
+        return self.point(self.create_data() if data is None else data, x, x_dot).a0
+
+    def actuation(self, H: np.ndarray) -> np.ndarray:
+        """S H, shape (na, n): the actuators' share of the basis (their rates are S H x_dot)."""
+        return H[..., self.mech.actuated_v, :]
+
+    def check(self, value, name: str) -> np.ndarray:
+        """value as n finite floats; ParameterError naming the coordinates otherwise."""
+        value = np.asarray(value, dtype=float)
+        if value.shape != (self.size,) or not np.all(np.isfinite(value)):
+            raise ParameterError(
+                f"{name} must be {self.size} finite values ({', '.join(self.names)}), got {np.array2string(value, precision=6)}"
+            )
+        return value
+
+
+@dataclasses.dataclass
+class ActuatedData:
+    """Scratch of :class:`ActuatedCoordinates` for one run: a Pinocchio Data and the warm start.
+
+    Attributes:
+        data: the Pinocchio Data the closure kinematics write into.
+        x, q, H: the last assembled coordinates, configuration and basis (the warm start).
+    """
+
+    data: pin.Data
+    x: np.ndarray
+    q: np.ndarray
+    H: np.ndarray | None = None
+
+
+class ActuatedCoordinates(Coordinates):
+    """x = theta, the actuated joints' positions [rad or m]: a set of coordinates for any mechanism.
+
+    q(theta) is the assembly nearest the warm start, predicted to first order
+    (q_last (+) H_last (theta - theta_last)) and corrected by damped Newton
+    to ``tol``; H and a0 follow the module docstring.
+    """
+
+    def __init__(self, mech: Mechanism, q_reference, *, tol: float = ASSEMBLY_TOLERANCE):
+        """Args:
+            mech: the mechanism.
+            q_reference: an assembled configuration on the wanted branch, shape (nq,);
+                every run's warm start begins there.
+            tol: the assembly's residual norm [m, rad].
+
+        Raises:
+            ParameterError: on a q_reference of the wrong shape or not finite.
+        """
+        q_reference = np.array(q_reference, dtype=float)
+        if q_reference.shape != (mech.model.nq,) or not np.all(np.isfinite(q_reference)):
+            raise ParameterError(f"q_reference must be {mech.model.nq} finite values, got shape {q_reference.shape}")
+        self.mech, self.tol = mech, tol
+        self.size, self.names = len(mech.actuated), tuple(mech.actuated)
+        self.q_reference = q_reference
+        self._loops = _FrameLoops(mech)
+        J_p = closure_jacobian(mech, mech.create_data(), q_reference)[:, mech.passive_v]
+        self.rank = numerical_rank(J_p) if J_p.size else 0
+        actuation_bases(mech, closure_jacobian(mech, mech.create_data(), q_reference))  # refuses locked actuators at once
+
+    def create_data(self) -> ActuatedData:
+        return ActuatedData(self.mech.create_data(), self.q_reference[self.mech.actuated_q].copy(), self.q_reference.copy())
+
+    def _assemble(self, d: ActuatedData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, J): plain Newton from the first-order prediction (1 to 3 steps at a simulation's pace),
+        the damped one of ``project_configuration`` when that fails."""
+        mech, model = self.mech, self.mech.model
+        guess = d.q if d.H is None else pin.integrate(model, d.q, d.H @ (x - d.x))
+        guess[mech.actuated_q] = x
+        q, passive = guess, mech.passive_v
+        for _ in range(NEWTON_STEPS):
+            r, J = self._loops.residual_and_jacobian(d.data, q)
+            if float(np.linalg.norm(r)) <= self.tol:
+                return q, J
+            dv = np.zeros(model.nv)
+            dv[passive] = -np.linalg.lstsq(J[:, passive], r, rcond=None)[0]
+            q = pin.integrate(model, q, dv)
+        q = project_configuration(mech, guess, fixed_v=mech.actuated_v, tol=self.tol, data=d.data).q
+        return q, self._loops.residual_and_jacobian(d.data, q)[1]
+
+    def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
+        mech = self.mech
+        q, J = self._assemble(data, x)
+        passive = mech.passive_v
+        J_p = J[:, passive]
+        U, s, Vt = np.linalg.svd(J_p)
+        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        if rank != self.rank:
+            values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(self.names, x))
+            raise SingularConfigurationError(
+                f"at ({values}) the passive joints' closure Jacobian has rank {rank}, not {self.rank} as at the reference: "
+                f"a direct singularity, where the actuators do not determine the mechanism's motion"
+            )
+        pinv = Vt[:rank].T @ (U[:, :rank].T / s[:rank, None])  # J_p^+, (np, m)
+        G = np.zeros((mech.model.nv, self.size))
+        G[mech.actuated_v] = np.eye(self.size)
+        G[passive] = -pinv @ J[:, mech.actuated_v]
+        if rank < len(passive):  # internal modes: the zero-momentum basis (module docstring)
+            N = np.zeros((mech.model.nv, len(passive) - rank))
+            N[passive] = Vt[rank:].T
+            M = pin.crba(mech.model, data.data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            MN = M @ N
+            G = G - N @ np.linalg.solve(N.T @ MN, MN.T @ G)
+        v = G @ x_dot
+        a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
+        a0[passive] = -pinv @ self._loops.drift(data.data, q, v)
+        data.x, data.q, data.H = x.copy(), q, G
+        return Point(q, v, G, a0)
+
+    def actuation(self, H: np.ndarray) -> np.ndarray:
+        """S H = I: the coordinates are the actuators."""
+        return np.broadcast_to(np.eye(self.size), H.shape[:-2] + (self.size, self.size))
+
+
+__all__ = ["ActuatedCoordinates", "ActuatedData", "Coordinates", "Point"]
