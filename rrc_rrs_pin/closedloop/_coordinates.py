@@ -50,6 +50,11 @@ from ._closures import RANK_TOLERANCE, actuation_bases, closure_jacobian, numeri
 from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
+DIRECT_SINGULARITY_TOLERANCE = 1e-4
+"""Smallest singular value of the passive closure Jacobian, relative to its largest, a start may have [-]:
+below it the passive joints move 1e4 times faster than the actuators, and a damped assembly
+stops about sqrt(its tolerance) = 1e-6 short of the singularity itself."""
+
 NEWTON_STEPS = 6
 """Plain Newton steps tried from the predicted configuration before the damped assembly takes over."""
 
@@ -156,6 +161,13 @@ class Coordinates:
         x, x_dot = self.check(x, "x"), self.check(x_dot, "x_dot")
         return self.point(self.create_data() if data is None else data, x, x_dot).a0
 
+    def check_start(self, data, x: np.ndarray) -> None:
+        """Raise SingularConfigurationError when x, just evaluated into ``data``, is at a direct singularity.
+
+        The default checks nothing: the simulators also refuse a start whose
+        reduced inertia H^T M H is singular.
+        """
+
     def actuation(self, H: np.ndarray) -> np.ndarray:
         """S H, shape (na, n): the actuators' share of the basis (their rates are S H x_dot)."""
         return H[..., self.mech.actuated_v, :]
@@ -177,12 +189,14 @@ class ActuatedData:
     Attributes:
         data: the Pinocchio Data the closure kinematics write into.
         x, q, H: the last assembled coordinates, configuration and basis (the warm start).
+        conditioning: the last point's smallest kept singular value of J_p over its largest [-].
     """
 
     data: pin.Data
     x: np.ndarray
     q: np.ndarray
     H: np.ndarray | None = None
+    conditioning: float = 1.0
 
 
 class ActuatedCoordinates(Coordinates):
@@ -262,7 +276,17 @@ class ActuatedCoordinates(Coordinates):
         a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
         a0[passive] = -pinv @ self._loops.drift(data.data, q, v)
         data.x, data.q, data.H = x.copy(), q, G
+        data.conditioning = float(s[rank - 1] / s[0]) if rank else 1.0
         return Point(q, v, G, a0)
+
+    def check_start(self, data: ActuatedData, x: np.ndarray) -> None:
+        """SingularConfigurationError when the last point's passive Jacobian is nearly rank-deficient (x at a direct singularity)."""
+        if not data.conditioning >= DIRECT_SINGULARITY_TOLERANCE:
+            values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(self.names, x))
+            raise SingularConfigurationError(
+                f"the start ({values}) is at a direct singularity: the passive joints' closure Jacobian's smallest "
+                f"singular value is {data.conditioning:.3g} of its largest, below {DIRECT_SINGULARITY_TOLERANCE:g}; start away from it"
+            )
 
     def actuation(self, H: np.ndarray) -> np.ndarray:
         """S H = I: the coordinates are the actuators."""

@@ -80,7 +80,7 @@ def check_work(samples: int, batch: int, width: int, max_values: int) -> None:
         )
 
 
-def check_start(coordinates, point, Mx: np.ndarray, x: np.ndarray) -> None:
+def check_start(coordinates, Mx: np.ndarray, x: np.ndarray) -> None:
     """SingularConfigurationError when the reduced inertia at the start is singular (a direct singularity)."""
     condition = float(np.linalg.cond(Mx))
     if not condition <= INERTIA_CONDITION_LIMIT:
@@ -207,7 +207,8 @@ def simulate_reduced(
             t = k * dt
             x_ddot, tau, p, Mx = evaluate(t, y[:n], y[n:])
             if k == 0:
-                check_start(coordinates, p, Mx, y[:n])
+                coordinates.check_start(data, y[:n])
+                check_start(coordinates, Mx, y[:n])
             X[k], XD[k], Q[k], V[k], TAU[k] = y[:n], y[n:], p.q, p.v, tau
             stored = k + 1
             if k == steps:
