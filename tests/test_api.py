@@ -88,8 +88,13 @@ def test_the_readme_documents_every_export():
     assert missing == []
 
 
-SAME_MEANING = {"load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"}}
-"""Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default."""
+SAME_MEANING = {
+    "load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"},
+    "simulate_reduced": {"rrc_rrs_pin/rrc_rrs/reduced.py", "rrc_rrs_pin/closedloop/_reduced.py"},
+    "rollout": {"rrc_rrs_pin/rrc_rrs/rollout.py", "rrc_rrs_pin/closedloop/_rollout.py"},
+}
+"""Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default;
+reduced.simulate_reduced and rollout.rollout are closedloop's on the platform coordinates, with the closed-form kernel."""
 
 COMMAND_ENTRY_POINTS = {"main", "build_parser"}
 """Every command-line module has its own ``main`` and ``build_parser``: one meaning, one per command."""

@@ -24,8 +24,8 @@ _EXPORTS = {
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
-    "_laws": ("FeedForwardPD",),
-    "_reduced": ("ReducedSimulation", "simulate_reduced"),
+    "_laws": ("FeedForwardPD", "grid_position"),
+    "_reduced": ("MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "simulate_reduced"),
     "_rollout": ("ReducedRollout", "rollout"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
@@ -48,6 +48,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         consistent_velocity,
         project_configuration,
     )
+    from ._coordinates import ActuatedCoordinates, Coordinates, Point
     from ._closures import (
         MobilityReport,
         actuation_bases,
@@ -61,6 +62,9 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         velocity_basis,
     )
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._laws import FeedForwardPD, grid_position
+    from ._reduced import MAX_VALUES, ReducedSimulation, ReducedTerms, check_simulation_options, check_work_size, simulate_reduced
+    from ._rollout import ReducedRollout, rollout
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
     from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
@@ -110,4 +114,17 @@ __all__ = [
     "solver_for",
     "trajectory_inverse_dynamics",
     "velocity_basis",
+    "ActuatedCoordinates",
+    "Coordinates",
+    "Point",
+    "FeedForwardPD",
+    "grid_position",
+    "MAX_VALUES",
+    "ReducedSimulation",
+    "ReducedTerms",
+    "check_simulation_options",
+    "check_work_size",
+    "simulate_reduced",
+    "ReducedRollout",
+    "rollout",
 ]

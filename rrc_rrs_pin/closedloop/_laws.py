@@ -57,6 +57,8 @@ class FeedForwardPD:
         t0, step: the grid's first time and spacing [s].
         kp, kd: the gains, each (B,) or (1,) [N m/rad, N m s/rad].
         tables: (tau_ff, theta_d, theta_dot_d) as (N, na, B or 1) arrays.
+        combined: the folded table c = tau_ff + kp theta_d + kd theta_dot_d, (N, na, B or 1).
+        slopes: each row of ``combined``'s step to the next (0 for the last), (N, na, B or 1).
     """
 
     def __init__(self, mech: Mechanism, t0: float, step: float, tau_ff, theta_d, theta_dot_d, kp, kd):
@@ -81,8 +83,8 @@ class FeedForwardPD:
         self.kp, self.kd = kp, kd
         self.tables = tuple(tables)
         combined = tables[0] + kp * tables[1] + kd * tables[2]  # (N, na, B or 1)
-        self._rows = combined
-        self._slopes = np.diff(combined, axis=0, append=combined[-1:])
+        self.combined = combined
+        self.slopes = np.diff(combined, axis=0, append=combined[-1:])
         self._inv_step = 1.0 / self.step
         self._last = len(combined) - 1
         self._q_act, self._v_act = np.asarray(mech.actuated_q), np.asarray(mech.actuated_v)
@@ -95,7 +97,7 @@ class FeedForwardPD:
     def actuators(self, t: float, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
         """Torques [N m or N] at time t [s] from the actuators' positions and rates, (na,) or (na, B)."""
         k, f = grid_position((t - self.t0) * self._inv_step, self._last)
-        c = self._rows[k] + f * self._slopes[k]  # (na, B or 1)
+        c = self.combined[k] + f * self.slopes[k]  # (na, B or 1)
         if theta.ndim == 1:  # one run: the tables and gains are shared (B = 1)
             return c[:, 0] - self.kp[0] * theta - self.kd[0] * theta_dot
         return c - self.kp * theta - self.kd * theta_dot

@@ -12,7 +12,7 @@ batched rollout (_rollout) takes both from Pinocchio's ``rneaInParallel``
 over the stacked runs (:class:`ReducedTerms`), the same maths to rounding.
 
 Integrators: every explicit Runge-Kutta method steps through
-``_integrators.rk_step`` over its tableau (``"rk4"``, ``"euler"``), on the
+``_integrators.rk_step`` over its tableau (``"rk4"``, ``"explicit_euler"``, ``"dopri5"``), on the
 state y = (x, x_dot). Semi-implicit Euler (``"semi_implicit_euler"``,
 MuJoCo's default: x_dot += h x_ddot, then x += h x_dot) is a named special
 case: its position update uses the new velocity, a partitioned method that
@@ -33,14 +33,16 @@ import pinocchio as pin
 
 from ._closures import closure_residual
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
-from ._integrators import TABLEAUS, rk_step
+from ._integrators import DOPRI5, EULER, RK4, rk_step
 from ._mechanism import Mechanism
 from ._simulate import Simulation, TorqueLaw
 
 SEMI_IMPLICIT_EULER = "semi_implicit_euler"
 
-INTEGRATORS = ("rk4", "euler", SEMI_IMPLICIT_EULER, "dopri5")
-"""Fixed-step methods: the tableaus' names (dopri5 uses its 5th-order solution) and semi-implicit Euler."""
+METHODS = {"rk4": RK4, "explicit_euler": EULER, "dopri5": DOPRI5, SEMI_IMPLICIT_EULER: None}
+"""The fixed-step methods by name: a tableau for ``rk_step`` (dopri5 propagates its 5th-order solution), or None for semi-implicit Euler."""
+
+INTEGRATORS = tuple(METHODS)
 
 MAX_VALUES = 50_000_000
 """Default cap on the floats a simulation stores (400 MB): a typo in a duration or a batch fails at once [-]."""
@@ -61,7 +63,7 @@ class ReducedSimulation(Simulation):
     x_dot: np.ndarray = None
 
 
-def check_options(integrator: str, dt: float, duration: float) -> int:
+def check_simulation_options(integrator: str, dt: float, duration: float) -> int:
     """The step count; ParameterError unless the integrator is known and dt, duration finite and > 0."""
     if integrator not in INTEGRATORS:
         raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
@@ -70,7 +72,7 @@ def check_options(integrator: str, dt: float, duration: float) -> int:
     return int(round(duration / dt))
 
 
-def check_work(samples: int, batch: int, width: int, max_values: int) -> None:
+def check_work_size(samples: int, batch: int, width: int, max_values: int) -> None:
     """ParameterError, before any allocation, when samples x batch x width exceeds max_values."""
     total = samples * batch * width
     if total > max_values:
@@ -151,7 +153,7 @@ def simulate_reduced(
             ``actuators(t, theta, theta_dot)`` method (``FeedForwardPD``) is
             called through it, with theta = S q and theta_dot = S H x_dot.
         dt, duration: the step and the simulated time [s].
-        integrator: "rk4", "euler", "dopri5" (fixed step) or "semi_implicit_euler".
+        integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
         max_values: the most floats the result may hold.
 
     Returns:
@@ -165,11 +167,11 @@ def simulate_reduced(
             non-finite state); it carries the time, the cause and ``partial``,
             the motion up to the last good state.
     """
-    steps = check_options(integrator, dt, duration)
+    steps = check_simulation_options(integrator, dt, duration)
     x0, x_dot0 = coordinates.check(x0, "x0"), coordinates.check(x_dot0, "x_dot0")
     mech, n = coordinates.mech, coordinates.size
     model, na = mech.model, len(mech.actuated)
-    check_work(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
+    check_work_size(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
     data, pdata = coordinates.create_data(), mech.create_data()
     lean = getattr(law, "actuators", None)
 
@@ -191,7 +193,7 @@ def simulate_reduced(
 
     X, XD = np.empty((steps + 1, n)), np.empty((steps + 1, n))
     Q, V, TAU = np.empty((steps + 1, model.nq)), np.empty((steps + 1, model.nv)), np.empty((steps + 1, na))
-    tableau = TABLEAUS.get(integrator)
+    tableau = METHODS[integrator]
     y = np.concatenate([x0, x_dot0])
     stored = 0
 
@@ -230,4 +232,4 @@ def simulate_reduced(
     return result(steps + 1)
 
 
-__all__ = ["INTEGRATORS", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "simulate_reduced"]
+__all__ = ["INTEGRATORS", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "simulate_reduced"]

@@ -20,8 +20,8 @@ import dataclasses
 import numpy as np
 
 from ._errors import ClosedLoopError, ParameterError
-from ._integrators import TABLEAUS, rk_step
-from ._reduced import MAX_VALUES, ReducedTerms, check_options, check_start, check_work
+from ._integrators import rk_step
+from ._reduced import MAX_VALUES, METHODS, ReducedTerms, check_simulation_options, check_start, check_work_size
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +77,7 @@ def rollout(
         law: a batched law with ``actuators(t, theta, theta_dot) -> tau``, all
             (na, B) arrays, e.g. ``closedloop.FeedForwardPD`` with B gain pairs.
         dt, duration: the step and the simulated time [s].
-        integrator: "rk4", "euler", "dopri5" (fixed step) or "semi_implicit_euler".
+        integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
         threads: threads of the batched Pinocchio calls.
         max_values: the most floats the result may hold.
 
@@ -85,7 +85,7 @@ def rollout(
         ParameterError: on bad shapes, integrator, step, duration or work size.
         SingularConfigurationError: when a start is at a direct singularity.
     """
-    steps = check_options(integrator, dt, duration)
+    steps = check_simulation_options(integrator, dt, duration)
     x0, x_dot0 = _as_batch(coordinates, "x0", x0), _as_batch(coordinates, "x_dot0", x_dot0)
     B, n = x0.shape
     if x_dot0.shape != x0.shape:
@@ -96,7 +96,7 @@ def rollout(
         raise ParameterError(f"threads must be an integer >= 1, got {threads!r}")
     mech = coordinates.mech
     model, na = mech.model, len(mech.actuated)
-    check_work(steps + 1, B, 2 * n + 3 * na, max_values)
+    check_work_size(steps + 1, B, 2 * n + 3 * na, max_values)
     datas = [coordinates.create_data() for _ in range(B)]
     terms = ReducedTerms(mech, n, B, threads)
     Q, V, A0, H = np.zeros((B, model.nq)), np.zeros((B, model.nv)), np.zeros((B, model.nv)), np.zeros((B, model.nv, n))
@@ -127,7 +127,7 @@ def rollout(
         return np.concatenate([y[:, n:] * alive[:, None], evaluate(t, y[:, :n], y[:, n:])[0]], axis=1).ravel()
 
     out = {name: np.full((steps + 1, B, size), np.nan) for name, size in (("x", n), ("x_dot", n), ("theta", na), ("theta_dot", na), ("tau", na))}
-    tableau = TABLEAUS.get(integrator)
+    tableau = METHODS[integrator]
     y = np.concatenate([x0, x_dot0], axis=1)
     with np.errstate(all="ignore"):  # failed runs may make inf/NaN on the way; they are masked
         for k in range(steps + 1):

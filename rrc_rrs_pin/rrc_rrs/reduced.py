@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .. import closedloop
 from . import _reduced_terms as terms
 from . import kinematics
 from .dynamics import Simulation, TorqueLaw
@@ -60,16 +61,16 @@ def _pose_text(x) -> str:
     return "(x_p, z_p, gamma) = ({:.6g}, {:.6g}, {:.6g})".format(*x)
 
 
-def _leg_failure(failure: terms.OutOfReach, x, t: float) -> Exception:
+def _leg_failure(failure: terms.OutOfReach, x, t: float | None) -> Exception:
     leg, margin, sin_knee = failure.args
-    where = f"{_pose_text(x)} at t = {t:.6g} s"
+    where = _pose_text(x) if t is None else f"{_pose_text(x)} at t = {t:.6g} s"
     if np.isfinite(sin_knee):
         return SingularConfigurationError(
             f"leg {leg} is stretched or folded at {where}: |sin(alpha - theta)| = {sin_knee:.3g} "
             f"< {terms.SIN_KNEE_TOLERANCE:g}; the simulation cannot continue through a singularity"
         )
     if not np.all(np.isfinite(x)):
-        return ParameterError(f"the simulated state became non-finite at t = {t:.6g} s (gains too high for dt?)")
+        return ParameterError(f"the simulated state became non-finite at {where} (gains too high for dt?)")
     return UnreachablePoseError(
         f"leg {leg} cannot reach {where}: the platform left the workspace (1 - |cos kappa| = {margin:.3g})",
         leg=leg, pose=x, excess=-margin, time=t,
@@ -196,35 +197,56 @@ def _closed_form_evaluator(kc: terms.ReducedConstants, torques, compiled: bool):
     return f
 
 
-def _pinocchio_evaluator(mech: Mechanism, kc: terms.ReducedConstants, torques):
-    """x_ddot(t, x, x_dot) -> (x_ddot, tau, o) by crba and rnea of the tree: the formulation term by term.
+class PlatformCoordinates(closedloop.Coordinates):
+    """The platform pose x = (x_p, z_p, gamma) [m, m, rad] as reduced coordinates of the 2-RRC/1-RRS, in closed form.
 
-    Only the kinematics (q(x), H, a0) come from the kernel.
+    q(x), H and a0 come from the closed-form kernel (``_reduced_terms``),
+    with no iteration, so the coordinates need no data. The generic
+    simulators (``closedloop.simulate_reduced``, ``closedloop.rollout``) take
+    them as they take any coordinates; :func:`simulate_reduced` below runs
+    the same equation with the kernel's own H^T M H and H^T rnea instead of
+    Pinocchio's (``route="closed_form"``).
     """
-    model, data, T, act = mech.model, mech.create_data(), tree_map(mech), mech.actuated_v
-    legs = kc.legs_tuple()
 
-    def f(t, x, xd):
+    names = ("x_p", "z_p", "gamma")
+    size = 3
+
+    def __init__(self, mech: Mechanism, mode: WorkingMode = PAPER_MODE):
+        self.mech, self.mode = mech, mode
+        self._kc = terms.ReducedConstants.from_parameters(mech.params, mode)
+        self._T = tree_map(mech)
+        self._kernel, legs_of = terms.scalar_kernel(True)
+        self._legs = legs_of(self._kc)
+
+    def point(self, data, x, x_dot) -> closedloop.Point:
+        kc = self._kc
+        x, xd = tuple(float(c) for c in x), tuple(float(c) for c in x_dot)
         try:
-            o = terms.python_kernel(legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
-        except ZeroDivisionError:
-            raise terms.diagnose(kc, x, xd) from None
+            o = self._kernel(self._legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
+        except ZeroDivisionError:  # pure Python only: a leg exactly stretched, or out of reach
+            raise _leg_failure(terms.diagnose(kc, x, xd), x, None) from None
         if not (o[terms.OUT_REACH] > 0.0 and o[terms.OUT_SIN_KNEE] >= terms.SIN_KNEE_TOLERANCE):
-            raise terms.diagnose(kc, x, xd)
-        tau = torques(t, o, x, xd)
+            raise _leg_failure(terms.diagnose(kc, x, xd), x, None)
         y, yd, ydd0 = _leg_vectors(o, x, xd)
-        q, v, a0 = T @ y, T @ yd, T @ ydd0
         dy = np.zeros((9, 3))
         for i in range(3):
             dy[i] = o[_HT[i]:_HT[i] + 3]
             dy[3 + i] = o[_HA[i]:_HA[i] + 3]
         dy[6:9] = np.eye(3)
-        H = T @ dy
-        M = pin.crba(model, data, q)
-        rhs = H[act].T @ np.asarray(tau) - H.T @ pin.rnea(model, data, q, v, a0)
-        return tuple(np.linalg.solve(H.T @ M @ H, rhs).tolist()), tau, o
+        T = self._T
+        return closedloop.Point(T @ y, T @ yd, T @ dy, T @ ydd0)
 
-    return f
+    def check_start(self, data, x) -> None:
+        """SingularConfigurationError at a direct-kinematics or leg singularity (``kinematics.pose_jacobian``'s checks)."""
+        self.check_starts(self.mech.params, np.asarray(x, dtype=float)[None], self.mode)
+
+    @staticmethod
+    def check_starts(params, poses: np.ndarray, mode: WorkingMode) -> None:
+        """The check of :meth:`check_start` on poses (B, 3) with parameters ``params``, in one call."""
+        try:
+            kinematics.pose_jacobian(params, poses, mode)
+        except SingularConfigurationError as error:
+            raise SingularConfigurationError(f"the start is refused: {error}") from None
 
 
 def leg_closure_residual(mech: Mechanism, pose: np.ndarray, theta: np.ndarray, alpha: np.ndarray) -> float:
@@ -241,14 +263,13 @@ def leg_closure_residual(mech: Mechanism, pose: np.ndarray, theta: np.ndarray, a
     return float(np.max(np.hypot(du, dw))) if du.size else 0.0
 
 
-def check_options(integrator: str, route: str, dt: float, duration: float) -> None:
-    """Raise ParameterError unless the integrator and route are known and dt, duration finite and > 0."""
+def _check_options(integrator: str, route: str, dt: float, duration: float) -> int:
+    """The step count; ParameterError unless the integrator and route are known and dt, duration finite and > 0."""
     if integrator not in INTEGRATORS:
         raise ParameterError(f"integrator {integrator!r} is not one of {', '.join(INTEGRATORS)}")
     if route not in ROUTES:
         raise ParameterError(f"route {route!r} is not one of {', '.join(ROUTES)}")
-    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
-        raise ParameterError(f"dt and duration must be finite and > 0, got dt={dt!r}, duration={duration!r}")
+    return closedloop.check_simulation_options("rk4", dt, duration)
 
 
 def simulate_reduced(
@@ -263,8 +284,13 @@ def simulate_reduced(
     route: str = "closed_form",
     mode: WorkingMode = PAPER_MODE,
     compiled: bool = True,
+    max_values: int = closedloop.MAX_VALUES,
 ) -> Simulation:
     """Integrate the reduced dynamics from (x0, x_dot0) under ``law``.
+
+    The generic ``closedloop.simulate_reduced`` on :class:`PlatformCoordinates`,
+    with the closed-form kernel's own terms and a scalar fixed-step loop on
+    the default route (six times fewer calls than the generic loop's arrays).
 
     Args:
         mech: the 2-RRC/1-RRS mechanism.
@@ -279,25 +305,33 @@ def simulate_reduced(
         mode: the working mode.
         compiled: run the closed-form kernel compiled by numba when numba is
             installed (the ``fast`` extra); False: the pure-Python kernel.
+        max_values: the most floats the result may hold (``closedloop.MAX_VALUES``).
 
     Returns:
         A ``dynamics.Simulation``; its drifts are the legs' closure residual
         of the stored states, at rounding level by construction.
 
     Raises:
-        ParameterError: on a bad step, duration, integrator or route, or a
-            state that turns non-finite.
+        ParameterError: on a bad step, duration, integrator, route or work
+            size, or a state that turns non-finite.
+        SingularConfigurationError: when the start is at a direct singularity.
         UnreachablePoseError, SingularConfigurationError: when the motion
-            leaves the workspace or meets a leg singularity (with the time).
+            leaves the workspace or meets a leg singularity (with the time);
+            on the Pinocchio route, the generic simulator's SimulationError
+            wrapping them.
     """
-    check_options(integrator, route, dt, duration)
+    steps = _check_options(integrator, route, dt, duration)
     x0, xd0 = np.asarray(x0, dtype=float), np.asarray(xd0, dtype=float)
     if x0.shape != (3,) or xd0.shape != (3,) or not (np.all(np.isfinite(x0)) and np.all(np.isfinite(xd0))):
         raise ParameterError(f"x0 and xd0 must be 3 finite numbers each, got {x0!r}, {xd0!r}")
+    closedloop.check_work_size(steps + 1, 1, 21, max_values)  # y, y_dot, tau per stored state
+    coordinates = PlatformCoordinates(mech, mode)
+    coordinates.check_start(None, x0)
+    if route == "pinocchio":
+        generic = {"rk4": "rk4", "euler": "semi_implicit_euler"}[integrator]
+        return closedloop.simulate_reduced(coordinates, x0, xd0, law, dt=dt, duration=duration, integrator=generic, max_values=max_values)
     kc = terms.ReducedConstants.from_parameters(mech.params, mode)
-    torques = _torque_source(mech, law)
-    f = _closed_form_evaluator(kc, torques, compiled) if route == "closed_form" else _pinocchio_evaluator(mech, kc, torques)
-    steps = int(round(duration / dt))
+    f = _closed_form_evaluator(kc, _torque_source(mech, law), compiled)
     x, xd = tuple(x0.tolist()), tuple(xd0.tolist())
     # One flat list of floats, 21 per stored state (y, y_dot, tau), turned into an array once at the end:
     # cheaper than a list of tuples per quantity.

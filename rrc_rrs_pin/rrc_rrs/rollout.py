@@ -23,14 +23,14 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
 
 from . import _reduced_terms as terms
 from .dynamics import default_threads
 from ..errors import ParameterError
 from .model import Mechanism
 from .parameters import Parameters
-from .reduced import check_options, tree_map
+from .. import closedloop
+from .reduced import PlatformCoordinates, _check_options, tree_map
 from .working_modes import PAPER_MODE, WorkingMode
 
 
@@ -69,20 +69,11 @@ def _as_batch(name: str, value) -> np.ndarray:
 
 
 class _PinocchioTerms:
-    """H^T M H and H^T rnea(q, v, a0) of B states by rneaInParallel, with the pools built once."""
+    """H^T M H and H^T rnea(q, v, a0) of B states by the generic layer's ``ReducedTerms`` (rneaInParallel, pools built once)."""
 
     def __init__(self, mech: Mechanism, batch: int, threads: int):
-        self.threads = threads
         self.T = tree_map(mech)
-        self.act = mech.actuated_v
-        weightless = pin.Model(mech.model)
-        weightless.gravity = pin.Motion.Zero()
-        self.pool = pin.ModelPool(mech.model, threads)
-        self.pool_weightless = pin.ModelPool(weightless, threads)
-        nv = mech.model.nv
-        self.bias = np.zeros((nv, batch), order="F")
-        self.MH = np.zeros((nv, 3 * batch), order="F")
-        self.zero = np.zeros((nv, 3 * batch), order="F")
+        self.terms = closedloop.ReducedTerms(mech, 3, batch, threads)
 
     def __call__(self, legs, x, xd):
         """(Mx, b) as the kernel returns them, from the legs' kinematics."""
@@ -90,23 +81,16 @@ class _PinocchioTerms:
         Y = np.stack([legs[i][0] for i in range(3)] + [legs[i][1] for i in range(3)] + list(x))
         YD = np.stack([legs[i][4] for i in range(3)] + [legs[i][5] for i in range(3)] + list(xd))
         YDD0 = np.stack([legs[i][6] for i in range(3)] + [legs[i][7] for i in range(3)] + [np.zeros_like(x[0])] * 3)
-        q, v, a0 = T @ Y, T @ YD, T @ YDD0  # (nv, B)
-        B = q.shape[1]
+        B = Y.shape[1]
         dY = np.zeros((9, 3, B))  # dy/dx: rows h_theta, h_alpha, then the identity
         for i in range(3):
             for j in range(3):
                 dY[i, j] = legs[i][2][j]
                 dY[3 + i, j] = legs[i][3][j]
         dY[6:9] = np.eye(3)[:, :, None]
-        H = np.einsum("qy,yjb->qjb", T, dY)  # (nv, 3, B)
-        pin.rneaInParallel(self.threads, self.pool, np.asfortranarray(q), np.asfortranarray(v), np.asfortranarray(a0), self.bias)
-        columns = np.asfortranarray(H.reshape(len(q), 3 * B))  # column j B + b is H e_j of run b
-        pin.rneaInParallel(self.threads, self.pool_weightless, np.asfortranarray(np.tile(q, 3)), self.zero, columns, self.MH)
-        MH = self.MH.reshape(len(q), 3, B)
-        Mx = np.einsum("qib,qjb->ijb", H, MH)
-        b = np.einsum("qib,qb->ib", H, self.bias)
-        m = (Mx[0, 0], 0.5 * (Mx[0, 1] + Mx[1, 0]), 0.5 * (Mx[0, 2] + Mx[2, 0]), Mx[1, 1], 0.5 * (Mx[1, 2] + Mx[2, 1]), Mx[2, 2])
-        return m, (b[0], b[1], b[2])
+        H = np.einsum("qy,yjb->bqj", T, dY)  # (B, nv, 3)
+        Mx, b = self.terms((T @ Y).T, (T @ YD).T, (T @ YDD0).T, H)
+        return (Mx[:, 0, 0], Mx[:, 0, 1], Mx[:, 0, 2], Mx[:, 1, 1], Mx[:, 1, 2], Mx[:, 2, 2]), (b[:, 0], b[:, 1], b[:, 2])
 
 
 def rollout(
@@ -122,6 +106,7 @@ def rollout(
     mode: WorkingMode = PAPER_MODE,
     params: Sequence[Parameters] | None = None,
     threads: int | None = None,
+    max_values: int = closedloop.MAX_VALUES,
 ) -> Rollout:
     """Simulate B reduced-coordinate runs at once.
 
@@ -136,16 +121,19 @@ def rollout(
         mode: the working mode of every run.
         params: B parameter sets, one per run (closed-form route only).
         threads: threads of the Pinocchio route's batched calls (default: all cores).
+        max_values: the most floats the result may hold (``closedloop.MAX_VALUES``).
 
     Returns:
         A :class:`Rollout`.
 
     Raises:
-        ParameterError: on bad shapes, step, duration, integrator or route.
+        ParameterError: on bad shapes, step, duration, integrator, route or work size.
+        SingularConfigurationError: when a start is at a direct singularity (or a leg's).
     """
-    check_options(integrator, route, dt, duration)
+    steps = _check_options(integrator, route, dt, duration)
     x0, xd0 = _as_batch("x0", x0), _as_batch("xd0", xd0)
     B = len(x0)
+    closedloop.check_work_size(steps + 1, B, 15, max_values)  # pose, pose_dot, theta, theta_dot, tau per stored state
     if xd0.shape != x0.shape:
         raise ParameterError(f"x0 and xd0 must have the same shape (B, 3), got {x0.shape} and {xd0.shape}")
     if getattr(law, "batch", B) not in (1, B):
@@ -158,6 +146,11 @@ def rollout(
         if len(params) != B:
             raise ParameterError(f"params must hold one Parameters per run ({B}), got {len(params)}")
         kc = terms.ReducedConstants.stack([terms.ReducedConstants.from_parameters(p, mode) for p in params])
+    runs_of = {}  # the start poses of each distinct parameter set, checked at once
+    for b, p in enumerate([mech.params] * B if params is None else params):
+        runs_of.setdefault(p, []).append(b)
+    for p, runs in runs_of.items():
+        PlatformCoordinates.check_starts(p, x0[runs], mode)
     tree_terms = _PinocchioTerms(mech, B, threads or default_threads()) if route == "pinocchio" else None
     torques = law.actuators
 
@@ -174,7 +167,6 @@ def rollout(
         ok = (reach > 0.0) & (sin_knee >= terms.SIN_KNEE_TOLERANCE) & np.all(np.isfinite(xdd), axis=0)
         return xdd, tau, theta, theta_dot, ok
 
-    steps = int(round(duration / dt))
     N = steps + 1
     out = {name: np.full((N, 3, B), np.nan) for name in ("pose", "pose_dot", "theta", "theta_dot", "tau")}
     failed_at = np.full(B, np.nan)
