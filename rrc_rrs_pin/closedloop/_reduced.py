@@ -134,15 +134,7 @@ def single_terms(model: pin.Model, data: pin.Data, p) -> tuple[np.ndarray, np.nd
 
 
 def simulate_reduced(
-    coordinates,
-    x0,
-    x_dot0,
-    law: TorqueLaw,
-    *,
-    dt: float,
-    duration: float,
-    integrator: str = "rk4",
-    max_values: int = MAX_VALUES,
+    coordinates, x0, x_dot0, law: TorqueLaw, *, dt: float, duration: float, integrator: str = "rk4", max_values: int = MAX_VALUES
 ) -> ReducedSimulation:
     """Integrate the reduced dynamics (module docstring) from (x0, x_dot0) under ``law``.
 

@@ -19,7 +19,6 @@ first bad state, and its samples from that time on are NaN. The others go on.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -34,31 +33,27 @@ from .reduced import PlatformCoordinates, _check_options, tree_map
 from .working_modes import PAPER_MODE, WorkingMode
 
 
-@dataclasses.dataclass(frozen=True)
-class Rollout:
-    """B simulated motions on one time grid.
+class Rollout(closedloop.ReducedRollout):
+    """B simulated motions on one time grid: a ``closedloop.ReducedRollout`` whose x is the platform pose.
 
     Attributes:
         t: times, shape (N,) [s].
-        pose, pose_dot: platform pose and rate, shape (B, N, 3).
+        x, x_dot: platform pose and rate, shape (B, N, 3) (also as ``pose``, ``pose_dot``).
         theta, theta_dot: actuator angles and rates, shape (B, N, na) [rad, rad/s].
         tau: the torques applied over each step (at its start), shape (B, N, na) [N m].
         failed_at: time [s] at which each run stopped (workspace left,
             singularity or non-finite state), NaN for runs that completed, shape (B,).
     """
 
-    t: np.ndarray
-    pose: np.ndarray
-    pose_dot: np.ndarray
-    theta: np.ndarray
-    theta_dot: np.ndarray
-    tau: np.ndarray
-    failed_at: np.ndarray
+    @property
+    def pose(self) -> np.ndarray:
+        """x_p, z_p, gamma [m, m, rad], shape (B, N, 3)."""
+        return self.x
 
     @property
-    def completed(self) -> np.ndarray:
-        """Which runs reached the end, shape (B,) bool."""
-        return np.isnan(self.failed_at)
+    def pose_dot(self) -> np.ndarray:
+        """The platform's rate, shape (B, N, 3)."""
+        return self.x_dot
 
 
 def _as_batch(name: str, value) -> np.ndarray:
@@ -168,7 +163,7 @@ def rollout(
         return xdd, tau, theta, theta_dot, ok
 
     N = steps + 1
-    out = {name: np.full((N, 3, B), np.nan) for name in ("pose", "pose_dot", "theta", "theta_dot", "tau")}
+    out = {name: np.full((N, 3, B), np.nan) for name in ("x", "x_dot", "theta", "theta_dot", "tau")}
     failed_at = np.full(B, np.nan)
     alive = np.ones(B, dtype=bool)
     x, xd = np.ascontiguousarray(x0.T), np.ascontiguousarray(xd0.T)  # (3, B)
@@ -181,7 +176,7 @@ def rollout(
                 newly = alive & ~ok
                 failed_at[newly] = t
                 alive &= ok
-            for name, value in (("pose", x), ("pose_dot", xd), ("theta", theta), ("theta_dot", theta_dot), ("tau", tau)):
+            for name, value in (("x", x), ("x_dot", xd), ("theta", theta), ("theta_dot", theta_dot), ("tau", tau)):
                 out[name][k][:, alive] = value[:, alive]
             if k == steps or not alive.any():
                 break
