@@ -51,7 +51,7 @@ def test_batched_kernel_equals_scalar_kernel(mech, rng):
     kc = terms.ReducedConstants.from_parameters(mech.params, reduced.PAPER_MODE)
     X, XD = random_poses(rng, 6), rng.normal(size=(6, 3))
     m, b, _, (reach, sin_knee) = terms.evaluate(kc, X.T, XD.T, terms.VECTOR)
-    assert np.all(reach > 0) and np.all(sin_knee > terms.SIN_KNEE_TOLERANCE)
+    assert np.all(reach > 0) and np.all(sin_knee > kinematics.LEG_SINGULARITY_TOLERANCE)
     for k in range(len(X)):
         ms, bs, _, _ = terms.evaluate(kc, tuple(X[k]), tuple(XD[k]), terms.SCALAR)
         np.testing.assert_allclose([np.broadcast_to(e, (6,))[k] for e in m], ms, rtol=1e-14, atol=1e-14)

@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .kinematics import LEG_SINGULARITY_TOLERANCE  # the one tolerance of a stretched or folded leg
 from .parameters import Parameters
 from .working_modes import WorkingMode
 
@@ -152,8 +153,6 @@ class ReducedConstants:
         return np.array(self.legs, dtype=float)
 
 
-SIN_KNEE_TOLERANCE = 1e-6
-"""|sin(alpha - theta)| below this is a stretched or folded leg (as kinematics.LEG_SINGULARITY_TOLERANCE) [-]."""
 
 
 class OutOfReach(Exception):
@@ -357,7 +356,7 @@ def evaluate(kc: ReducedConstants, x, xd, ops):
             out = python_kernel(kc.legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
         except ZeroDivisionError:  # a leg exactly stretched, or out of reach
             raise diagnose(kc, x, xd) from None
-        if not (out[OUT_REACH] > 0.0 and out[OUT_SIN_KNEE] >= SIN_KNEE_TOLERANCE):
+        if not (out[OUT_REACH] > 0.0 and out[OUT_SIN_KNEE] >= LEG_SINGULARITY_TOLERANCE):
             raise diagnose(kc, x, xd)
     else:
         out = numpy_kernel(kc.legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
@@ -381,7 +380,7 @@ def diagnose(kc: ReducedConstants, x, xd) -> OutOfReach:
             sin2, sin_knee = float("nan"), float("nan")
         if not sin2 > 0.0:  # also NaN
             return OutOfReach(i + 1, sin2, float("nan"))
-        if not sin_knee >= SIN_KNEE_TOLERANCE:
+        if not sin_knee >= LEG_SINGULARITY_TOLERANCE:
             return OutOfReach(i + 1, sin2, sin_knee)
     return OutOfReach(1, float("nan"), float("nan"))  # non-finite state: no single leg to blame
 

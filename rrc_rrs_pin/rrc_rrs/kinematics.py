@@ -134,8 +134,43 @@ def solve_legs(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> tupl
     return (legs.theta[0], legs.alpha[0]) if single else (legs.theta, legs.alpha)
 
 
-def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tuple[np.ndarray, ...]:
-    """:func:`solve_legs` on (N, 3) poses: theta, alpha and their cosines and sines, each (N, 3).
+@dataclasses.dataclass(frozen=True)
+class LegGeometry:
+    """The legs' closed-form inverse kinematics at N poses, before any check, each (N, 3).
+
+    The one leg solver of the package: :func:`solve_legs` (which raises at
+    an unreachable or singular leg) and ``singularity.indicators`` (which
+    maps how far each leg is from that) both read it. The scalar kernel of
+    ``_reduced_terms`` writes the same formulas out in scalar maths for
+    numba, and ``tests/oracles/lagrange.py`` keeps its own on purpose, as an
+    independent route.
+
+    Attributes:
+        u, w: each leg's target in its plane (Eq. 10-12) [m].
+        r: the target's distance from the base joint B_i [m].
+        excess: how far r lies outside the leg's annulus [|l1 - l2|, l1 + l2]
+            (> 0: out of reach) [m].
+        theta, alpha: the proximal and distal links' angles [rad]; where a
+            leg cannot reach, those of the nearest boundary of its annulus.
+        cos_theta, sin_theta, cos_alpha, sin_alpha: their cosines and sines.
+        sin_knee: sin(alpha - theta), signed [-]; 0 at a stretched or folded leg.
+    """
+
+    u: np.ndarray
+    w: np.ndarray
+    r: np.ndarray
+    excess: np.ndarray
+    theta: np.ndarray
+    alpha: np.ndarray
+    cos_theta: np.ndarray
+    sin_theta: np.ndarray
+    cos_alpha: np.ndarray
+    sin_alpha: np.ndarray
+    sin_knee: np.ndarray
+
+
+def leg_geometry(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> LegGeometry:
+    """:class:`LegGeometry` of (N, 3) poses (Eq. 13-15, corrected; see :func:`solve_legs`); never raises.
 
     The distal link's direction comes from C_i P_i itself, so alpha's cosine
     and sine cost no trigonometry.
@@ -143,35 +178,47 @@ def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tupl
     l1, l2 = _leg_lengths(params)
     u, w = leg_targets(params, pose)
     r = np.hypot(u, w)
-    outer, inner = l1 + l2, np.abs(l1 - l2)
-    excess = np.maximum(r - outer, inner - r)
-    if np.any(excess > 0):
-        k, leg = np.argwhere(excess > 0)[0]
-        far = r[k, leg] > outer[leg]
-        limit = f"the leg reaches at most {outer[leg]:.6g} m" if far else f"the leg reaches no closer than {inner[leg]:.6g} m"
-        raise UnreachablePoseError(
-            f"leg {leg + 1} cannot reach {_pose_text(pose[k])}: needs {r[k, leg]:.6g} m, {limit}",
-            leg=leg + 1, pose=pose[k], excess=excess[k, leg], index=int(k),
-        )
+    excess = np.maximum(r - (l1 + l2), np.abs(l1 - l2) - r)
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_kappa = np.clip((l1**2 + r**2 - l2**2) / (2 * l1 * r), -1.0, 1.0)
-    kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
-    sign = np.array([knee.kappa_sign for knee in WorkingMode.of(mode)])
-    theta = np.arctan2(w, u) + sign * kappa
-    cos_theta, sin_theta = np.cos(theta), np.sin(theta)
-    du, dw = u - l1 * cos_theta, w - l1 * sin_theta  # C_i P_i, of length l2
-    alpha = np.arctan2(dw, du)
-    length = np.hypot(du, dw)
-    cos_alpha, sin_alpha = du / length, dw / length
-    sin_knee = np.abs(sin_alpha * cos_theta - cos_alpha * sin_theta)  # |sin(alpha - theta)|
-    if np.any(sin_knee < LEG_SINGULARITY_TOLERANCE) or np.any(r == 0):
-        k, leg = np.argwhere((sin_knee < LEG_SINGULARITY_TOLERANCE) | (r == 0))[0]
-        state = "stretched" if r[k, leg] > 0.5 * outer[leg] else "folded"
+        kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
+        sign = np.array([knee.kappa_sign for knee in WorkingMode.of(mode)])
+        theta = np.arctan2(w, u) + sign * kappa
+        cos_theta, sin_theta = np.cos(theta), np.sin(theta)
+        du, dw = u - l1 * cos_theta, w - l1 * sin_theta  # C_i P_i, of length l2
+        alpha = np.arctan2(dw, du)
+        length = np.hypot(du, dw)
+        cos_alpha, sin_alpha = du / length, dw / length
+    sin_knee = sin_alpha * cos_theta - cos_alpha * sin_theta
+    return LegGeometry(u, w, r, excess, theta, alpha, cos_theta, sin_theta, cos_alpha, sin_alpha, sin_knee)
+
+
+def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tuple[np.ndarray, ...]:
+    """:func:`solve_legs` on (N, 3) poses: theta, alpha and their cosines and sines, each (N, 3).
+
+    Raises:
+        UnreachablePoseError, SingularConfigurationError: as :func:`solve_legs`.
+    """
+    legs = leg_geometry(params, pose, mode)
+    l1, l2 = _leg_lengths(params)
+    outer, inner = l1 + l2, np.abs(l1 - l2)
+    if np.any(legs.excess > 0):
+        k, leg = np.argwhere(legs.excess > 0)[0]
+        r = legs.r[k, leg]
+        limit = f"the leg reaches at most {outer[leg]:.6g} m" if r > outer[leg] else f"the leg reaches no closer than {inner[leg]:.6g} m"
+        raise UnreachablePoseError(
+            f"leg {leg + 1} cannot reach {_pose_text(pose[k])}: needs {r:.6g} m, {limit}",
+            leg=leg + 1, pose=pose[k], excess=legs.excess[k, leg], index=int(k),
+        )
+    sin_knee = np.abs(legs.sin_knee)  # |sin(alpha - theta)|
+    if np.any(sin_knee < LEG_SINGULARITY_TOLERANCE) or np.any(legs.r == 0):
+        k, leg = np.argwhere((sin_knee < LEG_SINGULARITY_TOLERANCE) | (legs.r == 0))[0]
+        state = "stretched" if legs.r[k, leg] > 0.5 * outer[leg] else "folded"
         raise SingularConfigurationError(
             f"leg {leg + 1} is {state} at {_pose_text(pose[k])}: |sin(alpha - theta)| = {sin_knee[k, leg]:.3g} "
             f"< {LEG_SINGULARITY_TOLERANCE:g}; its joint rates are unbounded there"
         )
-    return theta, alpha, cos_theta, sin_theta, cos_alpha, sin_alpha
+    return legs.theta, legs.alpha, legs.cos_theta, legs.sin_theta, legs.cos_alpha, legs.sin_alpha
 
 
 @dataclasses.dataclass(frozen=True)

@@ -67,7 +67,7 @@ def _leg_failure(failure: terms.OutOfReach, x, t: float | None) -> Exception:
     if np.isfinite(sin_knee):
         return SingularConfigurationError(
             f"leg {leg} is stretched or folded at {where}: |sin(alpha - theta)| = {sin_knee:.3g} "
-            f"< {terms.SIN_KNEE_TOLERANCE:g}; the simulation cannot continue through a singularity"
+            f"< {kinematics.LEG_SINGULARITY_TOLERANCE:g}; the simulation cannot continue through a singularity"
         )
     if not np.all(np.isfinite(x)):
         return ParameterError(f"the simulated state became non-finite at {where} (gains too high for dt?)")
@@ -172,7 +172,7 @@ def _closed_form_evaluator(kc: terms.ReducedConstants, torques, compiled: bool):
     kernel, legs_of = terms.scalar_kernel(compiled)
     legs = legs_of(kc)
     b4, m0, Jx, weight = kc.b4, kc.m0, kc.Jx, kc.weight
-    solve, tolerance, lean = terms.solve_symmetric, terms.SIN_KNEE_TOLERANCE, torques.lean
+    solve, tolerance, lean = terms.solve_symmetric, kinematics.LEG_SINGULARITY_TOLERANCE, torques.lean
     REACH, KNEE, M, B = terms.OUT_REACH, terms.OUT_SIN_KNEE, terms.OUT_M, terms.OUT_B
     (t1_, t2_, t3_), (d1_, d2_, d3_), (h1, h2, h3) = _TH, _TD, _HT
 
@@ -225,7 +225,7 @@ class PlatformCoordinates(closedloop.Coordinates):
             o = self._kernel(self._legs, kc.b4, kc.m0, kc.Jx, kc.weight, *x, *xd)
         except ZeroDivisionError:  # pure Python only: a leg exactly stretched, or out of reach
             raise _leg_failure(terms.diagnose(kc, x, xd), x, None) from None
-        if not (o[terms.OUT_REACH] > 0.0 and o[terms.OUT_SIN_KNEE] >= terms.SIN_KNEE_TOLERANCE):
+        if not (o[terms.OUT_REACH] > 0.0 and o[terms.OUT_SIN_KNEE] >= kinematics.LEG_SINGULARITY_TOLERANCE):
             raise _leg_failure(terms.diagnose(kc, x, xd), x, None)
         y, yd, ydd0 = _leg_vectors(o, x, xd)
         dy = np.zeros((9, 3))

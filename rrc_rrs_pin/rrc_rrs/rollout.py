@@ -24,6 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import _reduced_terms as terms
+from . import kinematics
 from .dynamics import default_threads
 from ..errors import ParameterError
 from .model import Mechanism
@@ -159,7 +160,7 @@ def rollout(
         # (S H)^T tau: component i is sum over legs of h_theta[i] tau; some entries are scalar zeros.
         rhs = np.stack([sum(legs[l][2][i] * tau[l] for l in range(3)) - b[i] for i in range(3)])
         xdd = np.stack(terms.solve_symmetric(m, rhs))
-        ok = (reach > 0.0) & (sin_knee >= terms.SIN_KNEE_TOLERANCE) & np.all(np.isfinite(xdd), axis=0)
+        ok = (reach > 0.0) & (sin_knee >= kinematics.LEG_SINGULARITY_TOLERANCE) & np.all(np.isfinite(xdd), axis=0)
         return xdd, tau, theta, theta_dot, ok
 
     N = steps + 1

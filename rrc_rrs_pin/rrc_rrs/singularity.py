@@ -49,7 +49,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ParameterError, SingularMotionError, UnreachablePoseError
-from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, solve_legs
+from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, leg_geometry, solve_legs
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, WorkingMode
 
@@ -102,28 +102,16 @@ def indicators(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> Sing
     if not np.all(np.isfinite(pose)):
         raise ParameterError("pose-like input contains NaN or infinity")
     pose = np.atleast_2d(pose)
-    x, z, g = pose[:, 0], pose[:, 1], pose[:, 2]
-    p = params
-    l1 = np.array([p.l11, p.l21, p.l31])
-    l2 = np.array([p.l12, p.l22, p.l32])
-    c, s = np.cos(g), np.sin(g)
-    # Each leg's target in its plane (Eq. 10-12), as in kinematics.leg_targets.
-    u = np.stack([x + p.b3 - p.b1, p.b4 * c - p.b2, p.b2 - p.b4 * c], axis=1)
-    w = np.stack([z, z + p.b4 * s, z - p.b4 * s], axis=1)
-    r = np.hypot(u, w)
-    outer_gap, inner_gap = (l1 + l2) - r, r - np.abs(l1 - l2)
+    g = pose[:, 2]
+    l1, l2 = np.array([params.l11, params.l21, params.l31]), np.array([params.l12, params.l22, params.l32])
+    legs = leg_geometry(params, pose, mode)
+    outer_gap, inner_gap = (l1 + l2) - legs.r, legs.r - np.abs(l1 - l2)
     reach_margin = np.minimum(outer_gap, inner_gap)
     stretched = outer_gap <= inner_gap
     leg_ok = reach_margin >= 0
     reachable = np.all(leg_ok, axis=1)
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos_kappa = np.clip((l1**2 + r**2 - l2**2) / (2 * l1 * r), -1.0, 1.0)
-    kappa = np.arccos(np.where(r > 0, cos_kappa, 1.0))
-    sign = np.array([knee.kappa_sign for knee in mode])
-    theta = np.arctan2(w, u) + sign * kappa
-    alpha = np.arctan2(w - l1 * np.sin(theta), u - l1 * np.cos(theta))
-    knee_sine = np.where(leg_ok, np.sin(alpha - theta), np.nan)
+    alpha = legs.alpha
+    knee_sine = np.where(leg_ok, legs.sin_knee, np.nan)
 
     a1, a2, a3 = alpha[:, 0], alpha[:, 1], alpha[:, 2]
     Jx = np.zeros((len(pose), 3, 3))
