@@ -193,8 +193,8 @@ def leg_geometry(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> Leg
     return LegGeometry(u, w, r, excess, theta, alpha, cos_theta, sin_theta, cos_alpha, sin_alpha, sin_knee)
 
 
-def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tuple[np.ndarray, ...]:
-    """:func:`solve_legs` on (N, 3) poses: theta, alpha and their cosines and sines, each (N, 3).
+def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> LegGeometry:
+    """:func:`leg_geometry`, checked as :func:`solve_legs` checks it.
 
     Raises:
         UnreachablePoseError, SingularConfigurationError: as :func:`solve_legs`.
@@ -218,7 +218,7 @@ def _solve_legs(params: Parameters, pose: np.ndarray, mode: WorkingMode) -> tupl
             f"leg {leg + 1} is {state} at {_pose_text(pose[k])}: |sin(alpha - theta)| = {sin_knee[k, leg]:.3g} "
             f"< {LEG_SINGULARITY_TOLERANCE:g}; its joint rates are unbounded there"
         )
-    return legs.theta, legs.alpha, legs.cos_theta, legs.sin_theta, legs.cos_alpha, legs.sin_alpha
+    return legs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,26 +237,25 @@ class LegMotion:
 
 
 @dataclasses.dataclass(frozen=True)
-class _Legs:
-    """One solve of the legs, and what every rate map needs from it, each (N, 3)."""
+class _Legs(LegGeometry):
+    """One checked solve of the legs, and what every rate map needs from it, each (N, 3)."""
 
-    theta: np.ndarray
-    alpha: np.ndarray
-    cos_theta: np.ndarray
-    sin_theta: np.ndarray
-    cos_alpha: np.ndarray
-    sin_alpha: np.ndarray
-    s: np.ndarray  # sin(alpha - theta)
-    c: np.ndarray  # cos(alpha - theta)
-    l1: np.ndarray
-    l2: np.ndarray
+    c: np.ndarray = None  # cos(alpha - theta)
+    l1: np.ndarray = None
+    l2: np.ndarray = None
+
+    @property
+    def s(self) -> np.ndarray:
+        """sin(alpha - theta), nonzero (checked)."""
+        return self.sin_knee
 
     @classmethod
     def solve(cls, params: Parameters, pose: np.ndarray, mode: WorkingMode) -> _Legs:
-        theta, alpha, ct, st, ca, sa = _solve_legs(params, pose, mode)
+        legs = _solve_legs(params, pose, mode)
         l1, l2 = _leg_lengths(params)
-        # sin and cos of alpha - theta by the angle-difference identities: no more trigonometry.
-        return cls(theta, alpha, ct, st, ca, sa, sa * ct - ca * st, ca * ct + sa * st, l1, l2)
+        fields = {f.name: getattr(legs, f.name) for f in dataclasses.fields(LegGeometry)}
+        # cos(alpha - theta) by the angle-difference identity: no more trigonometry.
+        return cls(**fields, c=legs.cos_alpha * legs.cos_theta + legs.sin_alpha * legs.sin_theta, l1=l1, l2=l2)
 
     def rates(self, u_dot, w_dot):
         """(theta_dot, alpha_dot) from the targets' rates: projections on n_alpha and n_theta."""
