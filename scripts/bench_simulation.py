@@ -11,7 +11,12 @@ Rows (the issue's acceptance in brackets):
 2. batched rollouts on the periodic screening, B runs from different starts,
    the same feed-forward + PD: per-run, per-step cost over mujoco.rollout's
    (1 thread, the PD as MuJoCo actuators, the feed-forward as controls) [<= 0.5];
-3. inverse dynamics with closure reactions per sample over one bare rnea [<= 3].
+3. inverse dynamics with closure reactions per sample over one bare rnea [<= 3];
+4. on each test mechanism of tests/models (four-bar, five-bar, delta, ankle
+   leg, RSSR): the generic reduced simulation (closedloop.simulate_reduced on
+   ActuatedCoordinates) per step over a Python mj_step loop of its MuJoCo twin
+   under the same FeedForwardPD law [<= 2], and the generic batched rollout,
+   B = 256, per run-step over mujoco.rollout on one thread [<= 1].
 
 The head-to-head timings of each row group are interleaved round by round
 (``interleaved``), so that both sides of a ratio meet the same machine load;
@@ -29,12 +34,14 @@ import os
 import platform
 import time
 import timeit
+from pathlib import Path
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 import pinocchio as pin
 
+from rrc_rrs_pin import closedloop
 from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
 from tests.oracles import mjcf
 from rrc_rrs_pin.rrc_rrs.grid_law import BatchedGridLaw, GridTorqueLaw
@@ -214,19 +221,130 @@ def inverse_dynamics(mech, repeats: int) -> list[tuple[str, float, float, str]]:
     ]
 
 
+def _generic_case(name: str, folder: Path):
+    """(spec, mechanism, assembled q) of one test mechanism of tests/models, written to ``folder`` and loaded."""
+    from tests.test_closedloop_mechanisms import CASES
+
+    builder, yaml, theta, guess = CASES[name]
+    spec = builder()
+    mech = closedloop.load_mechanism(*spec.write(folder / name, yaml=yaml), visuals=False)
+    q_guess = pin.neutral(mech.model)
+    for joint, value in guess.items():
+        q_guess[mech.joint_index_q(joint)] = value
+    return spec, mech, closedloop.assemble(mech, theta, q_guess).q
+
+
+def _twin_with_actuators(spec, kp: float, kd: float) -> mujoco.MjModel:
+    """The MJCF twin of tests/models with one actuator per actuated joint: force = ctrl - kp qpos - kd qvel (the PD)."""
+    motors = "".join(
+        f'<general joint="{joint}" gainprm="1" biasprm="0 {-kp!r} {-kd!r}" biastype="affine"/>' for joint in spec.actuated
+    )
+    xml = spec.mjcf().replace("</mujoco>", f"  <actuator>{motors}</actuator>\n</mujoco>")
+    model = mujoco.MjModel.from_xml_string(xml)
+    model.opt.timestep = DT
+    return model
+
+
+def generic_mechanisms(repeats: int, steps: int, batch: int, batch_steps: int) -> list[tuple[str, float, float, str]]:
+    """Per test mechanism: the generic reduced simulation and rollout against its MuJoCo twin under the same law.
+
+    The law is FeedForwardPD.tracking of a smooth reference (feed-forward from
+    the reduced inverse dynamics, PD at 20 rad/s on the smallest reduced
+    inertia). MuJoCo's loop applies it as qfrc_applied from Python (one
+    MjData); mujoco.rollout gets the PD as actuators and the feed-forward as
+    controls, B runs on one thread.
+    """
+    import tempfile
+
+    from tests.test_closedloop_reduced import tracking_law
+    from tests.models.mujoco_reference import MujocoReference
+
+    rows = []
+    folder = Path(tempfile.mkdtemp())
+    for name in ("four_bar", "five_bar", "delta", "leg", "rssr_yaml"):
+        spec, mech, q0 = _generic_case(name, folder)
+        coords = closedloop.ActuatedCoordinates(mech, q0)
+        theta0, n = mech.actuator_angles(q0), coords.size
+        duration = steps * DT
+        law, _ = tracking_law(coords, theta0, max(duration, batch_steps * DT))
+        twin = MujocoReference(spec, mech.model)
+        model, data = twin.model, mujoco.MjData(twin.model)
+        twin._set_state(q0, np.zeros(mech.model.nv))
+        qpos0 = data.qpos.copy()
+        qadr = [int(model.jnt_qposadr[model.joint(j).id]) for j in spec.actuated]
+        dofs = twin.actuated_dofs
+        model.opt.timestep = DT
+
+        def mj_loop():
+            mujoco.mj_resetData(model, data)
+            data.qpos[:] = qpos0
+            for k in range(steps):
+                data.qfrc_applied[dofs] = law.actuators(k * DT, data.qpos[qadr], data.qvel[dofs])
+                mujoco.mj_step(model, data)
+
+        def reduced_run(integrator):
+            return lambda: closedloop.simulate_reduced(coords, theta0, np.zeros(n), law, dt=DT, duration=duration, integrator=integrator)
+
+        times = interleaved({"mj": mj_loop, "euler": reduced_run("semi_implicit_euler"), "rk4": reduced_run("rk4")}, repeats)
+        mj, euler, rk4 = (times[k] / steps for k in ("mj", "euler", "rk4"))
+        rows += [
+            (f"{name}: mj_step loop + Python law, per step", mj, mj, "mj loop"),
+            (f"{name}: generic reduced, semi-implicit Euler, per step", euler, mj, "mj loop"),
+            (f"{name}: generic reduced, RK4, per step", rk4, mj, "mj loop"),
+        ]
+        # Batched: B runs from scattered starts, the same gains; mujoco.rollout with the PD as actuators.
+        rng = np.random.default_rng(0)
+        X0 = theta0 + 0.01 * rng.normal(size=(batch, n))
+        kp, kd = float(law.kp[0]), float(law.kd[0])
+        batch_law = closedloop.FeedForwardPD(mech, law.t0, law.step, *(t[..., 0] for t in law.tables), np.full(batch, kp), np.full(batch, kd))
+        actuated = _twin_with_actuators(spec, kp, kd)
+        adata = mujoco.MjData(actuated)
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.zeros((batch, mujoco.mj_stateSize(actuated, full)))
+        cdata = coords.create_data()
+        for b in range(batch):
+            mujoco.mj_resetData(actuated, adata)
+            twin.data = adata  # write the state through the twin's joint maps
+            twin._set_state(coords.configuration(X0[b], cdata), np.zeros(mech.model.nv))
+            mujoco.mj_getState(actuated, adata, state[b], full)
+        twin.data = data
+        combined = batch_law.combined[::2][:batch_steps, :, 0]  # the 1 ms grid points: tau_ff + kp theta_d + kd theta_dot_d
+        control = np.ascontiguousarray(np.broadcast_to(combined, (batch, batch_steps, n)))
+        mj_datas = [mujoco.MjData(actuated)]
+        mujoco.rollout.rollout(actuated, mj_datas, state, control)  # warm-up
+        times = interleaved({
+            "theirs": lambda: mujoco.rollout.rollout(actuated, mj_datas, state, control),
+            "ours": lambda: closedloop.rollout(coords, X0, np.zeros((batch, n)), batch_law, dt=DT, duration=batch_steps * DT,
+                                               integrator="semi_implicit_euler"),
+        }, max(1, repeats - 1))
+        theirs, ours = times["theirs"] / (batch * batch_steps), times["ours"] / (batch * batch_steps)
+        rows += [
+            (f"{name}: mujoco.rollout, 1 thread, B = {batch}, per run-step", theirs, theirs, "mujoco.rollout"),
+            (f"{name}: generic rollout, semi-implicit Euler, B = {batch}, per run-step", ours, theirs, "mujoco.rollout"),
+        ]
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3, help="rounds per timing (default 3)")
     parser.add_argument("--batch", type=int, nargs="+", default=[256, 1024], help="batch sizes B (default 256 1024)")
     parser.add_argument("--batch-steps", type=int, default=500, help="steps of each batched rollout (default 500)")
+    parser.add_argument("--generic-steps", type=int, default=1000, help="steps of each generic single run (default 1000)")
+    parser.add_argument("--generic-batch", type=int, default=256, help="B of the generic rollouts (default 256)")
+    parser.add_argument("--generic-batch-steps", type=int, default=20, help="steps of each generic rollout (default 20)")
+    parser.add_argument("--only-generic", action="store_true", help="time only the five test mechanisms")
     args = parser.parse_args(argv)
     logging.getLogger("rrc_rrs_pin").setLevel(logging.ERROR)
     mech = rrc_rrs_mechanism()
     start = time.perf_counter()
-    rows = single_trajectory(mech, args.repeats)
-    for batch in args.batch:
-        rows += batched(mech, batch, args.repeats, args.batch_steps)
-    rows += inverse_dynamics(mech, args.repeats)
+    rows = []
+    if not args.only_generic:
+        rows += single_trajectory(mech, args.repeats)
+        for batch in args.batch:
+            rows += batched(mech, batch, args.repeats, args.batch_steps)
+        rows += inverse_dynamics(mech, args.repeats)
+    rows += generic_mechanisms(args.repeats, args.generic_steps, args.generic_batch, args.generic_batch_steps)
     try:
         import numba
         compiled = f"numba {numba.__version__}"
