@@ -92,3 +92,35 @@ def test_cli_bad_input_is_one_line_with_exit_2(tmp_path, args, text):
     out = _cli(*args, "--out", str(tmp_path), cwd=ROOT)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and text in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_generic_study_scores_equal_a_single_run_on_the_five_bar(tmp_path):
+    """closedloop.gain_sweep on the five-bar (heavier plant, start off the reference): one pair's scores equal its single run's."""
+    from rrc_rrs_pin import closedloop
+
+    from .models import mechanisms
+    from .test_closedloop_reduced import reference_motion
+
+    theta0, guess = np.array([1.9, 1.2]), {"left_elbow": -1.3, "right_elbow": 1.3}
+
+    def coordinates(distal_mass, folder):
+        mech = closedloop.load_mechanism(*mechanisms.five_bar(distal_mass).write(folder), visuals=False)
+        q = np.zeros(mech.model.nq)
+        for joint, value in guess.items():
+            q[mech.joint_index_q(joint)] = value
+        return closedloop.ActuatedCoordinates(mech, closedloop.assemble(mech, theta0, q).q)
+
+    model, plant = coordinates(40.0, tmp_path / "model"), coordinates(48.0, tmp_path / "plant")  # a 20 % heavier plant
+    dt, duration = 1e-3, 0.1
+    reference = reference_motion(theta0, duration, 2 * int(round(duration / dt)) + 1)
+    kp, kd = np.array([200.0, 2000.0]), np.array([20.0, 200.0])
+    start = theta0 + np.array([0.01, -0.01])
+    sweep = closedloop.gain_sweep(model, reference, kp, kd, x0=start, x_dot0=np.zeros(2), dt=dt, plant_coordinates=plant)
+    assert sweep.completed.all() and sweep.rms_error.shape == (2, 2)
+    law = closedloop.FeedForwardPD.tracking(model, *reference, kp[1], kd[0])
+    run = closedloop.simulate_reduced(plant, start, np.zeros(2), law, dt=dt, duration=duration, integrator="semi_implicit_euler")
+    error = run.x - reference[1][::2]
+    assert sweep.rms_error[0, 1] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
+    assert sweep.max_error[0, 1] == pytest.approx(np.abs(error).max(), rel=1e-9)
+    assert sweep.peak_torque[0, 1] == pytest.approx(np.abs(run.tau).max(), rel=1e-9)
+    assert sweep.rms_error[1, 1] < sweep.rms_error[0, 0]  # stiffer and better damped tracks the heavier plant better

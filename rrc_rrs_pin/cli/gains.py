@@ -26,7 +26,6 @@ with exit code 2.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import math
 import sys
@@ -34,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import closedloop, outputs
+from ..closedloop import GainSweep
 from ..rrc_rrs import kinematics, reduced
-from .. import outputs
 from ..rrc_rrs.config import load_config
 from ..errors import ParameterError, ClosedLoopError
 from ..rrc_rrs.grid_law import BatchedGridLaw
@@ -55,7 +55,7 @@ DEFAULT_KD = (0.3, 3000.0, 16)
 DEFAULT_START_ERROR = (0.002, 0.002, 0.01)
 """Offset of the start pose from the trajectory's (x_p, z_p, gamma) [m, m, rad]: the error the gains must remove."""
 
-DEFAULT_TORQUE_HEADROOM = 1.5
+DEFAULT_TORQUE_HEADROOM = closedloop.DEFAULT_TORQUE_HEADROOM
 """Default torque limit of the best pair: this many times the feed-forward's peak torque [-]."""
 
 DEFAULT_PAYLOAD_SCALE = 1.2
@@ -65,31 +65,6 @@ DEFAULT_DT = 1e-3
 """The controller's and integrator's step [s] (1 kHz)."""
 
 log = logging.getLogger(__name__)
-
-
-@dataclasses.dataclass(frozen=True)
-class GainSweep:
-    """The result of a gain study on a (Kd, Kp) grid.
-
-    Attributes:
-        kp: Kp values, shape (nkp,) [N m/rad].
-        kd: Kd values, shape (nkd,) [N m s/rad].
-        rms_error: RMS over time and actuators of theta - theta_d, shape (nkd, nkp) [rad]; NaN if failed.
-        max_error: largest |theta_i - theta_d,i|, shape (nkd, nkp) [rad]; NaN if failed.
-        peak_torque: largest |tau_i|, shape (nkd, nkp) [N m]; NaN if failed.
-        completed: whether each run reached the end, shape (nkd, nkp).
-        best: (kp, kd) of the best pair, or None when no run qualifies.
-        workload: what was simulated, for the JSON summary.
-    """
-
-    kp: np.ndarray
-    kd: np.ndarray
-    rms_error: np.ndarray
-    max_error: np.ndarray
-    peak_torque: np.ndarray
-    completed: np.ndarray
-    best: tuple[float, float] | None
-    workload: dict
 
 
 def gain_grid(low: float, high: float, count: int, name: str) -> np.ndarray:
@@ -134,16 +109,12 @@ def gain_sweep(
     Raises:
         ParameterError: on bad gains, dt, scale or limit.
     """
-    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
-    if kp.ndim != 1 or kd.ndim != 1 or not kp.size or not kd.size or np.any(~np.isfinite(kp)) or np.any(~np.isfinite(kd)):
-        raise ParameterError("kp and kd must be non-empty 1-D arrays of finite gains")
+    kp, kd = closedloop.check_gains(kp, kd, torque_limit)
     if not (payload_scale > 0 and math.isfinite(payload_scale)):
         raise ParameterError(f"payload_scale must be a finite number > 0, got {payload_scale!r}")
     start_error = np.asarray(start_error, dtype=float)
     if start_error.shape != (3,) or not np.all(np.isfinite(start_error)):
         raise ParameterError(f"start_error must be 3 finite numbers (x_p [m], z_p [m], gamma [rad]), got {start_error!r}")
-    if torque_limit is not None and not torque_limit > 0:
-        raise ParameterError(f"torque_limit must be > 0 N m, got {torque_limit!r}")
     KP, KD = np.meshgrid(kp, kd)  # (nkd, nkp)
     B = KP.size
     law = BatchedGridLaw.computed_torque(mech, trajectory, dt, KP.ravel(), KD.ravel(), mode)
@@ -158,18 +129,6 @@ def gain_sweep(
         dt=dt, duration=trajectory.duration, integrator="euler", mode=mode, params=[plant] * B,
     )
     theta_d = kinematics.solve_legs(mech.params, trajectory.sample(run.t).pose, mode)[0]  # (N, na)
-    error = run.theta - theta_d[None]
-    rms = np.sqrt(np.mean(error**2, axis=(1, 2)))
-    max_error = np.max(np.abs(error), axis=(1, 2))
-    peak = np.max(np.abs(run.tau), axis=(1, 2))
-    completed = run.completed
-    rms[~completed] = max_error[~completed] = peak[~completed] = np.nan
-    eligible = completed & (peak <= torque_limit)
-    best = None
-    if eligible.any():
-        k = int(np.nanargmin(np.where(eligible, rms, np.nan)))
-        best = (float(KP.ravel()[k]), float(KD.ravel()[k]))
-    shape = KP.shape
     workload = {
         "trajectory": type(trajectory).__name__,
         "duration_s": trajectory.duration,
@@ -183,7 +142,7 @@ def gain_sweep(
         "plant_m0_kg": plant.m0,
         "torque_limit_Nm": torque_limit,
     }
-    return GainSweep(kp, kd, rms.reshape(shape), max_error.reshape(shape), peak.reshape(shape), completed.reshape(shape), best, workload)
+    return closedloop.score_gains(kp, kd, run.theta, theta_d, run.tau, run.completed, torque_limit, workload)
 
 
 def summary(sweep: GainSweep) -> dict:

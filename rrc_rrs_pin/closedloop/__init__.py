@@ -24,6 +24,7 @@ _EXPORTS = {
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
+    "_gains": ("DEFAULT_TORQUE_HEADROOM", "GainSweep", "check_gains", "gain_sweep", "score_gains"),
     "_laws": ("FeedForwardPD", "grid_position"),
     "_reduced": ("MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "simulate_reduced"),
     "_rollout": ("ReducedRollout", "rollout"),
@@ -62,6 +63,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         velocity_basis,
     )
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._gains import DEFAULT_TORQUE_HEADROOM, GainSweep, check_gains, gain_sweep, score_gains
     from ._laws import FeedForwardPD, grid_position
     from ._reduced import MAX_VALUES, ReducedSimulation, ReducedTerms, check_simulation_options, check_work_size, simulate_reduced
     from ._rollout import ReducedRollout, rollout
@@ -127,4 +129,9 @@ __all__ = [
     "simulate_reduced",
     "ReducedRollout",
     "rollout",
+    "DEFAULT_TORQUE_HEADROOM",
+    "GainSweep",
+    "check_gains",
+    "gain_sweep",
+    "score_gains",
 ]
