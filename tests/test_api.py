@@ -92,9 +92,11 @@ SAME_MEANING = {
     "load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"},
     "simulate_reduced": {"rrc_rrs_pin/rrc_rrs/reduced.py", "rrc_rrs_pin/closedloop/_reduced.py"},
     "rollout": {"rrc_rrs_pin/rrc_rrs/rollout.py", "rrc_rrs_pin/closedloop/_rollout.py"},
+    "gain_sweep": {"rrc_rrs_pin/cli/gains.py", "rrc_rrs_pin/closedloop/_gains.py"},
 }
 """Names defined twice on purpose: model.load_mechanism is closedloop's, with the paper's mechanism as default;
-reduced.simulate_reduced and rollout.rollout are closedloop's on the platform coordinates, with the closed-form kernel."""
+reduced.simulate_reduced and rollout.rollout are closedloop's on the platform coordinates, with the closed-form kernel;
+the gains command's gain_sweep is closedloop's study on the 2-RRC/1-RRS, its plant a heavier payload."""
 
 COMMAND_ENTRY_POINTS = {"main", "build_parser"}
 """Every command-line module has its own ``main`` and ``build_parser``: one meaning, one per command."""
