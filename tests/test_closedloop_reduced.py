@@ -202,3 +202,20 @@ def test_bad_options_are_one_clear_line(tmp_path):
         closedloop.simulate_reduced(coords, [1.0], np.zeros(2), zero, dt=DT, duration=0.1)
     with pytest.raises(closedloop.ParameterError, match="torque law returned"):
         closedloop.simulate_reduced(coords, theta, np.zeros(2), lambda t, q, v: np.zeros(3), dt=DT, duration=0.1)
+
+
+def test_the_readme_five_bar_example_runs_as_pasted():
+    """The README's reduced five-bar example, run from the repository root, prints 8 errors that fall from the softest to the stiffest pair."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    section = readme.index("### Reduced coordinates, batched rollouts and gain studies of your mechanism")
+    start = readme.index("```python\n", section) + len("```python\n")
+    code = readme[start:readme.index("```\n", start)]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    errors = np.array(out.stdout.replace("[", " ").replace("]", " ").split(), dtype=float)
+    assert len(errors) == 8 and errors[-1] < 0.01 * errors[0]
