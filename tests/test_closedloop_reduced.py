@@ -22,6 +22,7 @@ BATCH_TOLERANCE = 1e-12  # [rad, rad/s, N m]: the acceptance bound, a batch agai
 KINEMATICS_TOLERANCE = 1e-12  # [m, -]: frame rows against _closures' constraint-model rows; measured 1e-13
 FD_TOLERANCE = 1e-6  # relative: central differences of the assembly at step 1e-5 (truncation 1e-10, rounding 1e-7)
 SECOND_FD_TOLERANCE = 1e-5  # relative: second central differences at step 1e-3 (see the test)
+REFERENCE_TOLERANCE = 1e-6  # [rad]: the acceptance bound, fixed step at 1 ms against an error-controlled integration
 ID_TOLERANCE = 1e-8  # relative: the reduced feed-forward against closedloop.inverse_dynamics; measured 1e-12
 
 
@@ -157,6 +158,41 @@ def test_a_batch_equals_its_single_runs(case, rng, integrator):
         assert np.abs(single.x - batch.x[b]).max() <= BATCH_TOLERANCE
         assert np.abs(single.x_dot - batch.x_dot[b]).max() <= BATCH_TOLERANCE
         assert np.abs(single.tau - batch.tau[b]).max() <= BATCH_TOLERANCE * max(1.0, np.abs(single.tau).max())
+
+
+def test_fixed_step_runs_match_an_error_controlled_integration(tmp_path):
+    """The five-bar's reduced RK4 and DOPRI5 at 1 ms stay within 1e-6 rad of scipy's DOP853 at rtol 1e-10 over 1 s (measured 1.5e-11)."""
+    from scipy.integrate import solve_ivp
+
+    from rrc_rrs_pin.closedloop._reduced import single_terms
+
+    coords, theta0 = five_bar_coordinates(tmp_path)
+    mech = coords.mech
+    # A smooth law (a table's linear interpolation has kinks that no integrator's order survives):
+    # the static gravity torque at theta0, plus PD toward a sinusoid about theta0.
+    rest = np.zeros((2, 2))
+    gravity = closedloop.FeedForwardPD.tracking(coords, [0.0, 1.0], [theta0, theta0], rest, rest, 0.0, 0.0).tables[0][0, :, 0]
+    kp, kd = 400.0, 40.0
+
+    def law(t, q, v):
+        return gravity + kp * (theta0 + 0.05 * np.sin(3.0 * t) - q[mech.actuated_q]) - kd * v[mech.actuated_v]
+
+    data, pdata = coords.create_data(), mech.create_data()
+
+    def rate(t, y):
+        p = coords.point(data, y[:2], y[2:])
+        Mx, b = single_terms(mech.model, pdata, p)
+        return np.concatenate([y[2:], np.linalg.solve(Mx, law(t, p.q, p.v) - b)])
+
+    start = theta0 + np.array([0.02, -0.02])  # off the reference, so the PD acts too
+    reference = solve_ivp(rate, (0.0, 1.0), np.concatenate([start, [0.0, 0.0]]), method="DOP853", rtol=1e-10, atol=1e-12,
+                          t_eval=np.linspace(0.0, 1.0, 1001))
+    assert reference.success
+    for integrator in ("rk4", "dopri5"):
+        run = closedloop.simulate_reduced(coords, start, np.zeros(2), law, dt=DT, duration=1.0, integrator=integrator)
+        gap = np.abs(run.x - reference.y[:2].T).max()
+        print(f"{integrator}: {gap:.2g} rad from DOP853")
+        assert gap <= REFERENCE_TOLERANCE
 
 
 def five_bar_coordinates(tmp_path):
