@@ -24,7 +24,6 @@ tests/test_reduced.py checks this one against it.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from .. import closedloop
 from . import _reduced_terms as terms
