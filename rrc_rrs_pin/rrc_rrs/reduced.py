@@ -8,14 +8,18 @@ removes the closure reactions (J_c H = 0):
 
     (H^T M H) x_ddot = (S H)^T tau - H^T rnea(q, v, a0).
 
-Two routes evaluate the right-hand terms:
+The state x is a set of reduced coordinates of the generic layer
+(:class:`PlatformCoordinates`, behind ``closedloop.Coordinates``), and two
+routes evaluate the right-hand terms:
 
 - ``route="closed_form"`` (default): H^T M H and H^T rnea from the legs'
   Lagrangian in scalar maths (see ``_reduced_terms``), no Pinocchio call,
   compiled by numba when it is installed (the ``fast`` extra) and pure
-  Python otherwise;
-- ``route="pinocchio"``: ``pin.crba`` and ``pin.rnea`` of the URDF tree, the
-  formulation above term by term, as the cross-check.
+  Python otherwise, in a scalar fixed-step loop (RK4 or semi-implicit Euler)
+  written for it: it keeps the 2-RRC/1-RRS at about MuJoCo's speed;
+- ``route="pinocchio"``: the generic ``closedloop.simulate_reduced`` on
+  :class:`PlatformCoordinates`, with ``pin.crba`` and ``pin.rnea`` of the URDF
+  tree, the formulation term by term, as the cross-check.
 
 The generic constrained simulator ``dynamics.simulate`` stays the reference:
 tests/test_reduced.py checks this one against it.
