@@ -28,6 +28,7 @@ _EXPORTS = {
     "_laws": ("FeedForwardPD", "grid_position"),
     "_reduced": ("MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "simulate_reduced"),
     "_rollout": ("ReducedRollout", "rollout"),
+    "_integrators": ("DOPRI5", "EULER", "RK4", "Tableau", "rk_step"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
     "_simulate": ("BAUMGARTE_GAINS", "STABILISATIONS", "Simulation", "TorqueLaw", "mechanical_energy", "simulate"),
@@ -67,6 +68,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._laws import FeedForwardPD, grid_position
     from ._reduced import MAX_VALUES, ReducedSimulation, ReducedTerms, check_simulation_options, check_work_size, simulate_reduced
     from ._rollout import ReducedRollout, rollout
+    from ._integrators import DOPRI5, EULER, RK4, Tableau, rk_step
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
     from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
@@ -134,4 +136,9 @@ __all__ = [
     "check_gains",
     "gain_sweep",
     "score_gains",
+    "DOPRI5",
+    "EULER",
+    "RK4",
+    "Tableau",
+    "rk_step",
 ]

@@ -168,7 +168,10 @@ def rollout(
     failed_at = np.full(B, np.nan)
     alive = np.ones(B, dtype=bool)
     x, xd = np.ascontiguousarray(x0.T), np.ascontiguousarray(xd0.T)  # (3, B)
-    h2, h6 = 0.5 * dt, dt / 6.0
+    def rate(t, y):
+        x, xd = y.reshape(6, B)[:3], y.reshape(6, B)[3:]
+        return np.concatenate([xd, f(t, x, xd)[0]]).ravel()
+
     with np.errstate(all="ignore"):  # failed runs make inf/NaN on the way; they are masked below
         for k in range(N):
             t = k * dt
@@ -184,15 +187,10 @@ def rollout(
             if integrator == "euler":
                 xd = xd + dt * a1
                 x = x + dt * xd
-            else:
-                x2, v2 = x + h2 * xd, xd + h2 * a1
-                a2 = f(t + h2, x2, v2)[0]
-                x3, v3 = x + h2 * v2, xd + h2 * a2
-                a3 = f(t + h2, x3, v3)[0]
-                x4, v4 = x + dt * v3, xd + dt * a3
-                a4 = f(t + dt, x4, v4)[0]
-                x = x + h6 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
-                xd = xd + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            else:  # the state (x, x_dot) of the B runs as one vector for the generic Runge-Kutta step
+                y = closedloop.rk_step(closedloop.RK4, rate, t, np.concatenate([x, xd]).ravel(), dt,
+                                       first_rate=np.concatenate([xd, a1]).ravel()).y.reshape(6, B)
+                x, xd = y[:3].copy(), y[3:].copy()
             # A failed run's state is frozen at its last good value, so that it cannot poison the batch.
             x[:, ~alive], xd[:, ~alive] = x0.T[:, ~alive], 0.0
     fields = {name: np.ascontiguousarray(value.transpose(2, 0, 1)) for name, value in out.items()}
