@@ -99,13 +99,13 @@ class FeedForwardPD:
         k, f = grid_position((t - self.t0) * self._inv_step, self._last)
         c = self.combined[k] + f * self.slopes[k]  # (na, B or 1)
         if theta.ndim == 1:  # one run: the tables and gains are shared (B = 1)
+            if self.batch != 1:
+                raise ParameterError(f"this law holds {self.batch} runs; pass theta and theta_dot as (na, B) arrays")
             return c[:, 0] - self.kp[0] * theta - self.kd[0] * theta_dot
         return c - self.kp * theta - self.kd * theta_dot
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Torques (na,) at time t [s] and tree state (q, v): the ``TorqueLaw`` interface of one run."""
-        if self.batch != 1:
-            raise ParameterError(f"this law holds {self.batch} runs; call actuators(t, theta, theta_dot) with (na, B) arrays")
         return self.actuators(t, q[self._q_act], v[self._v_act])
 
     @classmethod
