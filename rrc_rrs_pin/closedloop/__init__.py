@@ -24,19 +24,27 @@ _EXPORTS = {
         "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual", "internal_modes", "mobility_report",
         "MobilityReport", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
+    "_coordinates": ("ActuatedCoordinates", "Coordinates", "Point"),
     "_events": ("GIMBAL_TOLERANCE", "SINGULARITY_TOLERANCE", "SingularityError", "SingularityEvent", "SingularityWatch"),
     "_floating": (
         "assemble_floating", "BASE_COMPONENTS", "base_prescribed", "floating_inverse_dynamics", "FloatingInverseDynamics",
     ),
     "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration", "solver_for"),
+    "_gains": ("check_gains", "DEFAULT_TORQUE_HEADROOM", "gain_sweep", "GainSweep", "score_gains"),
+    "_integrators": ("DOPRI5", "EULER", "RK4", "rk_step", "Tableau"),
     "_inverse": (
         "batched_inverse_dynamics", "inverse_dynamics", "InverseDynamics", "trajectory_inverse_dynamics",
         "TrajectoryInverseDynamics",
     ),
+    "_laws": ("FeedForwardPD", "grid_position"),
     "_mechanism": ("build_mechanism", "frame_id", "joint_id", "load_mechanism", "Mechanism", "mechanism_from_model", "ROOTS"),
     "_mjcf_export": ("mjcf_twin", "MjcfTwin"),
     "_mjcf_import": ("load_mjcf", "MjcfMechanism", "MujocoCoordinates"),
     "_motion": ("actuated_motion", "Motion"),
+    "_reduced": (
+        "check_simulation_options", "check_work_size", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "simulate_reduced",
+    ),
+    "_rollout": ("ReducedRollout", "rollout"),
     "_simplify": ("merge_revolute_balls", "revolute_balls", "RevoluteBall"),
     "_simulate": ("BAUMGARTE_GAINS", "mechanical_energy", "METHODS", "simulate", "Simulation", "STABILISATIONS", "TorqueLaw"),
     "_spec": ("Closure", "CLOSURE_KINDS", "ClosureSpec"),
@@ -64,9 +72,12 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         residual_and_jacobian,
         velocity_basis,
     )
+    from ._coordinates import ActuatedCoordinates, Coordinates, Point
     from ._events import GIMBAL_TOLERANCE, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._gains import DEFAULT_TORQUE_HEADROOM, GainSweep, check_gains, gain_sweep, score_gains
+    from ._integrators import DOPRI5, EULER, RK4, Tableau, rk_step
     from ._inverse import (
         InverseDynamics,
         TrajectoryInverseDynamics,
@@ -74,10 +85,13 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         inverse_dynamics,
         trajectory_inverse_dynamics,
     )
+    from ._laws import FeedForwardPD, grid_position
     from ._mechanism import ROOTS, Mechanism, build_mechanism, frame_id, joint_id, load_mechanism, mechanism_from_model
     from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
     from ._motion import Motion, actuated_motion
+    from ._reduced import MAX_VALUES, ReducedSimulation, ReducedTerms, check_simulation_options, check_work_size, simulate_reduced
+    from ._rollout import ReducedRollout, rollout
     from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
     from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
