@@ -434,51 +434,78 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int = 2) -> Pa
 
 
 
+MARKER = ".rrc-rrs-pin-set.json"
+"""The file in an output folder that names the command owning the set there, and the set's files."""
+
+STALE_PREFIXES = (".staging-",)
+"""Names of the temporary folders a killed set leaves; removed under the lock by the next set."""
+
+
 class OutputSet:
     """Write a set of files into one folder all or nothing (see the module docstring).
 
     Example:
-        >>> with OutputSet("out", ["a.csv", "b.json"]) as staged:   # doctest: +SKIP
+        >>> with OutputSet("out", ["a.csv", "b.json"], command="run") as staged:   # doctest: +SKIP
         ...     write_csv(staged.path("a.csv"), {"t": t})
         ...     write_json(staged.path("b.json"), summary)
 
     Entering checks every destination, creates the folder if needed, locks
-    it and makes the staging folder; leaving normally moves every staged file
-    into place (each must have been written); leaving by an exception,
-    KeyboardInterrupt included, removes the staged files and any folder the
-    set created, and re-raises.
+    it, refuses a folder whose marker names another command, removes the
+    staging folders a killed run left, and makes the staging folder; leaving
+    normally re-checks the destinations and moves every staged file into
+    place, each old file set aside first, so that a failing move puts every
+    old file back (the previous set stays byte-identical); leaving by an
+    exception, KeyboardInterrupt included, removes the staged files and any
+    folder the set created, and re-raises.
 
     Args:
         folder: the destination folder.
-        names: the file names the set writes into ``folder``.
-        extra: further destination files outside ``folder`` (e.g. an HTML
-            export), each staged beside itself.
+        names: the file names the set writes into ``folder``; None takes
+            whatever regular files the staging folder holds at the commit
+            (a study whose file names depend on its input).
+        command: the command that owns the set, e.g. "run" or "study sweep",
+            recorded in the folder's :data:`MARKER` with the set's files; a
+            folder marked by another command is refused. None writes no marker.
+        extra: further destination files outside the set (e.g. an HTML
+            export), each staged beside itself; one that names a file of the
+            set is refused.
         needed_bytes: the space the set needs in ``folder`` [bytes]; refused
             up front when the file system reports less free.
+        resume: the command writes into ``folder`` itself (a sweep appending
+            its results as they arrive, for a re-run to resume): the marker is
+            written on entering, and the commit moves only what was staged.
 
     Raises:
         OutputError: on entering, when a destination cannot be written (a
             file in the folder's place, a folder in a file's place, no write
-            permission, too little free space) or another run holds the
-            lock; on leaving, when a staged file is missing or cannot be moved.
+            permission, too little free space), another run holds the lock,
+            the folder holds another command's set, or an extra file is one
+            of the set; on leaving, when a staged file is missing or cannot
+            be moved (the previous files are then restored).
     """
 
     def __init__(
         self,
         folder: str | os.PathLike[str],
-        names: Sequence[str],
+        names: Sequence[str] | None,
         *,
+        command: str | None = None,
         extra: Sequence[str | os.PathLike[str]] = (),
         needed_bytes: int = 0,
+        resume: bool = False,
     ):
         self.folder = Path(folder)
-        self.names = list(names)
+        self.names = None if names is None else list(names)
+        self.command = command
         self.extra = [Path(p) for p in extra]
         self.needed_bytes = int(needed_bytes)
+        self.resume = bool(resume)
         self._created: list[Path] = []
         self._lock_fd: int | None = None
         self._staging: Path | None = None
         self._extra_staged: dict[Path, Path] = {}
+        self._previous: dict | None = None
+        self._committed: list[str] = []
 
     # ------------------------------------------------------------- interface
 
@@ -491,8 +518,8 @@ class OutputSet:
 
     def path(self, name: str) -> Path:
         """The staging path of one of ``names``; write the file there."""
-        if self._staging is None or name not in self.names:
-            raise ParameterError(f"'{name}' is not a file of this output set (files: {', '.join(self.names)})")
+        if self._staging is None or (self.names is not None and name not in self.names):
+            raise ParameterError(f"'{name}' is not a file of this output set (files: {', '.join(self.names or [])})")
         return self._staging / name
 
     def extra_path(self, destination: str | os.PathLike[str]) -> Path:
@@ -503,17 +530,23 @@ class OutputSet:
             raise ParameterError(f"{destination} is not an extra file of this output set") from None
 
     def destinations(self) -> list[Path]:
-        """Every final path, folder files first."""
-        return [self.folder / n for n in self.names] + self.extra
+        """Every final path, folder files first (after the commit of a set of unnamed files: the files committed)."""
+        names = self._committed if self.names is None else self.names
+        return [self.folder / n for n in names] + self.extra
 
     def __enter__(self) -> OutputSet:
         try:
-            _check_folder_destination(self.folder, self.names, self.needed_bytes)
+            self._check_extra()
+            _check_folder_destination(self.folder, self.names or [], self.needed_bytes)
             for path in self.extra:
                 _check_folder_destination(path.parent, [path.name], 0)
             self._created = _make_folders(self.folder)
             self._lock_fd = _lock(self.folder)
-            self._staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=self.folder))
+            self._previous = self._check_owner()
+            _remove_stale(self.folder)
+            if self.resume and self.command is not None:
+                write_json(self.folder / MARKER, self._marker(self._previous_files()))
+            self._staging = Path(tempfile.mkdtemp(prefix=STALE_PREFIXES[0], dir=self.folder))
             for path in self.extra:
                 self._created += _make_folders(path.parent)
                 fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -548,22 +581,73 @@ class OutputSet:
 
     # ------------------------------------------------------------- internals
 
+    def _check_extra(self) -> None:
+        """Refuse an extra destination that is a file of the set or its marker: it would replace the data."""
+        own = {os.path.abspath(self.folder / n) for n in [*(self.names or []), MARKER]}
+        inside = os.path.abspath(self.folder)
+        for path in self.extra:
+            where = os.path.abspath(path)
+            if where in own or (self.names is None and os.path.dirname(where) == inside):
+                raise OutputError(
+                    f"{path} is a file of the output set in {self.folder}; write it elsewhere, or pick another output folder",
+                    path=path,
+                )
+
+    def _check_owner(self) -> dict | None:
+        """The folder's marker, or None; raise when it names another command."""
+        marker = self.folder / MARKER
+        if not os.path.lexists(marker):
+            return None
+        try:
+            content = json.loads(marker.read_text(encoding="utf-8"))
+            owner = content["command"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise OutputError(
+                f"{marker} is unreadable; {self.folder} may hold another command's outputs: pick another output folder",
+                path=self.folder,
+            ) from None
+        if self.command is not None and owner != self.command:
+            raise OutputError(
+                f"{self.folder} holds the outputs of 'rrc-rrs-pin {owner}', not of 'rrc-rrs-pin {self.command}'; "
+                "pick another output folder (or remove that one)",
+                path=self.folder,
+            )
+        return content
+
+    def _previous_files(self) -> list[str]:
+        files = (self._previous or {}).get("files", [])
+        return [f for f in files if isinstance(f, str)]
+
+    def _marker(self, files: Sequence[str]) -> dict:
+        return {"command": self.command, "files": sorted(set(files))}
+
+    def _staged_names(self) -> list[str]:
+        if self.names is not None:
+            missing = [n for n in self.names if not (self._staging / n).is_file()]
+            if missing:
+                raise OutputError(
+                    f"the output set in {self.folder} misses {', '.join(missing)}; nothing was replaced", path=self.folder
+                )
+            return list(self.names)
+        return sorted(p.name for p in self._staging.iterdir() if p.is_file() and p.name != MARKER)
+
     def _commit(self) -> None:
-        missing = [n for n in self.names if not (self._staging / n).is_file()]
-        if missing:
-            raise OutputError(f"the output set in {self.folder} misses {', '.join(missing)}; nothing was replaced", path=self.folder)
-        # Everything is written; what is left are renames within each file system.
-        for name in self.names:
-            try:
-                os.replace(self._staging / name, self.folder / name)
-            except OSError as error:
-                raise _output_error(self.folder / name, error) from None
-        for path, staged in self._extra_staged.items():
-            try:
-                os.replace(staged, path)
-            except OSError as error:
-                raise _output_error(path, error) from None
+        names = self._staged_names()
+        moves = [(self._staging / n, self.folder / n) for n in names]
+        if self.command is not None:
+            # The old set's files that the new one lacks (a study slice no longer asked for) go too.
+            kept = self._previous_files() if self.resume else []
+            write_json(self._staging / MARKER, self._marker([*names, *kept]))
+            moves.append((self._staging / MARKER, self.folder / MARKER))
+        moves += [(staged, destination) for destination, staged in self._extra_staged.items()]
+        obsolete = [] if self.resume else [self.folder / f for f in self._previous_files() if f not in names]
+        # Re-check now: a folder may have appeared at a destination since the set was opened.
+        for _, destination in moves:
+            if destination.is_dir():
+                raise OutputError(f"cannot write {destination}: a folder of that name is in the way; nothing was replaced", path=destination)
+        _replace_all(moves, [p for p in obsolete if os.path.isfile(p) and p.parent == self.folder])
         self._extra_staged = {}
+        self._committed = names
         _fsync_directory(self.folder)
         self._created = []  # they now hold the set
         self._discard()
@@ -583,6 +667,65 @@ class OutputSet:
         if self._lock_fd is not None:
             os.close(self._lock_fd)  # closing releases the flock
             self._lock_fd = None
+
+
+def _aside(path: Path) -> Path:
+    """A free hidden name beside ``path`` to park its old content during a commit."""
+    return path.with_name(f".{path.name}.{secrets.token_hex(4)}.old.tmp")
+
+
+def _replace_all(moves: Sequence[tuple[Path, Path]], obsolete: Sequence[Path]) -> None:
+    """Move each staged file over its destination and remove ``obsolete``, all or nothing.
+
+    Each old file is first renamed aside (same folder, so same file system);
+    when any rename fails, every step done is undone in reverse order, so the
+    old files are back under their names, byte-identical (the very inodes).
+
+    Raises:
+        OutputError: a rename failed; the previous files are restored.
+    """
+    undo: list[tuple[Path, Path]] = []  # (from, to) renames that reverse each step
+    parked: list[Path] = []
+    try:
+        for source, destination in [*moves, *((None, p) for p in obsolete)]:
+            if os.path.lexists(destination):
+                if os.path.isdir(destination) and not os.path.islink(destination):
+                    raise IsADirectoryError(21, "a folder of that name is in the way", str(destination))
+                old = _aside(destination)
+                os.rename(destination, old)
+                undo.append((old, destination))
+                parked.append(old)
+            if source is not None:
+                os.replace(source, destination)
+                undo.append((destination, source))
+    except BaseException as error:  # an interrupt too: never leave half a set
+        for origin, target in reversed(undo):
+            with contextlib.suppress(OSError):
+                os.replace(origin, target)
+        if not isinstance(error, OSError):
+            raise
+        where = getattr(error, "filename", None) or (moves[0][1] if moves else "")
+        raise OutputError(
+            f"cannot write {where}: {_reason(error)}; the previous outputs were put back unchanged", path=Path(str(where))
+        ) from None
+    for old in parked:
+        _remove_quietly(old)
+
+
+def _remove_stale(folder: Path) -> None:
+    """Remove what a killed set left in ``folder``: staging folders and parked or temporary files.
+
+    Called under the folder's lock, so no living set owns them.
+    """
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for entry in entries:
+        if entry.name.startswith(STALE_PREFIXES) and entry.is_dir(follow_symlinks=False):
+            shutil.rmtree(entry.path, ignore_errors=True)
+        elif entry.name.startswith(".") and entry.name.endswith(".tmp") and entry.is_file(follow_symlinks=False):
+            _remove_quietly(Path(entry.path))
 
 
 def _nearest_existing(folder: Path) -> Path:

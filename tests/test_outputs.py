@@ -323,3 +323,116 @@ def test_csv_stream_equals_write_csv(tmp_path):
     assert np.array_equal(np.column_stack(list(read_csv(tmp_path / "streamed.csv").values())), table)
     with pytest.raises(ParameterError, match="row 51"):
         stream.write(np.array([[0.0, 1.0, 2.0], [np.nan, 0.0, 0.0]]))
+
+
+# --------------------------------------------------------------------------- owners, stale staging, rollback
+
+from rrc_rrs_pin.outputs import MARKER  # noqa: E402
+
+
+def _snapshot(folder):
+    """{relative path: bytes} of every file under ``folder``, hidden ones included."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _owned_set(folder, command, text, names=("a.txt", "b.txt")):
+    with OutputSet(folder, list(names), command=command) as staged:
+        for name in names:
+            staged.path(name).write_text(f"{name}: {text}")
+
+
+def test_a_folder_of_another_command_is_refused_and_its_own_is_reused(tmp_path):
+    """The marker names the owner: another command is refused before the block runs; the owner writes again."""
+    _owned_set(tmp_path, "run", "old")
+    assert json.loads((tmp_path / MARKER).read_text()) == {"command": "run", "files": ["a.txt", "b.txt"]}
+    before = _snapshot(tmp_path)
+    ran = []
+    with pytest.raises(OutputError, match="holds the outputs of 'rrc-rrs-pin run', not of 'rrc-rrs-pin gains'"):
+        with OutputSet(tmp_path, ["a.txt"], command="gains"):
+            ran.append(True)
+    assert ran == [] and _snapshot(tmp_path) == before
+    _owned_set(tmp_path, "run", "new")
+    assert (tmp_path / "a.txt").read_text() == "a.txt: new"
+
+
+def test_files_of_the_previous_set_that_the_new_one_lacks_are_removed(tmp_path):
+    """A set of unnamed files (a study) replaces the whole previous set, not just the files of the same names."""
+    with OutputSet(tmp_path, None, command="study workspace") as staged:
+        (staged.staging / "slice_1.png").write_text("1")
+        (staged.staging / "slice_2.png").write_text("2")
+    with OutputSet(tmp_path, None, command="study workspace") as staged:
+        (staged.staging / "slice_1.png").write_text("one")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MARKER, "slice_1.png"]
+    assert staged.destinations() == [tmp_path / "slice_1.png"]
+
+
+def test_stale_staging_of_a_killed_set_is_removed_under_the_lock(tmp_path):
+    """A .staging-* folder and parked temporaries left by a SIGKILL vanish at the next set."""
+    (tmp_path / ".staging-dead").mkdir()
+    (tmp_path / ".staging-dead" / "a.txt").write_text("half")
+    (tmp_path / ".a.txt.1234.old.tmp").write_text("parked")
+    (tmp_path / "keep.txt").write_text("not ours")
+    _owned_set(tmp_path, "run", "new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MARKER, "a.txt", "b.txt", "keep.txt"]
+
+
+def test_an_extra_file_naming_a_file_of_the_set_is_refused(tmp_path):
+    """--html out/summary.json must not replace the data with the animation."""
+    _owned_set(tmp_path, "run", "old")
+    before = _snapshot(tmp_path)
+    for clash in ("a.txt", MARKER):
+        with pytest.raises(OutputError, match="is a file of the output set"):
+            with OutputSet(tmp_path, ["a.txt", "b.txt"], command="run", extra=[tmp_path / "x" / ".." / clash]):
+                pass
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_folder_appearing_at_a_destination_before_the_commit_rolls_back(tmp_path):
+    """The destinations are checked again at the commit; the previous set stays byte-identical."""
+    _owned_set(tmp_path, "run", "old")
+    before = _snapshot(tmp_path)
+    with pytest.raises(OutputError, match="b.txt: a folder of that name is in the way"):
+        with OutputSet(tmp_path, ["a.txt", "b.txt"], command="run") as staged:
+            staged.path("a.txt").write_text("new")
+            staged.path("b.txt").write_text("new")
+            (tmp_path / "b.txt").unlink()
+            (tmp_path / "b.txt").mkdir()
+    (tmp_path / "b.txt").rmdir()
+    after = _snapshot(tmp_path)
+    assert after == {k: v for k, v in before.items() if k != "b.txt"}
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".staging") or p.name.endswith(".tmp")]
+
+
+def test_a_rename_failing_midway_puts_every_old_file_back(tmp_path, monkeypatch):
+    """The second move of the commit fails: the first file moved is undone, the old inodes are back."""
+    _owned_set(tmp_path, "run", "old")
+    before, inode = _snapshot(tmp_path), (tmp_path / "a.txt").stat().st_ino
+    real_replace, calls = os.replace, []
+
+    def failing_replace(source, destination):
+        calls.append(destination)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device", str(destination))
+        return real_replace(source, destination)
+
+    monkeypatch.setattr(os, "replace", failing_replace)
+    with pytest.raises(OutputError, match="No space left on device; the previous outputs were put back unchanged"):
+        with OutputSet(tmp_path, ["a.txt", "b.txt"], command="run") as staged:
+            staged.path("a.txt").write_text("new")
+            staged.path("b.txt").write_text("new")
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert _snapshot(tmp_path) == before and (tmp_path / "a.txt").stat().st_ino == inode
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MARKER, "a.txt", "b.txt"]
+
+
+def test_a_resumable_set_marks_its_folder_on_entering(tmp_path):
+    """A sweep writes into its folder as it goes: the marker is there even if it is interrupted."""
+    with pytest.raises(KeyboardInterrupt):
+        with OutputSet(tmp_path, None, command="study sweep", resume=True):
+            (tmp_path / "results.jsonl").write_text("{}\n")
+            raise KeyboardInterrupt
+    assert json.loads((tmp_path / MARKER).read_text())["command"] == "study sweep"
+    assert (tmp_path / "results.jsonl").read_text() == "{}\n"
+    with pytest.raises(OutputError, match="holds the outputs of 'rrc-rrs-pin study sweep'"):
+        with OutputSet(tmp_path, ["a.txt"], command="run"):
+            pass

@@ -219,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                 outputs = OutputSet(
                     args.out,
                     _output_names(),
+                    command="run",
                     extra=[args.html] if args.html else [],
                     needed_bytes=config.samples * CSV_BYTES_PER_SAMPLE + FIGURE_BYTES + (HTML_BYTES if args.html else 0),
                 )

@@ -22,6 +22,7 @@ _EXPORTS = {
         "MobilityReport", "actuation_bases", "closure_drift", "closure_jacobian", "closure_residual",
         "internal_modes", "mobility_report", "numerical_rank", "residual_and_jacobian", "velocity_basis",
     ),
+    "_guards": ("STATE_TOLERANCE", "check_work", "require_consistent_state"),
     "_forward": ("DynamicsSolver", "ForwardDynamics", "forward_dynamics", "kkt_acceleration", "solver_for"),
     "_inverse": ("InverseDynamics", "TrajectoryInverseDynamics", "inverse_dynamics", "trajectory_inverse_dynamics"),
     "_mechanism": ("Mechanism", "build_mechanism", "frame_id", "joint_id", "load_mechanism"),
@@ -57,6 +58,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         velocity_basis,
     )
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._guards import STATE_TOLERANCE, check_work, require_consistent_state
     from ._inverse import InverseDynamics, TrajectoryInverseDynamics, inverse_dynamics, trajectory_inverse_dynamics
     from ._mechanism import Mechanism, build_mechanism, frame_id, joint_id, load_mechanism
     from ._simulate import BAUMGARTE_GAINS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
@@ -77,6 +79,7 @@ __all__ = [
     "ParameterError",
     "ClosedLoopError",
     "STABILISATIONS",
+    "STATE_TOLERANCE",
     "Simulation",
     "SimulationError",
     "SingularConfigurationError",
@@ -85,6 +88,7 @@ __all__ = [
     "actuation_bases",
     "assemble",
     "build_mechanism",
+    "check_work",
     "closure_drift",
     "closure_jacobian",
     "closure_residual",
@@ -101,6 +105,7 @@ __all__ = [
     "mobility_report",
     "numerical_rank",
     "project_configuration",
+    "require_consistent_state",
     "residual_and_jacobian",
     "simulate",
     "solver_for",

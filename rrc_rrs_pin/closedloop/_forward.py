@@ -30,6 +30,7 @@ import weakref
 import numpy as np
 import pinocchio as pin
 
+from ._guards import require_consistent_state
 from ._closures import RANK_TOLERANCE, closure_drift, closure_jacobian
 from ._errors import ForwardDynamicsError, ParameterError
 from ._mechanism import Mechanism
@@ -273,6 +274,7 @@ def forward_dynamics(mech: Mechanism, q, v, tau, *, mu: float | None = None) -> 
         raise ParameterError(f"q, v, tau must have shapes ({model.nq},), ({model.nv},), ({len(mech.actuated)},); got {q.shape}, {v.shape}, {tau.shape}")
     if not (np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(tau).all()):
         raise ParameterError("q, v or tau contains NaN or infinity")
+    require_consistent_state(mech, q, v, what="forward_dynamics")
     solver = solver_for(mech) if mu is None else DynamicsSolver(mech, mu)
     fallbacks = solver.fallbacks
     a = solver.lcaba(q, v, tau).copy()

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._assembly import assemble, consistent_acceleration, project_configuration
+from ._guards import require_consistent_state
 from ._closures import actuation_bases, closure_drift, closure_jacobian, velocity_basis
 from ._errors import ClosureError, ParameterError
 from ._mechanism import Mechanism
@@ -108,6 +109,7 @@ def inverse_dynamics(mech: Mechanism, q, v, a) -> InverseDynamics:
             the closure rank changes along the samples.
     """
     q, v, a, single = _check_state(mech, q, v, a)
+    require_consistent_state(mech, q, what="inverse_dynamics")  # v and a: _check_consistency below
     model, data = mech.model, mech.create_data()
     n, m, nv = len(q), mech.constraint_rows, model.nv
     J, drift, generalized = np.empty((n, m, nv)), np.empty((n, m)), np.empty((n, nv))
