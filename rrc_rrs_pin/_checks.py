@@ -12,7 +12,14 @@ import math
 import numbers
 import sys
 
+from .closedloop._guards import check_work
 from .errors import ParameterError
+
+__all__ = ["LARGEST_FLOAT", "MAX_INTEGER_DIGITS", "check_work", "positive_number", "real_number", "whole_number"]
+
+MAX_INTEGER_DIGITS = 18
+"""Most digits of an integer field (a count, a seed): 10**18 is past any real count, and a
+5,000-digit integer is refused here in one line instead of by Python's int-string limit."""
 
 LARGEST_FLOAT = sys.float_info.max
 """The largest finite double, ~1.8e308: the limit an integer such as 10**400 breaks."""
@@ -50,11 +57,18 @@ def positive_number(value, what: str) -> float:
 def whole_number(value, what: str) -> int:
     """Return ``value`` as an int: a Python or numpy integer, not a bool or a float."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ParameterError(f"{what} must be an integer, got {value!r} ({type(value).__name__})")
-    return int(value)
+        raise ParameterError(f"{what} must be an integer, got {_short(value)} ({type(value).__name__})")
+    number = int(value)
+    if abs(number) >= 10**MAX_INTEGER_DIGITS:
+        raise ParameterError(f"{what} = {_short(number)} has more than the {MAX_INTEGER_DIGITS} digits an integer field may have")
+    return number
 
 
 def _short(value) -> str:
-    """A huge integer's text cut to its magnitude, so that a message stays one readable line."""
-    text = str(value)
+    """A value's text cut short, a huge integer's to its magnitude, so that a message stays one readable line."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**24:
+        return f"an integer of about {int(abs(value).bit_length() * 0.30103) + 1} digits"  # str() itself fails past 4300 digits
+    text = repr(value) if isinstance(value, str) else str(value)
+    if len(text) > 60:
+        return text[:24] + f"...({len(text)} characters)"
     return text if len(text) <= 24 else f"{text[:6]}...({len(text)} digits)"

@@ -41,17 +41,7 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict:
         ParameterError: when the file is missing, not a regular file, too
             large, not UTF-8 text, not valid TOML, or nested too deeply.
     """
-    path = Path(path)
-    try:
-        with open(path, "rb") as handle:
-            info = os.fstat(handle.fileno())
-            if not stat.S_ISREG(info.st_mode):
-                raise ParameterError(f"{what} {path} is not a regular file")
-            raw = handle.read(MAX_FILE_BYTES + 1)
-    except OSError as error:
-        raise ParameterError(f"cannot read {what} {path}: {error.strerror or error}") from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise ParameterError(f"{what} {path} is larger than the limit of {MAX_FILE_BYTES} bytes")
+    raw = read_regular_file(path, what, MAX_FILE_BYTES)
     try:
         text = raw.decode("utf-8-sig")  # a byte-order mark, as some editors write, is not TOML's business
     except UnicodeDecodeError:
@@ -62,6 +52,45 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict:
         raise ParameterError(f"{what} {path} is not valid TOML: {error}") from None
     except RecursionError:
         raise ParameterError(f"{what} {path} nests tables or arrays too deeply to read") from None
+    except ValueError as error:  # an integer past Python's int-string limit (4300 digits)
+        reason = str(error).split(";")[0]
+        raise ParameterError(f"{what} {path} holds a value that cannot be read: {reason}") from None
+
+
+def read_regular_file(path, what: str, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes; anything else is one ParameterError line.
+
+    The path is checked before it is opened, and opened without blocking, so
+    that a FIFO (which would block ``open`` until a writer comes) or a device
+    such as ``/dev/zero`` is refused at once.
+
+    Raises:
+        ParameterError: a path that is not a str or path-like, missing,
+            unreadable, not a regular file, or larger than ``limit``.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ParameterError(f"the {what} path must be a str or a path, got {path!r} ({type(path).__name__})")
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise ParameterError(f"cannot read {what} {path}: Is a directory")
+        if not stat.S_ISREG(mode):
+            raise ParameterError(f"{what} {path} is not a regular file (a FIFO, a device or a socket)")
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with open(fd, "rb") as handle:
+            if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):  # replaced between the two looks
+                raise ParameterError(f"{what} {path} is not a regular file")
+            raw = handle.read(limit + 1)
+    except ParameterError:
+        raise
+    except OSError as error:
+        raise ParameterError(f"cannot read {what} {path}: {error.strerror or error}") from None
+    except ValueError as error:  # an embedded NUL in the path
+        raise ParameterError(f"cannot read {what} {path!r}: {error}") from None
+    if len(raw) > limit:
+        raise ParameterError(f"{what} {path} is larger than the limit of {limit} bytes")
+    return raw
 
 
 def _value(hint: Any, value: Any, what: str) -> Any:

@@ -83,7 +83,7 @@ def test_cli_writes_the_study(tmp_path):
     out = _cli("--config", str(config), "--out", str(tmp_path / "out"), "--kp", "100", "1000", "2", "--kd", "10", "40", "2", cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("best of 4 pairs: Kp = ")
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["gains.csv", "gains.json", "gains.png"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".rrc-rrs-pin-set.json", "gains.csv", "gains.json", "gains.png"]
 
 
 @pytest.mark.parametrize("args, text", [(["--kp", "0", "10", "3"], "--kp range"), (["--dt", "-1"], "--dt")])

@@ -202,13 +202,26 @@ def summary(sweep: GainSweep) -> dict:
     return result
 
 
+OUTPUT_FILES = ("gains.png", "gains.csv", "gains.json")
+
+
 def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
-    """Write gains.png, gains.csv and gains.json into ``out``, each atomically; return their paths."""
+    """Write gains.png, gains.csv and gains.json into ``out`` as one set, all or nothing; return their paths.
+
+    The set is staged and committed by :class:`rrc_rrs_pin.outputs.OutputSet`
+    (owner "gains"): a failure anywhere leaves the previous set byte-identical.
+    """
+    with outputs.OutputSet(out, OUTPUT_FILES, command="gains") as staged:
+        _write_files(sweep, staged.staging)
+    return staged.destinations()
+
+
+def _write_files(sweep: GainSweep, folder: Path) -> None:
+    """Write the three files into ``folder`` (the staging folder)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
-    folder = outputs.ensure_directory(out)
     KP, KD = np.meshgrid(sweep.kp, sweep.kd)
     columns = {
         "kp": KP.ravel(), "kd": KD.ravel(), "completed": sweep.completed.ravel().astype(float),
@@ -221,8 +234,8 @@ def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
         for row in zip(*columns.values()):
             handle.write(",".join(repr(float(value)) for value in row) + "\n")
 
-    csv = outputs.atomic_write(folder / "gains.csv", write_table)
-    js = outputs.write_json(folder / "gains.json", summary(sweep))
+    outputs.write_json(folder / "gains.json", summary(sweep))  # first: a value JSON cannot hold fails before the rest
+    outputs.atomic_write(folder / "gains.csv", write_table)
     figure = Figure(figsize=(11.0, 4.6))
     FigureCanvasAgg(figure)
     maps = (
@@ -259,7 +272,6 @@ def write_outputs(sweep: GainSweep, out: str | Path) -> list[Path]:
     png = folder / "gains.png"
     with outputs.atomic_open(png, "wb") as handle:
         figure.savefig(handle, format="png", dpi=110, metadata={"Software": None})
-    return [png, csv, js]
 
 
 DESCRIPTION = (
@@ -269,38 +281,86 @@ DESCRIPTION = (
 EPILOG = "Without --config the workload is the periodic screening motion (rrc_rrs_pin/configs/periodic.toml)."
 
 
+MAX_PAIR_STEPS = 4_000_000
+"""Most (Kp, Kd) pairs x integration steps of one study: 16 x the default's 256 x 2000. The rollout keeps
+a few (pairs, steps, 3) float arrays, about 100 MB each at this limit; --max-work raises it."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--config", type=Path, metavar="FILE.toml", help="parameters, trajectory and working mode (default: the periodic screening)")
-    parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="output folder (default: out/)")
+    parser.add_argument("--out", type=Path, default=Path("out") / "gains", metavar="DIR", help="output folder (default: out/gains/)")
     parser.add_argument("--kp", type=float, nargs=3, default=DEFAULT_KP, metavar=("MIN", "MAX", "N"), help="log-spaced Kp grid [N m/rad] (default: 10 1e5 16)")
     parser.add_argument("--kd", type=float, nargs=3, default=DEFAULT_KD, metavar=("MIN", "MAX", "N"), help="log-spaced Kd grid [N m s/rad] (default: 0.3 3000 16)")
     parser.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="S", help="control and integration step [s] (default: 0.001)")
     parser.add_argument("--payload-scale", type=float, default=DEFAULT_PAYLOAD_SCALE, metavar="S", help="plant platform mass / model's (default: 1.2)")
     parser.add_argument("--torque-limit", type=float, metavar="NM", help="peak torque the best pair may use [N m] (default: 1.5 x the feed-forward's peak)")
+    parser.add_argument("--max-work", type=float, default=MAX_PAIR_STEPS, metavar="N",
+                        help=f"most pairs x steps to simulate (default: {MAX_PAIR_STEPS:,}); raise it on purpose for a larger study")  # fmt: skip
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
-    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known platform-inertia warning
-    try:
-        if not (args.dt > 0 and math.isfinite(args.dt)):
-            raise ParameterError(f"--dt must be a finite number > 0 s, got {args.dt!r}")
-        if args.config is None:
-            params, trajectory, mode = load_config(None).params, PeriodicScreening(), PAPER_MODE
-        else:
-            config = load_config(args.config)
-            params, trajectory, mode = config.params, config.trajectory, config.mode
-        kp = gain_grid(args.kp[0], args.kp[1], args.kp[2], "--kp")
-        kd = gain_grid(args.kd[0], args.kd[1], args.kd[2], "--kd")
-        sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
-                           payload_scale=args.payload_scale, torque_limit=args.torque_limit)
-        paths = write_outputs(sweep, args.out)
-    except ClosedLoopError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+def _grid_count(value: float, name: str) -> int:
+    """The N of --kp/--kd: a whole number >= 1 (inf, nan and 2.5 are refused in one line)."""
+    if not (math.isfinite(value) and value >= 1 and value == int(value)):
+        raise ParameterError(f"{name} N must be a whole number >= 1, got {value!r}")
+    return int(value)
+
+
+def check_arguments(args: argparse.Namespace, trajectory) -> int:
+    """Refuse bad option values, and a study too large, before anything is computed; return the step count.
+
+    Raises:
+        ParameterError: one line naming the option, its value and the rule.
+    """
+    from ..closedloop._guards import check_work
+    from ..rrc_rrs.config import MIN_SAMPLES_PER_PERIOD
+
+    for name in ("kp", "kd"):
+        low, high, count = getattr(args, name)
+        _grid_count(count, f"--{name}")
+        gain_grid(low, high, 1, f"--{name}")  # the range rule, without building the grid
+    for name, value in (("--payload-scale", args.payload_scale), ("--torque-limit", args.torque_limit), ("--max-work", args.max_work)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
+    finest = trajectory.shortest_period / MIN_SAMPLES_PER_PERIOD
+    if not (math.isfinite(args.dt) and 0 < args.dt <= finest):
+        raise ParameterError(
+            f"--dt must be in (0, {finest:.3g}] s: {MIN_SAMPLES_PER_PERIOD} steps per {trajectory.shortest_period:.3g} s, "
+            f"the shortest time scale of the motion; got {args.dt!r}"
+        )
+    steps = trajectory.duration / args.dt
+    check_work(args.kp[2] * args.kd[2] * steps, args.max_work, "the gain study's pairs x steps",
+               "use fewer pairs, a larger --dt, or raise --max-work on purpose")  # fmt: skip
+    return int(round(steps))
+
+
+def check_motion(params, trajectory, mode, steps: int) -> None:
+    """Refuse a reference motion that meets or crosses a singularity, as ``run`` does.
+
+    Raises:
+        SingularMotionError, UnreachablePoseError: naming the kind, the time and the leg.
+    """
+    from ..rrc_rrs.singularity import MotionTracker
+    from ..rrc_rrs.trajectory import sample_times
+
+    t = sample_times(trajectory.duration, steps + 1)
+    MotionTracker(params, mode).update(t, trajectory.sample(t).pose)
+
+
+def _study(args: argparse.Namespace) -> int:
+    if args.config is None:
+        params, trajectory, mode = load_config(None).params, PeriodicScreening(), PAPER_MODE
+    else:
+        config = load_config(args.config)
+        params, trajectory, mode = config.params, config.trajectory, config.mode
+    steps = check_arguments(args, trajectory)
+    check_motion(params, trajectory, mode, steps)
+    kp = gain_grid(args.kp[0], args.kp[1], int(args.kp[2]), "--kp")
+    kd = gain_grid(args.kd[0], args.kd[1], int(args.kd[2]), "--kd")
+    sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
+                       payload_scale=args.payload_scale, torque_limit=args.torque_limit)  # fmt: skip
+    paths = write_outputs(sweep, args.out)
     best = summary(sweep)["best"]
     if best is None:
         print(f"no pair qualified ({int(sweep.completed.sum())} of {sweep.completed.size} runs completed)")
@@ -313,6 +373,15 @@ def main(argv: list[str] | None = None) -> int:
     for path in paths:
         print(path)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ._lifecycle import run_command
+
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known platform-inertia warning
+    return run_command(PROG, lambda: _study(args))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,10 @@ from ._mechanism import Mechanism
 ASSEMBLY_TOLERANCE = 1e-12
 """Residual norm an assembly must reach [m, rad]: far below the 1e-10 acceptance bound."""
 
+ASSEMBLY_ACCEPTANCE = 1e-10
+"""The loosest residual an assembly may have [m, rad]: ``assemble(tol=...)`` above it is refused, since
+the dynamics of a configuration further off the closures mean nothing (see _guards.STATE_TOLERANCE)."""
+
 MAX_STEP = 0.5
 """Largest change of any coordinate in one Newton step [rad or m]."""
 
@@ -155,14 +159,26 @@ def assemble(mech: Mechanism, theta, q_guess=None, *, tol: float = ASSEMBLY_TOLE
         The assembly nearest q_guess: .q (nq,), .residual, .iterations.
 
     Raises:
-        ParameterError: on a theta or q_guess of the wrong shape or not finite.
+        ParameterError: on a theta or q_guess of the wrong shape or not finite,
+            or a ``tol`` that is not in (0, ASSEMBLY_ACCEPTANCE].
         ClosureError: when no assembly is reached (see :func:`project_configuration`).
     """
     model = mech.model
-    theta = np.asarray(theta, dtype=float)
+    if not (isinstance(tol, (int, float, np.floating)) and 0.0 < tol <= ASSEMBLY_ACCEPTANCE):
+        raise ParameterError(
+            f"assemble's tol = {tol!r} must be in (0, {ASSEMBLY_ACCEPTANCE:g}] m/rad: a looser residual is no assembly "
+            "(project_configuration projects with any tolerance)"
+        )
+    try:
+        theta = np.asarray(theta, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"theta must be {len(mech.actuated)} numbers for {', '.join(mech.actuated)}, got {theta!r}") from None
     if theta.shape != (len(mech.actuated),) or not np.all(np.isfinite(theta)):
         raise ParameterError(f"theta must be {len(mech.actuated)} finite values for {', '.join(mech.actuated)}, got {theta!r}")
-    q0 = pin.neutral(model) if q_guess is None else np.array(q_guess, dtype=float)
+    try:
+        q0 = pin.neutral(model) if q_guess is None else np.array(q_guess, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"q_guess must be {model.nq} numbers, got {q_guess!r}") from None
     if q0.shape != (model.nq,) or not np.all(np.isfinite(q0)):
         raise ParameterError(f"q_guess must be {model.nq} finite values, got shape {q0.shape}")
     q0 = pin.normalize(model, q0)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import positive_number, real_number, whole_number
+from .._checks import check_work, positive_number, real_number, whole_number
 from ..errors import ParameterError, unknown_name_message
 from ..tomlfile import dataclass_from_table
 
@@ -162,14 +162,22 @@ class PeriodicScreening:
 
     @property
     def shortest_period(self) -> float:
-        """The shortest time scale of the motion [s]: the vibration's period 1 / frequency."""
-        return 1.0 / self.frequency
+        """The shortest time scale of the motion [s]: the vibration's period 1 / frequency, or the ramp if shorter.
+
+        A ramp far shorter than the sampling step would let the motion jump
+        from rest to full amplitude between two samples; counting it here makes
+        every sampling rule (``RunConfig``, the gain study's dt) resolve it too.
+        """
+        return min(1.0 / self.frequency, self.ramp)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "trajectory") -> PeriodicScreening:
         """Build from a TOML table keyed by the field names."""
         return dataclass_from_table(cls, data, source, kind="trajectory key")
 
+
+MAX_SAMPLE_TIMES = 20_000_000
+"""Most times :func:`sample_times` returns at once (160 MB): a longer grid is asked for in chunks."""
 
 TRAJECTORIES = {"cycloid": CycloidTrajectory, "periodic": PeriodicScreening}
 """Trajectory kinds by their config name."""
@@ -193,7 +201,7 @@ def sample_times(duration: float, samples: int, start: int = 0, stop: int | None
 
     Raises:
         ParameterError: duration not finite and > 0, samples not an integer >= 2,
-            or a chunk outside [0, samples).
+            a chunk outside [0, samples), or one longer than MAX_SAMPLE_TIMES.
     """
     duration = positive_number(duration, "duration")
     samples = whole_number(samples, "samples")
@@ -203,6 +211,8 @@ def sample_times(duration: float, samples: int, start: int = 0, stop: int | None
     start = whole_number(start, "start")
     if not 0 <= start <= stop <= samples:
         raise ParameterError(f"chunk [{start}, {stop}) must lie within the {samples} samples")
+    check_work(stop - start, MAX_SAMPLE_TIMES, f"the chunk [{start}, {stop}) of sample_times",
+               "ask for the grid in chunks with start and stop")  # fmt: skip
     t = np.arange(start, stop) * (duration / (samples - 1))
     if stop == samples and stop > start:
         t[-1] = duration  # as np.linspace: the last instant is the duration exactly
