@@ -8,6 +8,7 @@ value and the rule it breaks.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import numbers
 import sys
@@ -15,7 +16,7 @@ import sys
 from .closedloop._guards import check_work
 from .errors import ParameterError
 
-__all__ = ["LARGEST_FLOAT", "MAX_INTEGER_DIGITS", "check_work", "positive_number", "real_number", "whole_number"]
+__all__ = ["LARGEST_FLOAT", "MAX_INTEGER_DIGITS", "check_work", "listen_address", "positive_number", "real_number", "whole_number"]
 
 MAX_INTEGER_DIGITS = 18
 """Most digits of an integer field (a count, a seed): 10**18 is past any real count, and a
@@ -72,3 +73,30 @@ def _short(value) -> str:
     if len(text) > 60:
         return text[:24] + f"...({len(text)} characters)"
     return text if len(text) <= 24 else f"{text[:6]}...({len(text)} digits)"
+
+
+def listen_address(host, what: str = "host") -> str:
+    """Return ``host`` if it is a unicast IP address this machine can listen on, else raise a ParameterError.
+
+    Loopback (127.0.0.1, ::1), a wildcard (0.0.0.0, ::: every interface) or
+    one of this machine's own addresses. Multicast (224.0.0.0/4, ff00::/8),
+    the reserved 240.0.0.0/4 with the broadcast address 255.255.255.255, and
+    IPv6 link-local addresses (which need a zone) are refused: a page cannot
+    be served on them.
+    """
+    try:
+        address = ipaddress.ip_address(str(host))
+    except ValueError:
+        raise ParameterError(f"{what} must be an IP address such as 127.0.0.1 or 0.0.0.0, got {host!r}") from None
+    kind = (
+        "a multicast address" if address.is_multicast
+        else "a reserved or broadcast address" if address.is_reserved and not address.is_unspecified
+        else "an IPv6 link-local address (it needs a zone)" if address.version == 6 and address.is_link_local
+        else None
+    )  # fmt: skip
+    if kind is not None:
+        raise ParameterError(
+            f"{what} {host!r} is {kind}, not one a page can listen on; use 127.0.0.1 (this machine), "
+            "0.0.0.0 (every interface) or one of this machine's unicast addresses"
+        )
+    return str(address)

@@ -248,7 +248,7 @@ def test_cli_workspace_writes_maps_grid_summary_and_html(tmp_path):
     done = _cli("workspace", "--config", str(config), "--out", str(out), "--workers", "0", "--quiet")
     assert done.returncode == 0, done.stderr
     names = {p.name for p in out.iterdir()}
-    assert names == {"map_gamma_p0.0deg.png", "grid.npz", "summary.json", "workspace.html"}
+    assert names == {".rrc-rrs-pin-set.json", "map_gamma_p0.0deg.png", "grid.npz", "summary.json", "workspace.html"}
     assert set(json.loads((out / "summary.json").read_text())["modes"]) == {"RRR", "LRR"}
     assert np.load(out / "grid.npz")["RRR_klass"].shape == (9, 8, 3)
 

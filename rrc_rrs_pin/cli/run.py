@@ -26,7 +26,6 @@ import contextlib
 import ipaddress
 import logging
 import math
-import signal
 import sys
 from pathlib import Path
 
@@ -45,20 +44,6 @@ FIGURE_BYTES = 2_000_000
 
 HTML_BYTES = 20_000_000
 """Room a static HTML export takes at most [bytes], for the free-space check."""
-
-class _Terminated(BaseException):
-    """SIGTERM or SIGHUP arrived: unwind, so that every cleanup runs (a BaseException, like Ctrl-C)."""
-
-    signum: int
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _raise_terminated(signum, frame) -> None:
-    raise _Terminated(signum)
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -98,10 +83,9 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise ParameterError(f"--speed must be in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}], got {args.speed:g}")
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ParameterError(f"--port must be in 1..65535, got {args.port}")
-    try:
-        ipaddress.ip_address(args.host)
-    except ValueError:
-        raise ParameterError(f"--host must be an IP address such as 127.0.0.1 or 0.0.0.0, got {args.host!r}") from None
+    from .._checks import listen_address
+
+    listen_address(args.host, "--host")
     if args.html is not None and not args.html.name:
         raise ParameterError(f"--html must name a file, got {str(args.html)!r}")
 
@@ -194,9 +178,10 @@ def _animation_frames(result):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ._lifecycle import Terminated, install_signal_handlers, stdout_exit, terminated_exit
+
     args = build_parser().parse_args(argv)
-    for signum in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(signum, _raise_terminated)
+    install_signal_handlers()
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
     logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the inertia note is in the summary
     viewer = None
@@ -243,13 +228,14 @@ def main(argv: list[str] | None = None) -> int:
             for path in outputs.destinations():
                 print(f"wrote {path}")
             if args.no_viz:
+                sys.stdout.flush()  # here, where a closed or full stdout is handled, not at exit
                 return 0
             stage = "serving"
             exposed = "" if ipaddress.ip_address(args.host).is_loopback else f"  (listening on {args.host}: reachable from the network)"
             print(f"meshcat: {viewer.url}  (animating at {args.speed:g}x, Ctrl-C to stop){exposed}", flush=True)
             frames, frame_dt = _animation_frames(result)
             viewer.play(frames, frame_dt, speed=args.speed, loop=True)
-            print("stopped")
+            print("stopped", flush=True)
             return 0
         except ViewerError as error:
             if error.port is not None:
@@ -267,9 +253,10 @@ def main(argv: list[str] | None = None) -> int:
         done = "the outputs were written" if stage == "written" else "nothing was written"
         print(f"{PROG}: interrupted; {done}", file=sys.stderr)
         return 130
-    except _Terminated as terminated:
-        print(f"{PROG}: stopped by signal {signal.Signals(terminated.signum).name}", file=sys.stderr)
-        return 128 + terminated.signum
+    except Terminated as terminated:
+        return terminated_exit(PROG, terminated)
+    except OSError as error:  # the standard output closed or full (the library's own OSErrors are OutputErrors)
+        return stdout_exit(PROG, error)
     finally:
         if viewer is not None:
             viewer.close()

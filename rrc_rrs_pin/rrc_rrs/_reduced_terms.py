@@ -322,7 +322,7 @@ def scalar_kernel(compiled: bool = True):
                 pass
             else:
                 # error_model="numpy": IEEE inf/NaN on a division by zero, as numpy, never an exception.
-                jit = numba.njit(error_model="numpy")
+                jit = numba.njit(error_model="numpy", cache=True)  # cache: a second process loads it from disk
                 scope = dict(globals(), **_PYTHON_MATH)
                 scope["_leg"] = jit(types.FunctionType(_leg.__code__, scope, "_leg"))
                 _compiled = (jit(types.FunctionType(_kernel.__code__, scope, "_kernel")), ReducedConstants.legs_array)

@@ -9,7 +9,7 @@ from . import _cli
 from ._cli import VERBS, Verb, main, register
 
 try:
-    from ._cluster import DaskExecutor, SerialExecutor, executor
+    from ._cluster import AutoExecutor, DaskExecutor, SerialExecutor, executor
     from ._evaluate import DesignProblem, DesignResult, pose_margin
     from ._optimize import OptimizeResult, run_optimize
     from ._spec import METRICS, Study, StudyError, load_study
@@ -23,7 +23,7 @@ except ModuleNotFoundError as error:
     _cli.missing_extra = error.name
 
 __all__ = [
-    "CLASSES", "METRICS", "VERBS", "DaskExecutor", "DesignProblem", "DesignResult", "OptimizeResult", "PoseMap",
+    "AutoExecutor", "CLASSES", "METRICS", "VERBS", "DaskExecutor", "DesignProblem", "DesignResult", "OptimizeResult", "PoseMap",
     "SerialExecutor", "Study", "StudyError", "SweepResult", "Verb", "WorkspaceResult", "classify", "design_points",
     "executor", "largest_centred_box", "load_study", "main", "pareto_front", "pose_map", "pose_margin", "register",
     "run_optimize", "run_sweep", "workspace_maps",

@@ -9,10 +9,13 @@ Another study joins the command with one call, e.g.::
 
     register(Verb("gains", "tune the PD gains of the tracking controller", gains.run_cli))
 
-Errors (ClosedLoopError) become one line on stderr and exit code 2; a verb
-computes and renders everything before it writes a file, so a failure leaves
-no partial outputs (a sweep's results files, appended as designs finish, are
-the one exception, by design: they are what a re-run resumes from).
+Every verb keeps the promises of ``run`` (see rrc_rrs_pin.cli._lifecycle and
+rrc_rrs_pin.outputs.OutputSet): errors (ClosedLoopError) are one line on
+stderr with exit code 2, Ctrl-C exits 130 and SIGTERM 143 with the workers
+quiet; the outputs are one set owned by "study <verb>", staged and committed
+at once (a folder holding another command's set is refused), except a
+sweep's results files, appended in its own folder as designs finish, by
+design: they are what a re-run resumes from.
 """
 
 from __future__ import annotations
@@ -95,28 +98,56 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _missing_extra_exit(name: str) -> int:
+    print(f"{PROG}: error: the design studies need the study extra, which is not installed "
+          f"(no module named {name!r}): pip install 'rrc_rrs_pin[study]'", file=sys.stderr)  # fmt: skip
+    return 2
+
+
+RESUMABLE_VERBS = ("sweep",)
+"""Verbs that write into their folder as they go, so that a re-run resumes (see OutputSet's ``resume``)."""
+
+
+def _run_verb(args: argparse.Namespace) -> int:
+    from ..outputs import OutputSet
+
+    verb = VERBS[args.verb]
+    resume = verb.name in RESUMABLE_VERBS
+    out = Path(args.out)
+    with OutputSet(out, None, command=f"study {verb.name}", resume=resume) as staged:
+        if not resume:
+            args.out = staged.staging  # the verb writes its files there; the set's commit moves them
+        written = verb.run(args)
+    args.out = out
+    for path in written:
+        # A staged verb named its files in the staging folder; the commit moved them into ``out``.
+        print(f"wrote {path if resume else out / Path(path).name}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    from ..cli._lifecycle import run_command
+
     if missing_extra is not None:
-        print(f"{PROG}: error: the design studies need the study extra, which is not installed "
-              f"(no module named {missing_extra!r}): pip install 'rrc_rrs_pin[study]'", file=sys.stderr)  # fmt: skip
-        return 2
+        return _missing_extra_exit(missing_extra)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
     logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known inertia note
-    if args.workers != 0 or args.scheduler:
-        import distributed  # noqa: F401  its import sets its loggers' levels, so quieten them after it
 
-        # The cluster's own chatter (and the tracebacks of connections closed at shutdown) is not the
-        # user's business: a worker that dies is handled by the scheduler's retries.
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
-    try:
-        for path in VERBS[args.verb].run(args):
-            print(f"wrote {path}")
-        return 0
-    except ClosedLoopError as error:
-        print(f"{PROG} {args.verb}: error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG} {args.verb}: interrupted; a sweep keeps its finished designs in {args.out}: run it again to resume",
-              file=sys.stderr)  # fmt: skip
-        return 130
+    def body() -> int:
+        if args.workers != 0 or args.scheduler:
+            try:
+                import distributed  # noqa: F401  its import sets its loggers' levels, so quieten them after it
+            except ModuleNotFoundError as error:
+                if (error.name or "").split(".")[0] in STUDY_EXTRA_MODULES:
+                    return _missing_extra_exit(error.name)
+                raise
+            # The cluster's own chatter (and the tracebacks of connections closed at shutdown) is not the
+            # user's business: a worker that dies is handled by the scheduler's retries.
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        return _run_verb(args)
+
+    return run_command(
+        f"{PROG} {args.verb}", body,
+        interrupted=f"the previous outputs in {args.out} are unchanged (a sweep keeps its finished designs: run it again to resume)",
+    )  # fmt: skip

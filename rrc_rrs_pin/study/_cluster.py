@@ -1,10 +1,19 @@
 """Where evaluations run: a dask.distributed cluster, or in this process.
 
-Every evaluation is one dask task. By default the study starts a
-``LocalCluster`` of worker processes on this machine (one thread each: the
-evaluations are numpy and Pinocchio code that holds the GIL between calls);
-``--scheduler ADDRESS`` connects to a running scheduler instead, which is how
-a study scales out to more machines.
+Every evaluation is one task. ``--workers N`` starts a ``LocalCluster`` of
+N worker processes on this machine (one thread each: the evaluations are
+numpy and Pinocchio code that holds the GIL between calls); ``--scheduler
+ADDRESS`` connects to a running scheduler instead, which is how a study
+scales out to more machines; ``--workers 0`` runs everything in this process.
+
+By default (:class:`AutoExecutor`) a study starts in this process, times its
+first evaluation, and starts the cluster only when the rest of the batch
+would take longer than :data:`AUTO_CLUSTER_SECONDS` serially: below that, the
+cluster's start-up (worker processes importing Pinocchio and numba) costs more
+than its second core returns (see scripts/bench_study.py and the README).
+
+Every server the cluster starts (scheduler, workers, the dashboard's HTTP
+server) listens on 127.0.0.1 only.
 
 When a worker dies, the scheduler hands its unfinished tasks to another
 worker (dask's ``distributed.scheduler.allowed-failures`` decides how many
@@ -18,6 +27,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -25,6 +36,14 @@ from ._spec import StudyError
 
 TASK_RETRIES = 2
 """Re-runs of a task whose evaluation raised (an evaluation records a bad design's error itself)."""
+
+AUTO_CLUSTER_SECONDS = 60.0
+"""Serial seconds the rest of a batch must exceed before the default executor starts a cluster [s].
+With a start-up S of about 20 s and two workers giving about 1.7 x, the cluster pays off beyond
+S / (1 - 1 / 1.7) = 49 s of serial work; 60 s keeps to the side where it surely does."""
+
+LOOPBACK = "127.0.0.1"
+"""Where a LocalCluster's scheduler, workers and dashboard listen: this machine only."""
 
 CONNECT_TIMEOUT = 10.0
 """Seconds to wait for ``--scheduler ADDRESS`` to answer [s]."""
@@ -82,44 +101,123 @@ class DaskExecutor:
         return self.client.gather(futures)
 
 
-@contextlib.contextmanager
-def executor(scheduler: str | None = None, workers: int | None = None) -> Iterator[SerialExecutor | DaskExecutor]:
-    """The executor of a study: a new LocalCluster, an existing scheduler, or this process.
+def _local_cluster(stack: contextlib.ExitStack, workers: int | None):
+    """A LocalCluster on loopback, entered on ``stack``; its workers ignore Ctrl-C (this process handles it)."""
+    from dask.distributed import LocalCluster
+
+    from ..cli._lifecycle import quiet_interrupts
+
+    try:
+        with quiet_interrupts():  # the worker processes spawned now inherit an ignored SIGINT
+            return stack.enter_context(
+                # dashboard_address=":0" would bind every interface; the dashboard and the health checks
+                # stay on loopback, on a free port, so that another cluster holding 8787 is no bother.
+                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host=LOOPBACK,
+                             dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.CRITICAL)  # fmt: skip
+            )
+    except RuntimeError as error:  # e.g. a nanny that could not start
+        raise StudyError(f"cannot start a LocalCluster of {workers or 'one per core'} workers: {error}") from None
+
+
+def _client(stack: contextlib.ExitStack, address, scheduler: str | None):
+    from dask.distributed import Client
+
+    try:
+        return stack.enter_context(Client(address, timeout=CONNECT_TIMEOUT))
+    except (OSError, TimeoutError, ValueError) as error:
+        raise StudyError(f"cannot connect to the dask scheduler {scheduler!r}: {error}") from None
+
+
+class AutoExecutor:
+    """Runs in this process until a batch's measured cost says the cluster is worth starting.
+
+    Each batch (a ``map_unordered`` or ``map`` call) runs its first item here and
+    times it; when the rest would take more than :data:`AUTO_CLUSTER_SECONDS`, a
+    LocalCluster of one worker per core starts and takes the rest, and every
+    later batch. On a one-core machine it never starts one.
 
     Args:
-        scheduler: the address of a running dask scheduler, e.g. "tcp://10.0.0.5:8786";
-            None starts a LocalCluster.
-        workers: worker processes of the LocalCluster (default: one per core);
-            0 runs everything in this process. Ignored with ``scheduler``.
+        stack: where the cluster, once started, is closed.
+        threshold: the serial seconds beyond which the cluster starts [s].
+    """
+
+    def __init__(self, stack: contextlib.ExitStack, threshold: float = AUTO_CLUSTER_SECONDS):
+        self._stack = stack
+        self._threshold = threshold
+        self._cluster: DaskExecutor | None = None
+        self.started_after: float | None = None  # the estimate [s] that started the cluster, for the log
+
+    @property
+    def workers(self) -> int:
+        return 0 if self._cluster is None else self._cluster.workers
+
+    def _worth_a_cluster(self, seconds_per_item: float, remaining: int) -> bool:
+        estimate = seconds_per_item * remaining
+        if self._cluster is None and (os.cpu_count() or 1) > 1 and estimate > self._threshold:
+            self._cluster = DaskExecutor(_client(self._stack, _local_cluster(self._stack, None), None))
+            self.started_after = estimate
+            log.info("dask: %.0f s of serial work left; started %d workers", estimate, self._cluster.workers)
+        return self._cluster is not None
+
+    def _first(self, fn, items):
+        start = time.perf_counter()
+        result = fn(items[0])
+        return result, time.perf_counter() - start
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
+        """Yield (index, fn(item)) as each finishes."""
+        items = list(items)
+        if self._cluster is not None:
+            yield from self._cluster.map_unordered(fn, items)
+            return
+        if not items:
+            return
+        first, elapsed = self._first(fn, items)
+        yield 0, first
+        if self._worth_a_cluster(elapsed, len(items) - 1):
+            for k, result in self._cluster.map_unordered(fn, items[1:]):
+                yield k + 1, result
+            return
+        for k, item in enumerate(items[1:], start=1):
+            yield k, fn(item)
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+        """[fn(item) for item in items]."""
+        items = list(items)
+        if self._cluster is not None:
+            return self._cluster.map(fn, items)
+        if not items:
+            return []
+        first, elapsed = self._first(fn, items)
+        if self._worth_a_cluster(elapsed, len(items) - 1):
+            return [first, *self._cluster.map(fn, items[1:])]
+        return [first, *(fn(item) for item in items[1:])]
+
+
+@contextlib.contextmanager
+def executor(scheduler: str | None = None, workers: int | None = None) -> Iterator[SerialExecutor | DaskExecutor | AutoExecutor]:
+    """The executor of a study: this process first (the default), a LocalCluster, or an existing scheduler.
+
+    Args:
+        scheduler: the address of a running dask scheduler, e.g. "tcp://10.0.0.5:8786".
+        workers: None (the default): :class:`AutoExecutor`; N > 0: a LocalCluster
+            of N worker processes; 0: this process only. Ignored with ``scheduler``.
 
     Raises:
-        StudyError: when the scheduler does not answer, or ``workers`` is negative.
+        StudyError: when the scheduler does not answer, the cluster cannot
+            start, or ``workers`` is negative.
     """
     if workers is not None and workers < 0:
         raise StudyError(f"--workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
         yield SerialExecutor()
         return
-    from dask.distributed import Client, LocalCluster
-
     with contextlib.ExitStack() as stack:
-        if scheduler is None:
-            try:
-                cluster = stack.enter_context(
-                    # Loopback only; the HTTP server (health checks, dashboard) on a free port, so
-                    # that another cluster on this machine, holding dask's default 8787, is no bother.
-                    LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                 dashboard_address=":0", silence_logs=logging.ERROR)  # fmt: skip
-                )
-            except RuntimeError as error:  # e.g. a nanny that could not start, or Ctrl-C while starting
-                raise StudyError(f"cannot start a LocalCluster of {workers or 'one per core'} workers: {error}") from None
-            address = cluster
-        else:
-            address = scheduler
-        try:
-            client = stack.enter_context(Client(address, timeout=CONNECT_TIMEOUT))
-        except (OSError, TimeoutError, ValueError) as error:
-            raise StudyError(f"cannot connect to the dask scheduler {scheduler!r}: {error}") from None
+        if scheduler is None and workers is None:
+            yield AutoExecutor(stack)
+            return
+        address = _local_cluster(stack, workers) if scheduler is None else scheduler
+        client = _client(stack, address, scheduler)
         run = DaskExecutor(client)
         log.info("dask: %d workers at %s", run.workers, client.scheduler.address)
         yield run

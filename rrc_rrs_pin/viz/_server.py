@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from urllib.parse import urlparse
 
 if __package__:  # imported by the parent; the child, run as a script, needs neither
+    from .._checks import listen_address
     from ..errors import ParameterError, ViewerError
 
 SERVER_START_TIMEOUT = 20.0
@@ -105,11 +106,8 @@ def _zmq_tcp_host_port(zmq_url: str) -> tuple[str, int] | None:
 
 
 def checked_host(host) -> str:
-    """Return ``host`` if it is an IP address, else raise a ParameterError."""
-    try:
-        return str(ipaddress.ip_address(str(host)))
-    except ValueError:
-        raise ParameterError(f"host {host!r} must be an IP address such as '127.0.0.1' or '0.0.0.0'") from None
+    """Return ``host`` if it is a unicast IP address this machine can listen on (see _checks.listen_address)."""
+    return listen_address(host, "host")
 
 
 def start_server(port: int | None, zmq_url: str | None, host: str = "127.0.0.1") -> ServerProcess:
