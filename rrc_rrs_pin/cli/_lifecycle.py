@@ -48,9 +48,45 @@ def terminated_exit(prog: str, terminated: Terminated) -> int:
     return 128 + terminated.signum
 
 
+class StdoutError(OSError):
+    """Writing to the standard output failed: it was closed (EPIPE) or its device is full (ENOSPC)."""
+
+
+class _GuardedStream:
+    """The standard output, with its write and flush failures turned into :class:`StdoutError`.
+
+    Without it, an OSError from a print looks like any other OSError, and one
+    from the flush at exit becomes "Exception ignored ..." and exit code 120.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except OSError as error:
+            raise StdoutError(error.errno, error.strerror) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except OSError as error:
+            raise StdoutError(error.errno, error.strerror) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def guard_stdout() -> None:
+    """Route sys.stdout through :class:`_GuardedStream` (once)."""
+    if not isinstance(sys.stdout, _GuardedStream):
+        sys.stdout = _GuardedStream(sys.stdout)
+
+
 def silence_stdout() -> None:
     """Point the standard output at /dev/null, so that the flush at exit cannot fail again."""
-    with contextlib.suppress(OSError, ValueError):
+    with contextlib.suppress(OSError, ValueError, AttributeError):
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
@@ -59,14 +95,11 @@ def silence_stdout() -> None:
 def stdout_exit(prog: str, error: OSError) -> int:
     """The one line of a standard output that cannot be written; returns exit code 2."""
     silence_stdout()
-    reason = "it was closed" if isinstance(error, BrokenPipeError) else (error.strerror or str(error))
+    import errno
+
+    reason = "it was closed" if error.errno == errno.EPIPE else (error.strerror or str(error))
     print(f"{prog}: error: cannot write to the standard output: {reason}", file=sys.stderr)
     return EXIT_ERROR
-
-
-def flush_stdout() -> None:
-    """Flush now, inside the command's error handling, rather than at the interpreter's exit."""
-    sys.stdout.flush()
 
 
 @contextlib.contextmanager
@@ -97,28 +130,18 @@ def run_command(prog: str, body: Callable[[], int], interrupted: str = "nothing 
     from ..errors import ClosedLoopError
 
     install_signal_handlers()
+    guard_stdout()
     try:
         code = body()
-        flush_stdout()
+        sys.stdout.flush()  # here, where a failure is handled, rather than at the interpreter's exit
         return code
     except ClosedLoopError as error:
         print(f"{prog}: error: {error}", file=sys.stderr)
         return EXIT_ERROR
-    except (BrokenPipeError, OSError) as error:
-        if isinstance(error, BrokenPipeError) or _is_stdout_error():
-            return stdout_exit(prog, error)
-        raise
+    except StdoutError as error:
+        return stdout_exit(prog, error)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; {interrupted}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Terminated as terminated:
         return terminated_exit(prog, terminated)
-
-
-def _is_stdout_error() -> bool:
-    """Whether the standard output is the stream that failed (a flush left data unwritten)."""
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False

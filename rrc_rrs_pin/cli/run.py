@@ -178,10 +178,11 @@ def _animation_frames(result):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ._lifecycle import Terminated, install_signal_handlers, stdout_exit, terminated_exit
+    from ._lifecycle import StdoutError, Terminated, guard_stdout, install_signal_handlers, stdout_exit, terminated_exit
 
     args = build_parser().parse_args(argv)
     install_signal_handlers()
+    guard_stdout()
     logging.basicConfig(level=logging.WARNING, format="rrc_rrs_pin: %(levelname)s: %(message)s")
     logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the inertia note is in the summary
     viewer = None
@@ -255,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Terminated as terminated:
         return terminated_exit(PROG, terminated)
-    except OSError as error:  # the standard output closed or full (the library's own OSErrors are OutputErrors)
+    except StdoutError as error:  # the standard output closed or full
         return stdout_exit(PROG, error)
     finally:
         if viewer is not None:

@@ -20,6 +20,10 @@ LENGTHS = ("b1", "b2", "b3", "b4", "l11", "l12", "l21", "l22", "l31", "l32")
 MASSES = ("m0", "m11", "m12", "m21", "m22", "m31", "m32")
 INERTIAS = ("Jx", "Jy", "Jz", "J11", "J12", "J21", "J22", "J31", "J32")
 
+MAX_SIZE = 1e3
+"""Largest length, width or depth [m]: a kilometre-sized mechanism is a unit error, and 1e200 m would
+overflow the links' inertias (width^2) into an OverflowError."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Parameters:
@@ -79,6 +83,9 @@ class Parameters:
         for name in (*LENGTHS, *MASSES, *INERTIAS, "link_width", "link_depth"):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"parameter '{name}' must be > 0, got {getattr(self, name)!r}")
+        for name in (*LENGTHS, "link_width", "link_depth"):
+            if getattr(self, name) > MAX_SIZE:
+                raise ParameterError(f"parameter '{name}' = {getattr(self, name):g} m exceeds the limit of {MAX_SIZE:g} m")
         if self.g < 0.0:
             raise ParameterError(f"parameter 'g' must be >= 0 (gravity points along -Z), got {self.g!r}")
         # Legs 2 and 3 must bridge at least the horizontal gap b2 - b4 between
