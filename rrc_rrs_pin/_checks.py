@@ -90,7 +90,7 @@ def listen_address(host, what: str = "host") -> str:
         raise ParameterError(f"{what} must be an IP address such as 127.0.0.1 or 0.0.0.0, got {host!r}") from None
     kind = (
         "a multicast address" if address.is_multicast
-        else "a reserved or broadcast address" if address.is_reserved and not address.is_unspecified
+        else "a reserved or broadcast address" if address.version == 4 and address.is_reserved
         else "an IPv6 link-local address (it needs a zone)" if address.version == 6 and address.is_link_local
         else None
     )  # fmt: skip

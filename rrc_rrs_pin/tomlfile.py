@@ -42,6 +42,7 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict:
             large, not UTF-8 text, not valid TOML, or nested too deeply.
     """
     raw = read_regular_file(path, what, MAX_FILE_BYTES)
+    path = Path(path)
     try:
         text = raw.decode("utf-8-sig")  # a byte-order mark, as some editors write, is not TOML's business
     except UnicodeDecodeError:

@@ -149,8 +149,8 @@ def load_config(path: str | Path | None) -> RunConfig:
     """
     if path is None:
         return RunConfig()
+    data = read_toml(path, "config")  # first: it refuses a path that is not a str or path-like
     path = Path(path)
-    data = read_toml(path, "config")
     for table in data:
         if table not in _TABLES:
             raise ParameterError(f"{path}: " + unknown_name_message("table", table, _TABLES))
