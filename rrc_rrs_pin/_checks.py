@@ -18,8 +18,8 @@ from .errors import ParameterError
 
 __all__ = ["LARGEST_FLOAT", "MAX_INTEGER_DIGITS", "check_work", "listen_address", "positive_number", "real_number", "whole_number"]
 
-MAX_INTEGER_DIGITS = 18
-"""Most digits of an integer field (a count, a seed): 10**18 is past any real count, and a
+MAX_INTEGER_DIGITS = 19
+"""Most digits of an integer field (a count, a seed): the int64 range, past any real count; a
 5,000-digit integer is refused here in one line instead of by Python's int-string limit."""
 
 LARGEST_FLOAT = sys.float_info.max

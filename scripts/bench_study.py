@@ -9,7 +9,14 @@ Rows:
   trajectory alone (``dynamics.driving_torques`` on an already built
   mechanism), both in CPU time of this process; the bar is <= 3;
 - throughput of a sweep on 2 local worker processes / on 1; the bar is >= 1.7
-  when the machine's second core is free (the load average is printed beside it).
+  when the machine's second core is free (the load average is printed beside it);
+- the start-up of a LocalCluster of 2 workers, up to its first evaluation done
+  (imports and numba's kernel in every worker), and from it and the
+  throughput ratio the crossover, the serial seconds beyond which the cluster
+  pays off: S / (1 - t2 / t1), to compare with study._cluster.AUTO_CLUSTER_SECONDS;
+- with --end-to-end, each shipped study (rrc_rrs_pin/configs/studies/*.toml)
+  through the command line, default executor / --workers 0, in wall time;
+  the bar is <= 1 (the default is never slower).
 """
 
 from __future__ import annotations
@@ -53,9 +60,34 @@ def _sweep_seconds(study, out: Path, workers: int) -> float:
         return time.perf_counter() - start
 
 
+def _startup_seconds(study) -> float:
+    """Wall time from starting a LocalCluster of 2 workers to one evaluation done on each [s]."""
+    from rrc_rrs_pin.study import DesignProblem, executor as study_executor
+
+    problem = DesignProblem.from_study(study)
+    start = time.perf_counter()
+    with study_executor(workers=2) as executor:
+        values = {"l21": 0.2, "b4": 0.12}
+        executor.map(problem.evaluate, [values, values])
+        return time.perf_counter() - start
+
+
+def _cli_seconds(verb: str, *extra: str) -> float:
+    """Wall time of ``python -m rrc_rrs_pin study VERB`` on its shipped config [s]."""
+    import subprocess
+
+    config = Path(__file__).resolve().parent.parent / "rrc_rrs_pin" / "configs" / "studies" / f"{verb}.toml"
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        args = [sys.executable, "-m", "rrc_rrs_pin", "study", verb, "--config", str(config), "--out", out, "--quiet", *extra]
+        subprocess.run(args + (["--no-html"] if verb == "workspace" else []), check=True, capture_output=True)
+        return time.perf_counter() - start
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", type=int, default=96, help="designs of the throughput sweep (default: 96)")
+    parser.add_argument("--end-to-end", action="store_true", help="also time each shipped study, default vs --workers 0")
     args = parser.parse_args(argv)
     logging.disable(logging.WARNING)
     from rrc_rrs_pin.rrc_rrs import dynamics
@@ -83,6 +115,18 @@ def main(argv: list[str] | None = None) -> int:
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         print(f"sweep throughput, 2 workers / 1 worker: {t1 / t2:.2f}  ({args.designs} designs: {t1:.2f} s / {t2:.2f} s; "
               f"bar >= 1.7 on a free second core; {os.cpu_count()} cores, load average {load:.1f})")  # fmt: skip
+        from rrc_rrs_pin.study._cluster import AUTO_CLUSTER_SECONDS
+
+        startup = _startup_seconds(study)
+        crossover = startup / max(1e-9, 1.0 - t2 / t1)
+        print(f"LocalCluster start-up to a first evaluation on 2 workers: {startup:.1f} s; crossover "
+              f"S / (1 - t2/t1) = {crossover:.0f} s of serial work (the default starts a cluster beyond "
+              f"{AUTO_CLUSTER_SECONDS:g} s)")  # fmt: skip
+    if args.end_to_end:
+        for verb in ("workspace", "sweep", "optimize"):
+            default, serial = _cli_seconds(verb), _cli_seconds(verb, "--workers", "0")
+            print(f"study {verb} end to end, default / --workers 0: {default / serial:.2f}  "
+                  f"({default:.1f} s / {serial:.1f} s; bar <= 1)")  # fmt: skip
     return 0
 
 

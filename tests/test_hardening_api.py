@@ -123,8 +123,8 @@ def test_check_work_names_the_size_the_limit_and_the_way_out():
 
 def test_integer_fields_have_a_digit_limit():
     """A 5,000-digit integer is refused without converting it to text (Python's own limit would raise)."""
-    assert whole_number(10**17, "n") == 10**17
-    with pytest.raises(ParameterError, match="more than the 18 digits"):
+    assert whole_number(10**18, "n") == 10**18
+    with pytest.raises(ParameterError, match="more than the 19 digits"):
         whole_number(10**5000, "n")
 
 

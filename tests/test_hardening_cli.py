@@ -167,7 +167,7 @@ def test_a_fifo_or_a_device_as_config_is_refused_at_once(tmp_path, cmd):
     "text, words",
     [
         ("[run]\nsamples = 1" + "0" * 5000 + "\n", ["4300 digits"]),
-        ("[run]\nsamples = 1" + "0" * 40 + "\n", ["'samples'", "more than the 18 digits"]),
+        ("[run]\nsamples = 1" + "0" * 40 + "\n", ["'samples'", "more than the 19 digits"]),
         ("[parameters]\nlink_width = 1e200\n", ["'link_width'", "exceeds the limit of 1000 m"]),
         ('[trajectory]\nkind = "periodic"\nramp = 1e-6\n', ["samples per period of 1e-06 s"]),
         ("[run]\nworking_mode = 3\n", ["'working_mode' must be a string"]),

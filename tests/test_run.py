@@ -41,7 +41,7 @@ def test_no_viz_run_writes_all_outputs(paper_run):
     """--no-viz --out DIR exits 0 and writes the CSV, the JSON and one PNG per paper figure."""
     result, out = paper_run
     assert result.returncode == 0, result.stderr
-    assert {p.name for p in out.iterdir()} == EXPECTED_FILES
+    assert {p.name for p in out.iterdir()} == EXPECTED_FILES | {".rrc-rrs-pin-set.json"}  # the set and its owner marker
     for name in EXPECTED_FILES - {"trajectory.csv", "summary.json"}:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Table 1" in result.stdout and "Table 2" in result.stdout and "mobility 3" in result.stdout

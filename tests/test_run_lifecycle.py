@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+from rrc_rrs_pin.outputs import MARKER
+
 REPO = Path(__file__).resolve().parents[1]
 SHORT_RUN = "[trajectory]\nT1 = 3.0\n[run]\nsamples = 301\n"
 """A quick run: 301 samples of a 3 s cycloid."""
@@ -85,8 +87,9 @@ def test_a_second_run_replaces_the_whole_set(out, other_config):
     assert code == 0, stderr
     after = snapshot(out)
     assert set(after) == set(before)
-    assert all(after[name] != before[name] for name in before if name.endswith((".csv", ".json")))
-    assert stdout.count("wrote ") == len(before)
+    assert MARKER in before and after[MARKER] == before[MARKER], "the owner marker stays the run's"
+    assert all(after[name] != before[name] for name in before if name.endswith((".csv", ".json")) and name != MARKER)
+    assert stdout.count("wrote ") == len(before) - 1
 
 
 def _file_size_limit(limit: int):

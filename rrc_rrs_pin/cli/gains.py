@@ -335,7 +335,7 @@ def check_arguments(args: argparse.Namespace, trajectory) -> int:
     return int(round(steps))
 
 
-def check_motion(params, trajectory, mode, steps: int) -> None:
+def check_reference_motion(params, trajectory, mode, steps: int) -> None:
     """Refuse a reference motion that meets or crosses a singularity, as ``run`` does.
 
     Raises:
@@ -355,7 +355,7 @@ def _study(args: argparse.Namespace) -> int:
         config = load_config(args.config)
         params, trajectory, mode = config.params, config.trajectory, config.mode
     steps = check_arguments(args, trajectory)
-    check_motion(params, trajectory, mode, steps)
+    check_reference_motion(params, trajectory, mode, steps)
     kp = gain_grid(args.kp[0], args.kp[1], int(args.kp[2]), "--kp")
     kd = gain_grid(args.kd[0], args.kd[1], int(args.kd[2]), "--kd")
     sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
