@@ -171,3 +171,22 @@ def test_deeply_nested_and_binary_toml_are_parameter_errors(tmp_path):
         with pytest.raises(ParameterError):
             read_toml(path, "config")
     assert issubclass(ParameterError, ClosedLoopError)
+
+
+def test_a_leg_touching_full_stretch_exactly_between_two_samples_is_caught():
+    """Leg 1's reach r(t) = L - (t - tc)^2 with tc halfway between samples: the two samples around it are
+    equal, the parabola's vertex is 0 up to rounding (+7e-18), and the touch is named all the same."""
+    from rrc_rrs_pin.errors import SingularMotionError
+    from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+    from rrc_rrs_pin.rrc_rrs.singularity import MotionTracker, indicators
+
+    p = Parameters()
+    reach = p.l11 + p.l12
+    direction = np.arcsin(0.24 / reach)
+    t = np.arange(21) * 0.01
+    r = reach - (t - 0.105) ** 2
+    pose = np.column_stack([r * np.cos(direction) - (p.b3 - p.b1), r * np.sin(direction), np.zeros_like(t)])
+    margin = indicators(p, pose).reach_margin[:, 0]
+    assert margin.min() > 2e-5 and margin[10] == margin[11]  # no sample is near it: only between samples
+    with pytest.raises(SingularMotionError, match="leg 1 between t = 0.09 s and 0.11 s: its reach margin touches zero"):
+        MotionTracker(p).update(t, pose)

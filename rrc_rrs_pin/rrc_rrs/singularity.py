@@ -151,6 +151,12 @@ _AT_SAMPLE_TOLERANCE = np.array([LEG_SINGULARITY_TOLERANCE] * 3 + [DIRECT_SINGUL
 """|knee sine| and |det Jx / b4| below these are zero at a sample: the kinematics' own tolerances."""
 
 
+_TOUCH_TOLERANCE = np.array([1e-13] * 3 + [DIRECT_SINGULARITY_TOLERANCE])
+"""A parabola vertex (reach margin [m], det Jx / b4) at or below these is a touch between samples: what the
+at-sample test calls zero (a knee sine of 1e-6 is a reach margin of about l1 l2 / r * 1e-12 / 2 ~ 5e-14 m).
+Without it, a touch exactly halfway between two samples gives a vertex of +7e-18 (rounding) and passed."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ConditioningMinimum:
     """The least conditioning index along a motion, and where it occurs.
@@ -294,7 +300,7 @@ def _check(t: np.ndarray, f: np.ndarray, at_sample: np.ndarray, first_new: int) 
         with np.errstate(divide="ignore", invalid="ignore"):
             tv = 0.5 * (t0 + t1) - d01 / (2 * c)
             vertex = g0 + d01 * (tv - t0) + c * (tv - t0) * (tv - t1)
-        touch = (g1 < g0) & (g1 <= g2) & (g0 > 0) & (g2 > 0) & (c > 0) & (vertex <= 0) & (tv > t0) & (tv < t2)
+        touch = (g1 < g0) & (g1 <= g2) & (g0 > 0) & (g2 > 0) & (c > 0) & (vertex <= _TOUCH_TOLERANCE) & (tv > t0) & (tv < t2)
         for k, col in (np.argwhere(touch) + [k0, 0])[:1]:
             name = "its reach margin" if col < 3 else "det Jx / b4"
             events.append((t[k - 1], col, t[k - 1], t[k + 1], f"{name} touches zero between samples without changing sign"))
