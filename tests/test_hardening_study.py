@@ -147,7 +147,7 @@ def test_the_default_executor_stays_in_this_process_for_small_batches():
     """Below the threshold nothing starts: every result comes back in order, from this process."""
     with contextlib.ExitStack() as stack:
         auto = AutoExecutor(stack, threshold=1e9)
-        assert list(auto.map_unordered(math.sqrt, [1.0, 4.0, 9.0])) == [(0, 1.0), (1, 2.0), (2, 3.0)]
+        assert list(auto.map_unordered(math.sqrt, [1.0, 4.0, 9.0, 16.0])) == [(0, 1.0), (1, 2.0), (2, 3.0), (3, 4.0)]
         assert auto.map(math.sqrt, [16.0, 25.0]) == [4.0, 5.0]
         assert auto.workers == 0 and auto.started_after is None
 
@@ -162,11 +162,11 @@ def test_the_default_executor_never_starts_a_cluster_on_one_core(monkeypatch):
 
 
 def test_the_default_executor_starts_its_cluster_when_the_rest_is_worth_it():
-    """Threshold 0: the first item runs here, the rest on a loopback LocalCluster, results unchanged."""
+    """Threshold 0: the two timed items run here, the rest on a loopback LocalCluster, results unchanged."""
     with contextlib.ExitStack() as stack:
         auto = AutoExecutor(stack, threshold=0.0)
-        results = dict(auto.map_unordered(math.sqrt, [1.0, 4.0, 9.0, 16.0]))
-        assert results == {0: 1.0, 1: 2.0, 2: 3.0, 3: 4.0}
+        results = dict(auto.map_unordered(math.sqrt, [1.0, 4.0, 9.0, 16.0, 25.0]))
+        assert results == {0: 1.0, 1: 2.0, 2: 3.0, 3: 4.0, 4: 5.0}
         assert auto.workers >= 1 and auto.started_after is not None
         assert auto.map(math.sqrt, [36.0, 49.0]) == [6.0, 7.0]  # later batches go to the cluster at once
         assert all(ipaddress.ip_address(h).is_loopback for h, _ in listening_sockets(os.getpid()))

@@ -37,10 +37,12 @@ from ._spec import StudyError
 TASK_RETRIES = 2
 """Re-runs of a task whose evaluation raised (an evaluation records a bad design's error itself)."""
 
-AUTO_CLUSTER_SECONDS = 60.0
+AUTO_CLUSTER_SECONDS = 120.0
 """Serial seconds the rest of a batch must exceed before the default executor starts a cluster [s].
-With a start-up S of about 20 s and two workers giving about 1.7 x, the cluster pays off beyond
-S / (1 - 1 / 1.7) = 49 s of serial work; 60 s keeps to the side where it surely does."""
+The cluster pays off beyond S / (1 - t2 / t1) of serial work (S its start-up, t2 / t1 the time on two
+workers over one): 20 s / (1 - 1 / 1.7) = 49 s on a free 2-core machine, and 32.6 s / (1 - 11.8 / 15.9)
+= 126 s measured here at a load average of 7.6 (scripts/bench_study.py). 120 s keeps the default from
+ever being the slower choice by much, at the price of running a 50-120 s batch serially on a free machine."""
 
 LOOPBACK = "127.0.0.1"
 """Where a LocalCluster's scheduler, workers and dashboard listen: this machine only."""
@@ -131,10 +133,11 @@ def _client(stack: contextlib.ExitStack, address, scheduler: str | None):
 class AutoExecutor:
     """Runs in this process until a batch's measured cost says the cluster is worth starting.
 
-    Each batch (a ``map_unordered`` or ``map`` call) runs its first item here and
-    times it; when the rest would take more than :data:`AUTO_CLUSTER_SECONDS`, a
-    LocalCluster of one worker per core starts and takes the rest, and every
-    later batch. On a one-core machine it never starts one.
+    Each batch (a ``map_unordered`` or ``map`` call) runs its first two items
+    here and times them; when the rest, at the faster of the two, would take
+    more than :data:`AUTO_CLUSTER_SECONDS`, a LocalCluster of one worker per core
+    starts and takes the rest, and every later batch. On a one-core machine it
+    never starts one.
 
     Args:
         stack: where the cluster, once started, is closed.
@@ -146,6 +149,7 @@ class AutoExecutor:
         self._threshold = threshold
         self._cluster: DaskExecutor | None = None
         self.started_after: float | None = None  # the estimate [s] that started the cluster, for the log
+        self._times: list[float] = []  # seconds of each item timed in this process, this batch
 
     @property
     def workers(self) -> int:
@@ -159,10 +163,19 @@ class AutoExecutor:
             log.info("dask: %.0f s of serial work left; started %d workers", estimate, self._cluster.workers)
         return self._cluster is not None
 
-    def _first(self, fn, items):
-        start = time.perf_counter()
-        result = fn(items[0])
-        return result, time.perf_counter() - start
+    def _serial_start(self, fn, items) -> Iterator[tuple[int, Any]]:
+        """Run the first :data:`_TIMED_ITEMS` items here, yielding (index, result), and time them."""
+        self._times = []
+        for k, item in enumerate(items[:_TIMED_ITEMS]):
+            start = time.perf_counter()
+            result = fn(item)
+            self._times.append(time.perf_counter() - start)
+            yield k, result
+
+    def _decide(self, items) -> bool:
+        # The fastest item timed: the first one pays this process's one-time costs (imports, numba's
+        # kernel, caches), which the rest does not, and which would overstate the work left.
+        return len(items) > _TIMED_ITEMS and self._worth_a_cluster(min(self._times), len(items) - _TIMED_ITEMS)
 
     def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
         """Yield (index, fn(item)) as each finishes."""
@@ -170,15 +183,12 @@ class AutoExecutor:
         if self._cluster is not None:
             yield from self._cluster.map_unordered(fn, items)
             return
-        if not items:
+        yield from self._serial_start(fn, items)
+        if self._decide(items):
+            for k, result in self._cluster.map_unordered(fn, items[_TIMED_ITEMS:]):
+                yield k + _TIMED_ITEMS, result
             return
-        first, elapsed = self._first(fn, items)
-        yield 0, first
-        if self._worth_a_cluster(elapsed, len(items) - 1):
-            for k, result in self._cluster.map_unordered(fn, items[1:]):
-                yield k + 1, result
-            return
-        for k, item in enumerate(items[1:], start=1):
+        for k, item in enumerate(items[_TIMED_ITEMS:], start=_TIMED_ITEMS):
             yield k, fn(item)
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
@@ -186,12 +196,14 @@ class AutoExecutor:
         items = list(items)
         if self._cluster is not None:
             return self._cluster.map(fn, items)
-        if not items:
-            return []
-        first, elapsed = self._first(fn, items)
-        if self._worth_a_cluster(elapsed, len(items) - 1):
-            return [first, *self._cluster.map(fn, items[1:])]
-        return [first, *(fn(item) for item in items[1:])]
+        first = [result for _, result in self._serial_start(fn, items)]
+        if self._decide(items):
+            return first + list(self._cluster.map(fn, items[_TIMED_ITEMS:]))
+        return first + [fn(item) for item in items[_TIMED_ITEMS:]]
+
+
+_TIMED_ITEMS = 2
+"""Items of a batch the default executor runs and times in this process before it decides."""
 
 
 @contextlib.contextmanager
