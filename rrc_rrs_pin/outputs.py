@@ -506,6 +506,7 @@ class OutputSet:
         self._extra_staged: dict[Path, Path] = {}
         self._previous: dict | None = None
         self._committed: list[str] = []
+        self._wrote_marker = False  # a resumable set marked a folder on entering
 
     # ------------------------------------------------------------- interface
 
@@ -544,8 +545,9 @@ class OutputSet:
             self._lock_fd = _lock(self.folder)
             self._previous = self._check_owner()
             _remove_stale(self.folder)
-            if self.resume and self.command is not None:
-                write_json(self.folder / MARKER, self._marker(self._previous_files()))
+            if self.resume and self.command is not None and self._previous is None:
+                write_json(self.folder / MARKER, self._marker([]))
+                self._wrote_marker = True
             self._staging = Path(tempfile.mkdtemp(prefix=STALE_PREFIXES[0], dir=self.folder))
             for path in self.extra:
                 self._created += _make_folders(path.parent)
@@ -646,6 +648,7 @@ class OutputSet:
             if destination.is_dir():
                 raise OutputError(f"cannot write {destination}: a folder of that name is in the way; nothing was replaced", path=destination)
         _replace_all(moves, [p for p in obsolete if os.path.isfile(p) and p.parent == self.folder])
+        self._wrote_marker = False  # the commit wrote it again: it stays
         self._extra_staged = {}
         self._committed = names
         _fsync_directory(self.folder)
@@ -660,6 +663,12 @@ class OutputSet:
         for staged in self._extra_staged.values():
             _remove_quietly(staged)
         self._extra_staged = {}
+        if self._wrote_marker:
+            # A resumable set that failed before writing anything leaves no claim on the folder.
+            with contextlib.suppress(OSError):
+                if [p.name for p in self.folder.iterdir()] == [MARKER]:
+                    os.unlink(self.folder / MARKER)
+            self._wrote_marker = False
         for folder in reversed(self._created):
             with contextlib.suppress(OSError):
                 folder.rmdir()  # only if still empty: never a folder another run has filled

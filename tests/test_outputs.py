@@ -436,3 +436,12 @@ def test_a_resumable_set_marks_its_folder_on_entering(tmp_path):
     with pytest.raises(OutputError, match="holds the outputs of 'rrc-rrs-pin study sweep'"):
         with OutputSet(tmp_path, ["a.txt"], command="run"):
             pass
+
+
+def test_a_resumable_set_that_fails_before_writing_leaves_no_claim(tmp_path):
+    """A sweep refused at once (a bad study file) neither creates its folder nor marks an existing one."""
+    for folder in (tmp_path / "new", tmp_path):
+        with pytest.raises(WriterFailed):
+            with OutputSet(folder, None, command="study sweep", resume=True):
+                raise WriterFailed("bad study file")
+    assert list(tmp_path.iterdir()) == []
