@@ -88,7 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", type=int, default=96, help="designs of the throughput sweep (default: 96)")
     parser.add_argument("--end-to-end", action="store_true", help="also time each shipped study, default vs --workers 0")
+    parser.add_argument("--end-to-end-only", action="store_true", help="time only the shipped studies")
     args = parser.parse_args(argv)
+    if args.end_to_end_only:
+        return _end_to_end()
     logging.disable(logging.WARNING)
     from rrc_rrs_pin.rrc_rrs import dynamics
     from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
@@ -122,11 +125,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"LocalCluster start-up to a first evaluation on 2 workers: {startup:.1f} s; crossover "
               f"S / (1 - t2/t1) = {crossover:.0f} s of serial work (the default starts a cluster beyond "
               f"{AUTO_CLUSTER_SECONDS:g} s)")  # fmt: skip
-    if args.end_to_end:
-        for verb in ("workspace", "sweep", "optimize"):
-            default, serial = _cli_seconds(verb), _cli_seconds(verb, "--workers", "0")
-            print(f"study {verb} end to end, default / --workers 0: {default / serial:.2f}  "
-                  f"({default:.1f} s / {serial:.1f} s; bar <= 1)")  # fmt: skip
+    return _end_to_end() if args.end_to_end else 0
+
+
+def _end_to_end() -> int:
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    for verb in ("workspace", "sweep", "optimize"):
+        default, serial = _cli_seconds(verb), _cli_seconds(verb, "--workers", "0")
+        print(f"study {verb} end to end, default / --workers 0: {default / serial:.2f}  "
+              f"({default:.1f} s / {serial:.1f} s; bar <= 1; load average {load:.1f})", flush=True)  # fmt: skip
     return 0
 
 
