@@ -31,6 +31,7 @@ _EXPORTS = {
     ),
     "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration", "solver_for"),
     "_gains": ("check_gains", "DEFAULT_TORQUE_HEADROOM", "gain_sweep", "GainSweep", "score_gains"),
+    "_guards": ("check_work", "require_consistent_state", "STATE_TOLERANCE"),
     "_integrators": ("DOPRI5", "EULER", "RK4", "rk_step", "Tableau"),
     "_inverse": (
         "batched_inverse_dynamics", "inverse_dynamics", "InverseDynamics", "trajectory_inverse_dynamics",
@@ -77,6 +78,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
     from ._gains import DEFAULT_TORQUE_HEADROOM, GainSweep, check_gains, gain_sweep, score_gains
+    from ._guards import STATE_TOLERANCE, check_work, require_consistent_state
     from ._integrators import DOPRI5, EULER, RK4, Tableau, rk_step
     from ._inverse import (
         InverseDynamics,
