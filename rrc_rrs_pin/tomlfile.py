@@ -28,10 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from ._checks import real_number, whole_number
+from .closedloop._files import MAX_FILE_BYTES, read_regular_file, read_text_file
 from .errors import ParameterError, unknown_name_message
 
-MAX_FILE_BYTES = 1 << 20
-"""Largest TOML file read [bytes]: a config is a few hundred bytes; this keeps /dev/zero-like inputs out."""
 
 
 def read_toml(path: str | os.PathLike[str], what: str) -> dict:
@@ -41,12 +40,8 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict:
         ParameterError: when the file is missing, not a regular file, too
             large, not UTF-8 text, not valid TOML, or nested too deeply.
     """
-    raw = read_regular_file(path, what, MAX_FILE_BYTES)
+    text = read_text_file(path, what, MAX_FILE_BYTES)  # a byte-order mark, as some editors write, is not TOML's business
     path = Path(path)
-    try:
-        text = raw.decode("utf-8-sig")  # a byte-order mark, as some editors write, is not TOML's business
-    except UnicodeDecodeError:
-        raise ParameterError(f"{what} {path} is not a UTF-8 text file") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -56,42 +51,6 @@ def read_toml(path: str | os.PathLike[str], what: str) -> dict:
     except ValueError as error:  # an integer past Python's int-string limit (4300 digits)
         reason = str(error).split(";")[0]
         raise ParameterError(f"{what} {path} holds a value that cannot be read: {reason}") from None
-
-
-def read_regular_file(path, what: str, limit: int = MAX_FILE_BYTES) -> bytes:
-    """The bytes of a regular file of at most ``limit`` bytes; anything else is one ParameterError line.
-
-    The path is checked before it is opened, and opened without blocking, so
-    that a FIFO (which would block ``open`` until a writer comes) or a device
-    such as ``/dev/zero`` is refused at once.
-
-    Raises:
-        ParameterError: a path that is not a str or path-like, missing,
-            unreadable, not a regular file, or larger than ``limit``.
-    """
-    if not isinstance(path, (str, os.PathLike)):
-        raise ParameterError(f"the {what} path must be a str or a path, got {path!r} ({type(path).__name__})")
-    path = Path(path)
-    try:
-        mode = os.stat(path).st_mode
-        if stat.S_ISDIR(mode):
-            raise ParameterError(f"cannot read {what} {path}: Is a directory")
-        if not stat.S_ISREG(mode):
-            raise ParameterError(f"{what} {path} is not a regular file (a FIFO, a device or a socket)")
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-        with open(fd, "rb") as handle:
-            if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):  # replaced between the two looks
-                raise ParameterError(f"{what} {path} is not a regular file")
-            raw = handle.read(limit + 1)
-    except ParameterError:
-        raise
-    except OSError as error:
-        raise ParameterError(f"cannot read {what} {path}: {error.strerror or error}") from None
-    except ValueError as error:  # an embedded NUL in the path
-        raise ParameterError(f"cannot read {what} {path!r}: {error}") from None
-    if len(raw) > limit:
-        raise ParameterError(f"{what} {path} is larger than the limit of {limit} bytes")
-    return raw
 
 
 def _value(hint: Any, value: Any, what: str) -> Any:

@@ -69,7 +69,10 @@ class InverseDynamics:
 
 def _check_state(mech: Mechanism, q, v, a) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     model = mech.model
-    q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
+    try:
+        q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
+    except (TypeError, ValueError):
+        raise ParameterError(f"q, v and a must be arrays of numbers, got {type(q).__name__}, {type(v).__name__}, {type(a).__name__}") from None
     single = q.ndim == 1
     q, v, a = np.atleast_2d(q), np.atleast_2d(v), np.atleast_2d(a)
     if q.shape[1:] != (model.nq,) or v.shape[1:] != (model.nv,) or a.shape[1:] != (model.nv,) or not len(q) == len(v) == len(a):
@@ -77,6 +80,8 @@ def _check_state(mech: Mechanism, q, v, a) -> tuple[np.ndarray, np.ndarray, np.n
             f"q, v, a must have shapes (nq,), (nv,), (nv,) = ({model.nq},), ({model.nv},), ({model.nv},), or those "
             f"stacked over the same N samples; got {q.shape}, {v.shape}, {a.shape}"
         )
+    if len(q) == 0:
+        raise ParameterError("q, v and a hold no sample: give at least one")
     if not (np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(a).all()):
         raise ParameterError("q, v or a contains NaN or infinity")
     return q, v, a, single

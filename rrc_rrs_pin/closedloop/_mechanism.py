@@ -9,12 +9,14 @@ base on a free-flyer joint; an MJCF goes through ``_mjcf_import``.
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from ._errors import ParameterError, unknown_name_message
+from ._files import MAX_MODEL_BYTES, read_text_file
 from ._spec import Closure, ClosureSpec
 
 
@@ -406,6 +408,8 @@ def load_mechanism(
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
     """
+    if not isinstance(description, (str, os.PathLike)):
+        raise ParameterError(f"the robot description must be a path (URDF or MJCF), got {description!r} ({type(description).__name__})")
     path = Path(description)
     if path.suffix.lower() in MJCF_SUFFIXES:
         from ._mjcf_import import load_mjcf  # MJCF needs MuJoCo, which a URDF user need not have
@@ -416,10 +420,7 @@ def load_mechanism(
             raise ParameterError(f"root={root!r} is for a URDF; an MJCF's floating base is a <freejoint> in the file")
         mech = load_mjcf(path, visuals=visuals)
     else:
-        try:
-            text = path.read_text()
-        except OSError as error:
-            raise ParameterError(f"cannot read URDF {path}: {error.strerror or error}") from None
+        text = read_text_file(path, "URDF", MAX_MODEL_BYTES)
         if closures is None:
             raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
         if package_dirs is None:

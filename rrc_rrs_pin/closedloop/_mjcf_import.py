@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ._files import MAX_MODEL_BYTES, read_text_file
 from ._errors import ParameterError, unknown_name_message
 from ._mechanism import Mechanism, free_bases, mechanism_from_model
 from ._spec import Closure, ClosureSpec
@@ -144,6 +145,7 @@ def _check_equalities(mujoco, spec, source: str) -> None:
 def _compile(path: Path):
     mujoco = _mujoco()
     source = str(path)
+    read_text_file(path, "MJCF", MAX_MODEL_BYTES)  # a regular UTF-8 file of bounded size, before MuJoCo opens it
     try:
         spec = mujoco.MjSpec.from_file(source)
     except (ValueError, FileNotFoundError, OSError) as error:
@@ -321,6 +323,6 @@ def load_mjcf(path: str | Path, *, visuals: bool = True) -> MjcfMechanism:
     spec = ClosureSpec(tuple(closures), _actuated(mujoco, m, str(path)))
     return mechanism_from_model(
         model, spec, visual_model=_visuals(mujoco, m, model, attached) if visuals else None,
-        floating=bool(free_bases(model, closures)), mjcf=path.read_text(),
+        floating=bool(free_bases(model, closures)), mjcf=read_text_file(path, "MJCF", MAX_MODEL_BYTES),
         mechanism_class=MjcfMechanism, mujoco_coordinates=coordinates,
     )  # fmt: skip

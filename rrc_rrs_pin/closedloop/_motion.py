@@ -170,7 +170,10 @@ def actuated_motion(mech: Mechanism, theta, theta_dot, theta_ddot, *, q_guess=No
         SingularConfigurationError: when the closures lock the actuators, or
             the closure rank changes along the samples (a singularity).
     """
-    theta, theta_dot, theta_ddot = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (theta, theta_dot, theta_ddot))
+    try:
+        theta, theta_dot, theta_ddot = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (theta, theta_dot, theta_ddot))
+    except (TypeError, ValueError):
+        raise ParameterError("theta, theta_dot and theta_ddot must be arrays of numbers") from None
     problem = _bad_shapes(mech, theta, theta_dot, theta_ddot)
     if problem:
         raise ParameterError(problem)

@@ -33,12 +33,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from ._errors import ParameterError
+from ._files import read_text_file
 
 CLOSURE_KINDS = {"3d": 3, "6d": 6, "hinge": 5, "cylinder": 4, "planar": 3, "distance": 1}
 """Rows of each closure kind, i.e. the motions of frame2 relative to frame1 that it removes:
@@ -121,6 +123,8 @@ class ClosureSpec:
         Raises:
             ParameterError: when the file is unreadable or malformed.
         """
+        if not isinstance(path, (str, os.PathLike)):
+            raise ParameterError(f"the closures file path must be a str or a path, got {path!r} ({type(path).__name__})")
         path = Path(path)
         if path.suffix.lower() in (".yaml", ".yml"):
             return cls.from_robot_yaml(path)
@@ -135,6 +139,10 @@ class ClosureSpec:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as error:
             raise ParameterError(f"closures file {path} is not valid TOML: {error}") from None
+        except RecursionError:
+            raise ParameterError(f"closures file {path} nests tables or arrays too deeply to read") from None
+        except ValueError as error:  # an integer past Python's int-string limit
+            raise ParameterError(f"closures file {path} holds a value that cannot be read: {str(error).split(';')[0]}") from None
         return cls.from_mapping(data, source=str(path))
 
     @classmethod
@@ -178,6 +186,8 @@ class ClosureSpec:
             data = yaml.safe_load(text)
         except yaml.YAMLError as error:
             raise ParameterError(f"{path} is not valid YAML: {str(error).splitlines()[0]}") from None
+        except RecursionError:
+            raise ParameterError(f"{path} nests mappings or lists too deeply to read") from None
         if not isinstance(data, Mapping):
             raise ParameterError(f"{path}: expected a mapping with closed_loop, type and name_mot")
         source = str(path)
@@ -206,12 +216,7 @@ class ClosureSpec:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except OSError as error:
-        raise ParameterError(f"cannot read closures file {path}: {error.strerror or error}") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"closures file {path} is not a text file") from None
+    return read_text_file(path, "closures file")
 
 
 def _names(value: Any, what: str) -> tuple[str, ...]:
