@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from ._errors import ParameterError, unknown_name_message
 from ._spec import Closure, ClosureSpec
+from ._template import render_template
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -235,7 +236,12 @@ def build_mechanism(
 
 
 def load_mechanism(
-    urdf: str | Path, closures: str | Path, *, package_dirs: list[str] | None = None, visuals: bool = True
+    urdf: str | Path,
+    closures: str | Path,
+    *,
+    package_dirs: list[str] | None = None,
+    visuals: bool = True,
+    parameters: dict[str, float] | None = None,
 ) -> Mechanism:
     """Load a mechanism from a URDF file and a closures file (TOML or Gepetto's robot.yaml).
 
@@ -245,6 +251,8 @@ def load_mechanism(
         package_dirs: folders to resolve ``package://`` meshes in (default:
             the URDF's folder and its parent).
         visuals: load the visuals; False needs no meshes.
+        parameters: the URDF is a template: the value of each ``${name}`` placeholder
+            (see ``_template``; a Template's ``placeholders()`` gives them).
 
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
@@ -254,6 +262,8 @@ def load_mechanism(
         text = urdf.read_text()
     except OSError as error:
         raise ParameterError(f"cannot read URDF {urdf}: {error.strerror or error}") from None
+    if parameters is not None:
+        text = render_template(text, parameters, source=str(urdf))
     if package_dirs is None:
         package_dirs = [str(urdf.resolve().parent), str(urdf.resolve().parent.parent)]
     return build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals)
