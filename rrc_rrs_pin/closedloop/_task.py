@@ -1,0 +1,274 @@
+"""The task of a mechanism: an end frame and the pose coordinates of it that the actuators control.
+
+A task is a frame of the tree and some of its six world pose coordinates
+(:data:`COORDINATES`): the five-bar's tip (x, z), the delta's platform
+(x, y, z), the 2-RRC/1-RRS's platform (x, z, ry). Position coordinates are the
+frame origin's world position [m]; rotation coordinates are the components of
+the rotation vector log3(R) [rad] (the angle, for a frame that turns about a
+fixed world axis, as every planar or parallel mechanism here does), and their
+rates are the world angular velocity's components.
+
+**Inverse kinematics by assembly.** The pose x is reached by adding a task
+closure to the world, T-rows ``task(q) - x = 0``, to the loop closures, and
+solving both for every joint at once by damped Gauss-Newton (the actuated
+joints are free; they are the answer).
+
+**Singularity indices** at an assembled q, from the generic Jacobians: the
+closure Jacobian J (m, nv), the task Jacobian T (nx, nv) and the actuator
+selection S (na, nv), every row in metres per second (rotation rows and
+revolute actuators times the task's characteristic length L):
+
+- the internal modes are the motions that move neither an actuator nor the
+  end frame, null([J; S; T]); E is an orthonormal basis of the rest of the
+  velocity space;
+- **inverse index** = sigma_min / sigma_max of [J; T] E: the motions with the
+  end frame held. It is 0 where an actuator can move with the end frame held
+  (a leg stretched or folded: the actuated map loses rank);
+- **direct index** = sigma_min / sigma_max of [J; S] E: the motions with the
+  actuators held. It is 0 where the end frame can move with the actuators
+  held (the passive Jacobian loses rank);
+- the **margin** is the smaller of the two, in [0, 1];
+- the **conditioning index** is 1 / cond(T G) (G the velocity basis, v = G
+  theta_dot), the task Jacobian's inverse condition number in [0, 1]: 0 at
+  either kind of singularity, 1 when the actuators move the end frame
+  isotropically. ``orientation`` is the sign of det(T G) (square tasks), which
+  flips when a motion crosses either kind of singularity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from ._closures import RANK_TOLERANCE, residual_and_jacobian, velocity_basis
+from ._errors import ClosureError, ParameterError, SingularConfigurationError, unknown_name_message
+from ._mechanism import Mechanism, frame_id
+
+COORDINATES = ("x", "y", "z", "rx", "ry", "rz")
+"""The pose coordinates a task may name: world position [m] and rotation vector [rad]."""
+
+TASK_TOLERANCE = 1e-11
+"""Residual norm of an inverse-kinematics assembly [m, rad]: the closures' and the task's together."""
+
+MAX_TASK_STEP = 0.3
+"""Largest change of any coordinate in one Gauss-Newton step [rad or m]: keeps a warm start on its branch."""
+
+STALL = 1e-3
+"""A full step that lowers the residual by less than this fraction has reached a least-squares minimum [-]:
+Gauss-Newton converges quadratically onto a reachable pose, so only an unreachable one crawls."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """An end frame and the pose coordinates it controls.
+
+    Attributes:
+        frame: the frame's name in the tree.
+        coordinates: names from :data:`COORDINATES`, in the order of x.
+        length: the characteristic length L that turns rotation rates into
+            speeds in the indices [m].
+    """
+
+    frame: str
+    coordinates: tuple[str, ...]
+    length: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "coordinates", tuple(self.coordinates))
+        for name in self.coordinates:
+            if name not in COORDINATES:
+                raise ParameterError(f"task of frame '{self.frame}': " + unknown_name_message("coordinate", name, COORDINATES))
+        if len(set(self.coordinates)) != len(self.coordinates) or not self.coordinates:
+            raise ParameterError(f"task of frame '{self.frame}': coordinates must be distinct names, got {list(self.coordinates)}")
+        if not np.isfinite(self.length) or self.length <= 0:
+            raise ParameterError(f"task of frame '{self.frame}': length must be > 0 [m], got {self.length!r}")
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Indices of the coordinates in [position (3), rotation vector (3)]."""
+        return np.array([COORDINATES.index(c) for c in self.coordinates], dtype=int)
+
+    @property
+    def row_scale(self) -> np.ndarray:
+        """1 for a position row, L for a rotation row: rates in m/s."""
+        return np.where(self.rows >= 3, self.length, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskPose:
+    """An assembly with the end frame at a pose.
+
+    Attributes:
+        q: the tree configuration, shape (nq,).
+        residual: the residual norm reached (closures and task) [m, rad].
+        iterations: Gauss-Newton steps taken.
+    """
+
+    q: np.ndarray
+    residual: float
+    iterations: int
+
+
+@dataclasses.dataclass(frozen=True)
+class PoseIndices:
+    """The singularity indices of an assembled configuration (module docstring), each in [0, 1].
+
+    Attributes:
+        inverse: the inverse index (0: an actuator moves with the end frame held).
+        direct: the direct index (0: the end frame moves with the actuators held).
+        conditioning: 1 / cond(T G).
+        orientation: sign of det(T G) for a square task (+1 or -1), else 0.
+    """
+
+    inverse: float
+    direct: float
+    conditioning: float
+    orientation: int
+
+    @property
+    def margin(self) -> float:
+        """min(inverse, direct)."""
+        return min(self.inverse, self.direct)
+
+
+class TaskKinematics:
+    """A task bound to a mechanism: the frame id and the rows, looked up once.
+
+    Holds a Pinocchio Data (scratch), so one instance serves one thread.
+
+    Raises:
+        ParameterError: the frame is not in the model (naming the closest frame).
+    """
+
+    def __init__(self, mech: Mechanism, task: Task):
+        self.mech, self.task = mech, task
+        self.frame = frame_id(mech.model, task.frame)
+        self.data = mech.create_data()
+        self.rows = task.rows
+        self.scale = task.row_scale
+        self.actuator_scale = np.array([task.length if mech.model.joints[mech.model.getJointId(n)].shortname().startswith(("JointModelR", "JointModelRevolute")) else 1.0
+                                        for n in mech.actuated])  # fmt: skip
+
+    def _pose_and_jacobian(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x, T) of the frame, from the joint Jacobians already in self.data."""
+        model, data = self.mech.model, self.data
+        pin.updateFramePlacement(model, data, self.frame)
+        oMf = data.oMf[self.frame]
+        pose = np.concatenate([oMf.translation, pin.log3(oMf.rotation)])
+        T = pin.getFrameJacobian(model, data, self.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return pose[self.rows], T[self.rows]
+
+    def coordinates(self, q: np.ndarray) -> np.ndarray:
+        """x(q), shape (nx,) [m, rad]."""
+        pin.framesForwardKinematics(self.mech.model, self.data, q)
+        oMf = self.data.oMf[self.frame]
+        return np.concatenate([oMf.translation, pin.log3(oMf.rotation)])[self.rows]
+
+    def jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(closure residual r, closure Jacobian J (m, nv), task Jacobian T (nx, nv)) at q, world axes."""
+        r, J = residual_and_jacobian(self.mech, self.data, q)  # computes the joint Jacobians T reads
+        return r, J, self._pose_and_jacobian()[1]
+
+    def solve(self, x, q_guess: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> TaskPose:
+        """The assembly with the end frame at x, from q_guess: inverse kinematics by assembly.
+
+        Damped Gauss-Newton on [r(q); x(q) - x] over every joint, each step the
+        least-squares one (so redundant closure rows and internal modes cost
+        nothing), capped at MAX_TASK_STEP and accepted only when it lowers the
+        residual.
+
+        Raises:
+            ClosureError: the residual stays above ``tol``: the pose is out of
+                reach from this guess.
+        """
+        model = self.mech.model
+        x = np.asarray(x, dtype=float)
+        q = np.array(q_guess, dtype=float)
+        lam, iteration = 1e-10, 0
+
+        def system(q):
+            r, J = residual_and_jacobian(self.mech, self.data, q)
+            pose, T = self._pose_and_jacobian()
+            error = pose - x
+            if len(self.rows) and np.any(self.rows >= 3):  # compare rotation vectors modulo a turn
+                rot = self.rows >= 3
+                error[rot] = (error[rot] + np.pi) % (2 * np.pi) - np.pi
+            return np.concatenate([r, error]), np.vstack([J, T])
+
+        residual, A = system(q)
+        norm = float(np.linalg.norm(residual))
+        while norm > tol and iteration < max_iter:
+            iteration += 1
+            scale = max(float(np.abs(A).max()), 1e-12)
+            damped = np.vstack([A, np.sqrt(lam) * scale * np.eye(model.nv)])
+            step = np.linalg.lstsq(damped, np.concatenate([-residual, np.zeros(model.nv)]), rcond=None)[0]
+            step *= min(1.0, MAX_TASK_STEP / max(float(np.abs(step).max()), 1e-300))
+            trial = pin.integrate(model, q, step)
+            trial_residual, trial_A = system(trial)
+            trial_norm = float(np.linalg.norm(trial_residual))
+            if trial_norm < norm:
+                stalled = trial_norm > (1.0 - STALL) * norm
+                q, residual, A, norm = trial, trial_residual, trial_A, trial_norm
+                lam = max(lam * 0.1, 1e-16)
+                if stalled:  # a least-squares minimum off the closures: the pose is out of reach
+                    break
+            else:
+                lam *= 100.0
+                if lam > 1e4:
+                    break
+        if not norm <= tol:
+            raise ClosureError(
+                f"the end frame '{self.task.frame}' cannot reach {dict(zip(self.task.coordinates, np.round(x, 6).tolist()))}: "
+                f"residual {norm:.3g} after {iteration} steps (out of reach, or too far from the guess)",
+                residual=norm, tolerance=tol,
+            )  # fmt: skip
+        return TaskPose(q, norm, iteration)
+
+    def indices(self, q: np.ndarray) -> PoseIndices:
+        """The singularity indices at an assembled q (module docstring)."""
+        mech = self.mech
+        _, J, T = self.jacobians(q)
+        T = T * self.scale[:, None]
+        S = mech.selection * self.actuator_scale[:, None]
+        stacked = np.vstack([J, S, T])
+        _, s, Vt = np.linalg.svd(stacked)
+        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0)))
+        E = Vt[:rank].T  # the motions that move an actuator or the end frame
+        inverse, direct = (_inverse_condition(M @ E) for M in (np.vstack([J, T]), np.vstack([J, S])))
+        try:
+            TG = T @ velocity_basis(mech, J) / self.actuator_scale
+        except SingularConfigurationError:  # the closures lock the actuators: a direct singularity
+            return PoseIndices(inverse, direct, 0.0, 0)
+        conditioning = _inverse_condition(TG)
+        orientation = int(np.sign(np.linalg.det(TG))) if TG.shape[0] == TG.shape[1] else 0
+        return PoseIndices(inverse, direct, conditioning, orientation)
+
+    def check_controlled(self, q: np.ndarray) -> None:
+        """ParameterError when the actuators do not control every task coordinate at an assembled q.
+
+        The task Jacobian of the actuators, T G, must have full row rank: a
+        coordinate it cannot move (the five-bar's y, the delta's rotations) is
+        not the mechanism's to control.
+        """
+        if len(self.task.coordinates) > len(self.mech.actuated):
+            raise ParameterError(f"frame '{self.task.frame}': a task of {len(self.task.coordinates)} coordinates "
+                                 f"({', '.join(self.task.coordinates)}) needs as many actuators; the mechanism has "
+                                 f"{len(self.mech.actuated)} ({', '.join(self.mech.actuated)})")  # fmt: skip
+        _, J, T = self.jacobians(q)
+        TG = T @ velocity_basis(self.mech, J)
+        size = np.linalg.norm(TG, axis=1)
+        dead = [name for name, n in zip(self.task.coordinates, size) if n <= 1e-9 * max(float(size.max()), 1e-300)]
+        if dead or np.linalg.matrix_rank(TG, tol=1e-9 * max(float(size.max()), 1e-300)) < len(size):
+            raise ParameterError(
+                f"the actuators ({', '.join(self.mech.actuated)}) do not control "
+                + (f"coordinate(s) {', '.join(dead)}" if dead else f"the coordinates {', '.join(self.task.coordinates)} independently")
+                + f" of frame '{self.task.frame}' at the reference pose (the task Jacobian T G has rank "
+                f"{np.linalg.matrix_rank(TG)} < {len(size)}); name only coordinates the mechanism moves"
+            )
+
+
+def _inverse_condition(M: np.ndarray) -> float:
+    s = np.linalg.svd(M, compute_uv=False)
+    return float(s[-1] / s[0]) if s.size and s[0] > 0 else 0.0

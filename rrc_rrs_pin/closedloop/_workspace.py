@@ -1,0 +1,287 @@
+"""Workspace and singularity maps of any mechanism over a grid of task poses, and the margin along a motion.
+
+Each grid pose is reached by inverse kinematics by assembly (see _task),
+warm-started from a grid neighbour already solved: the grid is flooded from
+the home pose, so that the mechanism moves in small steps and stays on one
+assembly branch. A working mode is a guess of some passive joints
+(a template's [modes]); a revolute of the mode keeps the sign of sin(angle)
+of its guess on the branch (it changes only where the joint passes 0 or pi:
+stretched or folded, an inverse singularity). A pose whose solution leaves
+the branch is solved again from the home configuration; if it still leaves,
+the pose is out of reach in this mode.
+
+Each pose is classed (:data:`CLASSES`): unreachable; regular (margin >= the
+tolerance); inverse-singular (inverse index below it); direct-singular
+(direct index below it, the inverse one not).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from ._errors import ClosureError, ParameterError
+from ._mechanism import Mechanism
+from ._task import PoseIndices, Task, TaskKinematics
+
+CLASSES = ("regular", "unreachable", "inverse-singular", "direct-singular")
+"""Pose classes by code."""
+
+REGULAR, UNREACHABLE, INVERSE_SINGULAR, DIRECT_SINGULAR = range(4)
+
+CROSSING_TIME_TOLERANCE = 1e-9
+"""How closely a singularity crossed between two samples is located [s]."""
+
+
+def grid_axes(bounds: np.ndarray, points) -> list[np.ndarray]:
+    """The grid's values along each task coordinate: bounds (nx, 2), points (nx,)."""
+    return [np.linspace(lo, hi, int(n)) for (lo, hi), n in zip(np.asarray(bounds, dtype=float), points)]
+
+
+def grid_poses(axes: list[np.ndarray]) -> np.ndarray:
+    """Every grid pose, shape (prod n, nx), the first coordinate slowest (C order)."""
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.column_stack([m.ravel() for m in mesh])
+
+
+@dataclasses.dataclass(frozen=True)
+class Branch:
+    """A working mode: a guess of some passive joints, and the branch test it implies.
+
+    Attributes:
+        name: the mode's name.
+        guess: {joint name: value} [rad or m].
+    """
+
+    name: str
+    guess: Mapping[str, float]
+
+    def bind(self, mech: Mechanism) -> tuple[np.ndarray, np.ndarray]:
+        """(configuration indices, guess values) of the mode's joints; ParameterError on an unknown joint."""
+        idx = np.array([mech.joint_index_q(name) for name in self.guess], dtype=int)
+        return idx, np.array(list(self.guess.values()), dtype=float)
+
+
+class TaskMapper:
+    """Inverse kinematics and indices over many poses of one mechanism, task and mode.
+
+    Args:
+        mech: the mechanism.
+        task: the end frame and its coordinates.
+        home: a configuration on the wanted branch (e.g. assembled at the task's centre), shape (nq,).
+        branch: the working mode, or None (no branch test).
+    """
+
+    def __init__(self, mech: Mechanism, task: Task, home: np.ndarray, branch: Branch | None = None):
+        self.kin = TaskKinematics(mech, task)
+        self.mech, self.task, self.home = mech, task, np.asarray(home, dtype=float)
+        self.branch_idx, self.branch_sign = (np.zeros(0, int), np.zeros(0)) if branch is None else branch.bind(mech)
+        self.branch_sign = np.sign(np.sin(self.branch_sign))
+
+    def on_branch(self, q: np.ndarray) -> bool:
+        """True when every mode joint keeps the sign of sin(guess)."""
+        return bool(np.all(np.sign(np.sin(q[self.branch_idx])) == self.branch_sign))
+
+    def solve(self, x: np.ndarray, warm: np.ndarray | None, *, retry_home: bool = True) -> np.ndarray | None:
+        """q with the end frame at x on the branch, from ``warm`` (then from home); None when out of reach."""
+        starts = (self.home,) if warm is None else (warm, self.home) if retry_home else (warm,)
+        for start in starts:
+            try:
+                q = self.kin.solve(x, start).q
+            except ClosureError:
+                continue
+            if self.on_branch(q):
+                return q
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskMap:
+    """The map of N task poses in one mode.
+
+    Attributes:
+        points: the poses, shape (N, nx) [m, rad].
+        klass: class codes (:data:`CLASSES`), shape (N,).
+        inverse, direct, conditioning: the indices (see _task), shape (N,); NaN where unreachable.
+        theta: the actuator positions, shape (N, na); NaN where unreachable.
+        tolerance: the singular tolerance used [-].
+    """
+
+    points: np.ndarray
+    klass: np.ndarray
+    inverse: np.ndarray
+    direct: np.ndarray
+    conditioning: np.ndarray
+    theta: np.ndarray
+    tolerance: float
+
+    @property
+    def margin(self) -> np.ndarray:
+        """min(inverse, direct) at each pose, NaN where unreachable."""
+        return np.minimum(self.inverse, self.direct)
+
+    @property
+    def regular(self) -> np.ndarray:
+        return self.klass == REGULAR
+
+    def counts(self) -> dict[str, int]:
+        return {name: int(np.sum(self.klass == code)) for code, name in enumerate(CLASSES)}
+
+
+def classify(indices: PoseIndices, tolerance: float) -> int:
+    """The class code of a reachable pose."""
+    if indices.inverse < tolerance:
+        return INVERSE_SINGULAR
+    if indices.direct < tolerance:
+        return DIRECT_SINGULAR
+    return REGULAR
+
+
+def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int = 2) -> TaskMap:
+    """Map a grid of poses by flooding it from the home pose, each pose warm-started from a solved neighbour.
+
+    The first pose solved is the grid pose nearest the home configuration's;
+    each solved pose hands its configuration to its grid neighbours (one step
+    along one axis), which are solved in turn. A pose that fails from one
+    neighbour is tried again from another, up to ``max_attempts`` times. So the
+    map is the part of the grid that the mechanism reaches on its branch
+    without leaving it (its connected workspace in this mode); the poses it
+    cannot get to are unreachable.
+
+    Args:
+        mapper: the mechanism, task and mode.
+        axes: the grid's values along each task coordinate (see :func:`grid_axes`).
+        tolerance: a reachable pose with an index below it is singular [-].
+        max_attempts: solves of one pose from different neighbours before it is unreachable.
+
+    Returns:
+        The map, its poses in C order (:func:`grid_poses`).
+    """
+    if not np.isfinite(tolerance) or tolerance < 0:
+        raise ParameterError(f"the singular tolerance must be >= 0, got {tolerance!r}")
+    shape = tuple(len(a) for a in axes)
+    points = grid_poses(axes)
+    n, na = len(points), len(mapper.mech.actuated)
+    klass = np.full(n, UNREACHABLE)
+    inverse, direct, conditioning = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    theta = np.full((n, na), np.nan)
+    attempts = np.zeros(n, dtype=int)
+    start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
+    queue = collections.deque([(start, mapper.home)])
+    while queue:
+        k, warm = queue.popleft()
+        if klass[k] != UNREACHABLE or attempts[k] >= max_attempts:
+            continue
+        attempts[k] += 1
+        q = mapper.solve(points[k], warm, retry_home=False)
+        if q is None:
+            continue
+        ind = mapper.kin.indices(q)
+        klass[k] = classify(ind, tolerance)
+        inverse[k], direct[k], conditioning[k] = ind.inverse, ind.direct, ind.conditioning
+        theta[k] = mapper.mech.actuator_angles(q)
+        cell = np.unravel_index(k, shape)
+        for axis in range(len(shape)):
+            for step in (-1, 1):
+                other = list(cell)
+                other[axis] += step
+                if 0 <= other[axis] < shape[axis]:
+                    neighbour = int(np.ravel_multi_index(other, shape))
+                    if klass[neighbour] == UNREACHABLE and attempts[neighbour] < max_attempts:
+                        queue.append((neighbour, q))
+    return TaskMap(points, klass, inverse, direct, conditioning, theta, tolerance)
+
+
+def _spacing(axes: list[np.ndarray]) -> np.ndarray:
+    return np.array([(a[-1] - a[0]) / max(len(a) - 1, 1) or 1.0 for a in axes])
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionMargin:
+    """The singularity margin along a sampled task motion.
+
+    Attributes:
+        t: the sample times, shape (N,) [s].
+        q: the assemblies, shape (N, nq).
+        margin: min(inverse, direct) at each sample, shape (N,) [-].
+        conditioning: 1 / cond(T G) at each sample, shape (N,) [-].
+        crossing: None, or {"kind": "inverse" | "direct", "time": t*, "between": [t_k, t_k+1]}
+            for the first singularity crossed between two samples.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    margin: np.ndarray
+    conditioning: np.ndarray
+    crossing: dict | None
+
+    @property
+    def least(self) -> float:
+        """The least margin along the motion: 0 when a singularity is crossed, never a sampled positive value then."""
+        return 0.0 if self.crossing is not None else float(np.min(self.margin))
+
+    @property
+    def least_time(self) -> float:
+        return float(self.crossing["time"]) if self.crossing is not None else float(self.t[int(np.argmin(self.margin))])
+
+
+def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], t: np.ndarray, q_start: np.ndarray) -> MotionMargin:
+    """Assemble a task motion sample by sample (each from the previous), with its margin and any crossing.
+
+    A singularity crossed between two samples shows as a flip of det(T G)'s
+    sign (through zero at an inverse singularity, through a pole at a direct
+    one) or as a mode joint leaving its branch; the flip is located by
+    bisection on t to :data:`CROSSING_TIME_TOLERANCE` and named by the index
+    that vanishes there.
+
+    Args:
+        mapper: the mechanism, task and mode.
+        path: x(t), times (K,) -> poses (K, nx).
+        t: the sample times, shape (N,) [s].
+        q_start: a configuration near the first sample's assembly.
+
+    Raises:
+        ClosureError: a sample is out of reach (naming its time).
+    """
+    t = np.asarray(t, dtype=float)
+    x = path(t)
+    Q = np.empty((len(t), mapper.mech.model.nq))
+    margin, conditioning, orientation = np.empty(len(t)), np.empty(len(t)), np.empty(len(t), dtype=int)
+    q = np.asarray(q_start, dtype=float)
+    for k in range(len(t)):
+        try:
+            q = mapper.kin.solve(x[k], q).q
+        except ClosureError as error:
+            raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
+        ind = mapper.kin.indices(q)
+        Q[k], margin[k], conditioning[k], orientation[k] = q, ind.margin, ind.conditioning, ind.orientation
+    crossing = None
+    branch = np.array([mapper.on_branch(q) for q in Q])
+    for k in range(len(t) - 1):
+        if branch[k] != branch[k + 1]:
+            crossing = {"kind": "inverse", "time": float(0.5 * (t[k] + t[k + 1])), "between": [float(t[k]), float(t[k + 1])]}
+            break
+        if orientation[k] * orientation[k + 1] < 0:
+            crossing = _locate(mapper, path, t[k], t[k + 1], Q[k], orientation[k])
+            break
+    return MotionMargin(t, Q, margin, conditioning, crossing)
+
+
+def _locate(mapper: TaskMapper, path, low: float, high: float, q: np.ndarray, sign: int) -> dict:
+    """Bisect [low, high] for the flip of det(T G)'s sign; name the index that is smaller at the flip."""
+    start = (low, high)
+    at_low = at_high = None
+    while high - low > CROSSING_TIME_TOLERANCE:
+        middle = 0.5 * (low + high)
+        q_mid = mapper.kin.solve(path(np.array([middle]))[0], q).q
+        ind = mapper.kin.indices(q_mid)
+        if ind.orientation == sign:
+            low, q, at_low = middle, q_mid, ind
+        else:
+            high, at_high = middle, ind
+    pair = [i for i in (at_low, at_high) if i is not None]
+    kind = "inverse" if min(i.inverse for i in pair) <= min(i.direct for i in pair) else "direct"
+    return {"kind": kind, "time": 0.5 * (low + high), "between": [float(start[0]), float(start[1])]}
