@@ -14,25 +14,25 @@ solving both for every joint at once by damped Gauss-Newton (the actuated
 joints are free; they are the answer).
 
 **Singularity indices** at an assembled q, from the generic Jacobians: the
-closure Jacobian J (m, nv), the task Jacobian T (nx, nv) and the actuator
-selection S (na, nv), every row in metres per second (rotation rows and
-revolute actuators times the task's characteristic length L):
+closure Jacobian J (m, nv), the task Jacobian T (nx, nv) and the velocity
+basis G (nv, na: J G = 0, S G = I, so v = G theta_dot). Rates are made
+commensurate with the task's characteristic length L: a rotation row of T is
+multiplied by L, and a revolute actuator's column of G divided by L, so that
+T G maps actuator speeds L theta_dot [m/s] to end-frame speeds [m/s].
 
-- the internal modes are the motions that move neither an actuator nor the
-  end frame, null([J; S; T]); E is an orthonormal basis of the rest of the
-  velocity space;
-- **inverse index** = sigma_min / sigma_max of [J; T] E: the motions with the
-  end frame held. It is 0 where an actuator can move with the end frame held
-  (a leg stretched or folded: the actuated map loses rank);
-- **direct index** = sigma_min / sigma_max of [J; S] E: the motions with the
-  actuators held. It is 0 where the end frame can move with the actuators
-  held (the passive Jacobian loses rank);
-- the **margin** is the smaller of the two, in [0, 1];
-- the **conditioning index** is 1 / cond(T G) (G the velocity basis, v = G
-  theta_dot), the task Jacobian's inverse condition number in [0, 1]: 0 at
-  either kind of singularity, 1 when the actuators move the end frame
-  isotropically. ``orientation`` is the sign of det(T G) (square tasks), which
-  flips when a motion crosses either kind of singularity.
+- the **conditioning index** kappa = 1 / cond(T G) = sigma_min / sigma_max,
+  in [0, 1]: 1 where the actuators move the end frame isotropically, 0 at
+  either kind of singularity. It is the **margin** of a pose: a pose with
+  kappa below the singular tolerance is singular;
+- which kind: H (nv, nx) is the task basis, J H = 0, T H = I (the joint rates
+  that move the end frame at unit speed). Near an inverse singularity (a leg
+  stretched or folded: the actuated map loses rank) |H| blows up; near a
+  direct one (the passive Jacobian with the actuators held loses rank) |G|
+  does. A singular pose is inverse-singular when |H|_2 has grown more than
+  |G|_2, each relative to its value at a reference pose (the map's home),
+  else direct-singular;
+- ``orientation`` is the sign of det(T G) (square tasks), which flips when a
+  motion crosses either kind of singularity.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._closures import RANK_TOLERANCE, residual_and_jacobian, velocity_basis
+from ._closures import residual_and_jacobian, velocity_basis
 from ._errors import ClosureError, ParameterError, SingularConfigurationError, unknown_name_message
 from ._mechanism import Mechanism, frame_id
 
@@ -113,24 +113,28 @@ class TaskPose:
 
 @dataclasses.dataclass(frozen=True)
 class PoseIndices:
-    """The singularity indices of an assembled configuration (module docstring), each in [0, 1].
+    """The singularity indices of an assembled configuration (module docstring).
 
     Attributes:
-        inverse: the inverse index (0: an actuator moves with the end frame held).
-        direct: the direct index (0: the end frame moves with the actuators held).
-        conditioning: 1 / cond(T G).
+        conditioning: kappa = 1 / cond(T G), in [0, 1] (0 where the actuators are locked).
         orientation: sign of det(T G) for a square task (+1 or -1), else 0.
+        inverse_gain: |H|_2, the joint speed per unit end-frame speed [1/m]; inf where H does not exist.
+        direct_gain: |G|_2, the joint speed per unit actuator speed L theta_dot [1/m]; inf where G does not exist.
     """
 
-    inverse: float
-    direct: float
     conditioning: float
     orientation: int
+    inverse_gain: float
+    direct_gain: float
 
     @property
     def margin(self) -> float:
-        """min(inverse, direct)."""
-        return min(self.inverse, self.direct)
+        """The singularity margin: kappa."""
+        return self.conditioning
+
+    def kind(self, reference: PoseIndices) -> str:
+        """"inverse" or "direct": the singularity this pose is nearer, by the gain grown more since ``reference``."""
+        return "inverse" if self.inverse_gain * reference.direct_gain > self.direct_gain * reference.inverse_gain else "direct"
 
 
 class TaskKinematics:
@@ -228,22 +232,22 @@ class TaskKinematics:
 
     def indices(self, q: np.ndarray) -> PoseIndices:
         """The singularity indices at an assembled q (module docstring)."""
-        mech = self.mech
         _, J, T = self.jacobians(q)
         T = T * self.scale[:, None]
-        S = mech.selection * self.actuator_scale[:, None]
-        stacked = np.vstack([J, S, T])
-        _, s, Vt = np.linalg.svd(stacked)
-        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0)))
-        E = Vt[:rank].T  # the motions that move an actuator or the end frame
-        inverse, direct = (_inverse_condition(M @ E) for M in (np.vstack([J, T]), np.vstack([J, S])))
+        A = np.vstack([J, T])
+        rhs = np.vstack([np.zeros((len(J), len(T))), np.eye(len(T))])
+        H = np.linalg.lstsq(A, rhs, rcond=None)[0]
+        exists = np.abs(A @ H - rhs).max() <= 1e-8
+        inverse_gain = float(np.linalg.norm(H, 2)) if exists else np.inf
         try:
-            TG = T @ velocity_basis(mech, J) / self.actuator_scale
+            G = velocity_basis(self.mech, J) / self.actuator_scale
         except SingularConfigurationError:  # the closures lock the actuators: a direct singularity
-            return PoseIndices(inverse, direct, 0.0, 0)
-        conditioning = _inverse_condition(TG)
+            return PoseIndices(0.0, 0, inverse_gain, np.inf)
+        TG = T @ G
+        s = np.linalg.svd(TG, compute_uv=False)
+        conditioning = float(s[-1] / s[0]) if s[0] > 0 else 0.0
         orientation = int(np.sign(np.linalg.det(TG))) if TG.shape[0] == TG.shape[1] else 0
-        return PoseIndices(inverse, direct, conditioning, orientation)
+        return PoseIndices(conditioning, orientation, inverse_gain, float(np.linalg.norm(G, 2)))
 
     def check_controlled(self, q: np.ndarray) -> None:
         """ParameterError when the actuators do not control every task coordinate at an assembled q.
@@ -267,8 +271,3 @@ class TaskKinematics:
                 + f" of frame '{self.task.frame}' at the reference pose (the task Jacobian T G has rank "
                 f"{np.linalg.matrix_rank(TG)} < {len(size)}); name only coordinates the mechanism moves"
             )
-
-
-def _inverse_condition(M: np.ndarray) -> float:
-    s = np.linalg.svd(M, compute_uv=False)
-    return float(s[-1] / s[0]) if s.size and s[0] > 0 else 0.0

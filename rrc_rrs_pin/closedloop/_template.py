@@ -68,7 +68,7 @@ def render_template(text: str, values: Mapping[str, float], *, source: str = "te
         if not IDENTIFIER.match(name):
             raise ParameterError(f"{source} line {line}: '${{{name}}}' is not a placeholder; write ${{name}} with one identifier")
         if name not in values:
-            raise ParameterError(f"{source} line {line}: no value for " + unknown_name_message("placeholder", name, values))
+            raise ParameterError(f"{source} line {line}: ${{{name}}} has no value: " + unknown_name_message("placeholder", name, values))
         return repr(float(values[name]))
 
     return PLACEHOLDER.sub(value, text)
@@ -111,7 +111,7 @@ def evaluate_expression(expression: str, names: Mapping[str, float], *, source: 
 
 
 @dataclasses.dataclass(frozen=True)
-class Parameter:
+class TemplateParameter:
     """One free number of a template.
 
     Attributes:
@@ -160,7 +160,7 @@ class Template:
         name: its name (the file's stem without ``.template``, or its ``name`` key).
         urdf: the URDF template's path.
         closures: the closures file's path.
-        parameters: {name: Parameter}, in file order.
+        parameters: {name: TemplateParameter}, in file order.
         derived: {name: expression}, evaluated in file order.
         masses: {name: MassRule}.
         modes: {mode name: {passive joint: guess [rad or m]}}; empty when the template names none.
@@ -170,7 +170,7 @@ class Template:
     name: str
     urdf: Path
     closures: Path
-    parameters: dict[str, Parameter]
+    parameters: dict[str, TemplateParameter]
     derived: dict[str, str]
     masses: dict[str, MassRule]
     modes: dict[str, dict[str, float]]
@@ -198,7 +198,7 @@ class Template:
         for key in ("urdf", "closures"):
             if not isinstance(data.get(key), str):
                 raise ParameterError(f"{path}: '{key}' must be the path of the {key} file, relative to the template")
-        parameters: dict[str, Parameter] = {}
+        parameters: dict[str, TemplateParameter] = {}
         for name, entry in data.get("parameters", {}).items():
             where = f"{path} [parameters] {name}"
             if not IDENTIFIER.match(name):
@@ -208,7 +208,7 @@ class Template:
             bounds = entry.get("bounds", [entry["default"], entry["default"]])
             if not (isinstance(bounds, list) and len(bounds) == 2 and all(map(_number, bounds)) and bounds[0] <= entry["default"] <= bounds[1]):
                 raise ParameterError(f"{where}: 'bounds' must be [low, high] around the default {entry['default']!r}, got {bounds!r}")
-            parameters[name] = Parameter(name, float(entry["default"]), float(bounds[0]), float(bounds[1]),
+            parameters[name] = TemplateParameter(name, float(entry["default"]), float(bounds[0]), float(bounds[1]),
                                          str(entry.get("unit", "")), str(entry.get("doc", "")))  # fmt: skip
         derived = {}
         for name, expression in data.get("derived", {}).items():
@@ -251,7 +251,7 @@ class Template:
         values = self.defaults
         for name, value in (overrides or {}).items():
             if name not in self.parameters:
-                raise ParameterError(f"{source}: template '{self.name}' has no " + unknown_name_message("parameter", name, self.parameters))
+                raise ParameterError(f"{source}: template '{self.name}': " + unknown_name_message("parameter", name, self.parameters))
             p = self.parameters[name]
             if not _number(value) or not p.low <= value <= p.high:
                 raise ParameterError(f"{source}: parameter {name} = {value!r} is outside its bounds [{p.low!r}, {p.high!r}] "

@@ -10,9 +10,9 @@ stretched or folded, an inverse singularity). A pose whose solution leaves
 the branch is solved again from the home configuration; if it still leaves,
 the pose is out of reach in this mode.
 
-Each pose is classed (:data:`CLASSES`): unreachable; regular (margin >= the
-tolerance); inverse-singular (inverse index below it); direct-singular
-(direct index below it, the inverse one not).
+Each pose is classed (:data:`CLASSES`): unreachable; regular (conditioning
+index kappa >= the tolerance); or singular, inverse or direct by the kind
+the indices name (see _task).
 """
 
 from __future__ import annotations
@@ -80,6 +80,7 @@ class TaskMapper:
         self.mech, self.task, self.home = mech, task, np.asarray(home, dtype=float)
         self.branch_idx, self.branch_sign = (np.zeros(0, int), np.zeros(0)) if branch is None else branch.bind(mech)
         self.branch_sign = np.sign(np.sin(self.branch_sign))
+        self.reference = self.kin.indices(self.home)
 
     def on_branch(self, q: np.ndarray) -> bool:
         """True when every mode joint keeps the sign of sin(guess)."""
@@ -105,23 +106,21 @@ class TaskMap:
     Attributes:
         points: the poses, shape (N, nx) [m, rad].
         klass: class codes (:data:`CLASSES`), shape (N,).
-        inverse, direct, conditioning: the indices (see _task), shape (N,); NaN where unreachable.
+        conditioning: kappa (see _task), the margin, shape (N,); NaN where unreachable.
         theta: the actuator positions, shape (N, na); NaN where unreachable.
         tolerance: the singular tolerance used [-].
     """
 
     points: np.ndarray
     klass: np.ndarray
-    inverse: np.ndarray
-    direct: np.ndarray
     conditioning: np.ndarray
     theta: np.ndarray
     tolerance: float
 
     @property
     def margin(self) -> np.ndarray:
-        """min(inverse, direct) at each pose, NaN where unreachable."""
-        return np.minimum(self.inverse, self.direct)
+        """The singularity margin at each pose: kappa, NaN where unreachable."""
+        return self.conditioning
 
     @property
     def regular(self) -> np.ndarray:
@@ -131,13 +130,11 @@ class TaskMap:
         return {name: int(np.sum(self.klass == code)) for code, name in enumerate(CLASSES)}
 
 
-def classify(indices: PoseIndices, tolerance: float) -> int:
-    """The class code of a reachable pose."""
-    if indices.inverse < tolerance:
-        return INVERSE_SINGULAR
-    if indices.direct < tolerance:
-        return DIRECT_SINGULAR
-    return REGULAR
+def classify_pose(indices: PoseIndices, tolerance: float, reference: PoseIndices) -> int:
+    """The class code of a reachable pose; ``reference`` (the home pose's indices) names the kind."""
+    if indices.conditioning >= tolerance:
+        return REGULAR
+    return INVERSE_SINGULAR if indices.kind(reference) == "inverse" else DIRECT_SINGULAR
 
 
 def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int = 2) -> TaskMap:
@@ -166,7 +163,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     points = grid_poses(axes)
     n, na = len(points), len(mapper.mech.actuated)
     klass = np.full(n, UNREACHABLE)
-    inverse, direct, conditioning = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    conditioning = np.full(n, np.nan)
     theta = np.full((n, na), np.nan)
     attempts = np.zeros(n, dtype=int)
     start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
@@ -180,8 +177,8 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
         if q is None:
             continue
         ind = mapper.kin.indices(q)
-        klass[k] = classify(ind, tolerance)
-        inverse[k], direct[k], conditioning[k] = ind.inverse, ind.direct, ind.conditioning
+        klass[k] = classify_pose(ind, tolerance, mapper.reference)
+        conditioning[k] = ind.conditioning
         theta[k] = mapper.mech.actuator_angles(q)
         cell = np.unravel_index(k, shape)
         for axis in range(len(shape)):
@@ -192,7 +189,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
                     neighbour = int(np.ravel_multi_index(other, shape))
                     if klass[neighbour] == UNREACHABLE and attempts[neighbour] < max_attempts:
                         queue.append((neighbour, q))
-    return TaskMap(points, klass, inverse, direct, conditioning, theta, tolerance)
+    return TaskMap(points, klass, conditioning, theta, tolerance)
 
 
 def _spacing(axes: list[np.ndarray]) -> np.ndarray:
@@ -206,8 +203,7 @@ class MotionMargin:
     Attributes:
         t: the sample times, shape (N,) [s].
         q: the assemblies, shape (N, nq).
-        margin: min(inverse, direct) at each sample, shape (N,) [-].
-        conditioning: 1 / cond(T G) at each sample, shape (N,) [-].
+        margin: kappa at each sample, shape (N,) [-].
         crossing: None, or {"kind": "inverse" | "direct", "time": t*, "between": [t_k, t_k+1]}
             for the first singularity crossed between two samples.
     """
@@ -215,7 +211,6 @@ class MotionMargin:
     t: np.ndarray
     q: np.ndarray
     margin: np.ndarray
-    conditioning: np.ndarray
     crossing: dict | None
 
     @property
@@ -249,7 +244,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
     t = np.asarray(t, dtype=float)
     x = path(t)
     Q = np.empty((len(t), mapper.mech.model.nq))
-    margin, conditioning, orientation = np.empty(len(t)), np.empty(len(t)), np.empty(len(t), dtype=int)
+    margin, orientation = np.empty(len(t)), np.empty(len(t), dtype=int)
     q = np.asarray(q_start, dtype=float)
     for k in range(len(t)):
         try:
@@ -257,7 +252,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
         except ClosureError as error:
             raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
         ind = mapper.kin.indices(q)
-        Q[k], margin[k], conditioning[k], orientation[k] = q, ind.margin, ind.conditioning, ind.orientation
+        Q[k], margin[k], orientation[k] = q, ind.margin, ind.orientation
     crossing = None
     branch = np.array([mapper.on_branch(q) for q in Q])
     for k in range(len(t) - 1):
@@ -267,7 +262,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
         if orientation[k] * orientation[k + 1] < 0:
             crossing = _locate(mapper, path, t[k], t[k + 1], Q[k], orientation[k])
             break
-    return MotionMargin(t, Q, margin, conditioning, crossing)
+    return MotionMargin(t, Q, margin, crossing)
 
 
 def _locate(mapper: TaskMapper, path, low: float, high: float, q: np.ndarray, sign: int) -> dict:
@@ -282,6 +277,6 @@ def _locate(mapper: TaskMapper, path, low: float, high: float, q: np.ndarray, si
             low, q, at_low = middle, q_mid, ind
         else:
             high, at_high = middle, ind
-    pair = [i for i in (at_low, at_high) if i is not None]
-    kind = "inverse" if min(i.inverse for i in pair) <= min(i.direct for i in pair) else "direct"
+    nearest = min((i for i in (at_low, at_high) if i is not None), key=lambda i: i.conditioning, default=None)
+    kind = nearest.kind(mapper.reference) if nearest is not None else "inverse"
     return {"kind": kind, "time": 0.5 * (low + high), "between": [float(start[0]), float(start[1])]}

@@ -1,0 +1,166 @@
+"""Generic task kinematics, maps and task-space motions (closedloop._task, _workspace, _trajectory) on the five-bar
+and the delta templates, checked against closed forms and independent routes."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.optimize import brentq
+
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.closedloop._task import Task, TaskKinematics
+from rrc_rrs_pin.closedloop._template import load_template
+from rrc_rrs_pin.closedloop._trajectory import Cycloid, task_motion
+from rrc_rrs_pin.closedloop._workspace import (
+    DIRECT_SINGULAR, INVERSE_SINGULAR, REGULAR, UNREACHABLE, Branch, TaskMapper, grid_axes, motion_margin, task_map,
+)  # fmt: skip
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+L1, L2, HALF = 0.25, 0.35, 0.15  # the five-bar template's defaults [m]
+A, B = np.array([-HALF, 0.0]), np.array([HALF, 0.0])  # the motors (x, z) [m]
+
+IK_TOLERANCE = 1e-10
+"""The end frame's distance to its target after assembly (the solver's own bound is 1e-11) [m]."""
+
+
+@pytest.fixture(scope="module")
+def five_bar():
+    template = load_template(EXAMPLES / "five_bar" / "five_bar.template.toml")
+    mech = template.load()
+    task = Task("left_tip", ("x", "z"), length=0.3)
+    kin = TaskKinematics(mech, task)
+    guess = pin.neutral(mech.model)
+    branch = Branch("out", template.modes["out"])
+    guess[branch.bind(mech)[0]] = branch.bind(mech)[1]
+    home = kin.solve([0.0, 0.4], guess).q
+    return mech, task, kin, home, branch
+
+
+def _legs(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.linalg.norm(p - A, axis=-1), np.linalg.norm(p - B, axis=-1)
+
+
+def test_five_bar_map_reachability_is_the_closed_form_two_link_reach(five_bar):
+    """Cell for cell, the generic map reaches a tip pose iff both two-link legs do: |l1 - l2| <= |p - motor| <= l1 + l2."""
+    mech, task, _, home, branch = five_bar
+    axes = grid_axes([[-0.613, 0.587], [-0.217, 0.683]], [25, 19])  # off the round numbers: no pose on a reach circle
+    m = task_map(TaskMapper(mech, task, home, branch), axes, 0.05)
+    rA, rB = _legs(m.points)
+    reach = (abs(L1 - L2) <= rA) & (rA <= L1 + L2) & (abs(L1 - L2) <= rB) & (rB <= L1 + L2)
+    assert reach.sum() > 150 and (~reach).sum() > 150
+    np.testing.assert_array_equal(m.klass != UNREACHABLE, reach)
+    # Every inverse-singular cell lies next to a reach circle; every regular one keeps kappa >= the tolerance.
+    inverse = m.klass == INVERSE_SINGULAR
+    gap = np.minimum.reduce([abs(rA - (L1 + L2)), abs(rA - abs(L1 - L2)), abs(rB - (L1 + L2)), abs(rB - abs(L1 - L2))])
+    assert inverse.any() and gap[inverse].max() < 0.05
+    assert np.all(m.conditioning[m.klass == REGULAR] >= 0.05)
+
+
+def test_inverse_kinematics_by_assembly_reaches_the_pose(five_bar):
+    """x(q) equals the target, the closures hold, and the elbows keep the mode's signs."""
+    mech, _, kin, home, branch = five_bar
+    rng = np.random.default_rng(3)
+    q = home
+    for target in np.array([0.0, 0.4]) + rng.uniform(-0.12, 0.12, size=(10, 2)):
+        q = kin.solve(target, q).q
+        assert np.abs(kin.coordinates(q) - target).max() < IK_TOLERANCE
+        assert np.linalg.norm(closedloop.closure_residual(mech, mech.create_data(), q)) < IK_TOLERANCE
+        assert TaskMapper(mech, kin.task, home, branch).on_branch(q)
+
+
+def test_indices_vanish_at_the_closed_form_singularities(five_bar):
+    """kappa -> 0 with a stretched left leg (named inverse) and with the distal links in line (named direct)."""
+    mech, task, kin, home, branch = five_bar
+    mapper = TaskMapper(mech, task, home, branch)
+    direction = np.array([np.cos(1.2), np.sin(1.2)])
+    q = home
+    for fraction in (0.99, 0.9999, 1.0):
+        q = kin.solve(A + fraction * (L1 + L2) * direction, q).q
+    stretched = kin.indices(q)
+    assert stretched.conditioning < 1e-4 and stretched.kind(mapper.reference) == "inverse"
+    # The direct singularity: elbows 2 l2 apart, the tip midway (closed form).
+    elbow_left = A + L1 * np.array([np.cos(np.radians(120)), np.sin(np.radians(120))])
+    angle = brentq(lambda a: np.linalg.norm(B + L1 * np.array([np.cos(a), np.sin(a)]) - elbow_left) - 2 * L2, 0.0, 1.5)
+    tip = 0.5 * (elbow_left + B + L1 * np.array([np.cos(angle), np.sin(angle)]))
+    for offset, bound in ((0.002, 1e-2), (0.0, 1e-6)):
+        ind = kin.indices(kin.solve(tip + [0.0, offset], home).q)
+        assert ind.conditioning < bound and ind.kind(mapper.reference) == "direct"
+    assert kin.indices(home).conditioning > 0.5
+
+
+def test_crossing_a_direct_singularity_between_samples_is_found_and_named(five_bar):
+    """A path through the in-line distal links has least margin 0 (not a sampled positive value), named direct,
+    located where the closed-form cross product of the two distal links changes sign."""
+    mech, task, kin, home, branch = five_bar
+    mapper = TaskMapper(mech, task, home, branch)
+    elbow_left = A + L1 * np.array([np.cos(np.radians(120)), np.sin(np.radians(120))])
+    angle = brentq(lambda a: np.linalg.norm(B + L1 * np.array([np.cos(a), np.sin(a)]) - elbow_left) - 2 * L2, 0.0, 1.5)
+    tip = 0.5 * (elbow_left + B + L1 * np.array([np.cos(angle), np.sin(angle)]))
+    path = Cycloid(tip - [0.0, 0.03], tip + [0.0, 0.05], 1.0)
+    t = path.times(12)
+    result = motion_margin(mapper, path, t, home)
+    assert result.crossing is not None and result.crossing["kind"] == "direct"
+    assert result.least == 0.0 and np.min(result.margin) > 0.0
+
+    def cross(time):  # the closed form: elbows by two-link IK in mode "out", then the distal links' cross product
+        p = path(np.array([time]))[0]
+        elbows = []
+        for motor, sign in ((A, 1.0), (B, -1.0)):
+            d = p - motor
+            r = np.linalg.norm(d)
+            along = (L1**2 - L2**2 + r**2) / (2 * r)
+            normal = np.array([-d[1], d[0]]) / r
+            elbows.append(motor + along * d / r + sign * np.sqrt(L1**2 - along**2) * normal)
+        u, w = p - elbows[0], p - elbows[1]
+        return u[0] * w[1] - u[1] * w[0]
+
+    closed_form = brentq(cross, *result.crossing["between"], xtol=1e-12)
+    assert result.crossing["time"] == pytest.approx(closed_form, abs=1e-7)
+
+
+def test_task_motion_torques_equal_the_joint_space_route(five_bar):
+    """Torques along a task cycloid equal those of trajectory_inverse_dynamics on the same actuator motion,
+    and the end frame follows the path with the cycloid's rates (central differences)."""
+    mech, task, kin, home, _ = five_bar
+    path = Cycloid([-0.1, 0.35], [0.1, 0.45], 1.0)
+    t = path.times(41)
+    motion = task_motion(kin, path, t, home)
+    inverse = closedloop.inverse_dynamics(mech, motion.q, motion.v, motion.a)
+    joint = closedloop.trajectory_inverse_dynamics(mech, motion.theta, motion.theta_dot, motion.a[:, mech.actuated_v], motion.q[0])
+    np.testing.assert_allclose(inverse.tau, joint.tau, rtol=0, atol=1e-8)
+    x = np.array([kin.coordinates(q) for q in motion.q])
+    np.testing.assert_allclose(x, path(t), rtol=0, atol=IK_TOLERANCE)
+    h = 1e-6
+    k = 17
+    ahead, behind = (kin.solve(path(np.array([t[k] + s]))[0], motion.q[k]).q for s in (h, -h))
+    v_fd = pin.difference(mech.model, behind, ahead) / (2 * h)
+    np.testing.assert_allclose(v_fd[mech.actuated_v], motion.theta_dot[k], rtol=0, atol=1e-6)
+
+
+def test_delta_map_and_motion():
+    """The delta's platform (x, y, z): the neutral pose is regular and a cycloid stays on the closures with finite torques."""
+    template = load_template(EXAMPLES / "delta" / "delta.template.toml")
+    mech = template.load()
+    kin = TaskKinematics(mech, Task("platform_centre", ("x", "y", "z"), length=0.2))
+    neutral = pin.neutral(mech.model)
+    home = kin.solve(kin.coordinates(neutral), neutral).q
+    kin.check_controlled(home)
+    assert kin.indices(home).conditioning > 0.5
+    x0 = kin.coordinates(home)
+    motion = task_motion(kin, Cycloid(x0 - [0.03, 0.02, 0.03], x0 + [0.03, 0.02, 0.0], 0.5), np.linspace(0, 0.5, 11), home)
+    tau = closedloop.inverse_dynamics(mech, motion.q, motion.v, motion.a).tau
+    assert tau.shape == (11, 3) and np.all(np.isfinite(tau))
+
+
+def test_bad_tasks_are_one_line(five_bar):
+    """A frame not in the model, an unknown coordinate, and coordinates the actuators do not control are refused."""
+    mech, _, _, home, _ = five_bar
+    with pytest.raises(closedloop.ParameterError, match=r"unknown frame 'left_tipp'; did you mean 'left_tip'"):
+        TaskKinematics(mech, Task("left_tipp", ("x", "z")))
+    with pytest.raises(closedloop.ParameterError, match=r"unknown coordinate 'w'"):
+        Task("left_tip", ("x", "w"))
+    with pytest.raises(closedloop.ParameterError, match=r"do not control coordinate\(s\) y of frame 'left_tip'"):
+        TaskKinematics(mech, Task("left_tip", ("x", "y"))).check_controlled(home)
+    with pytest.raises(closedloop.ParameterError, match=r"a task of 3 coordinates .* needs as many actuators; the mechanism has 2"):
+        TaskKinematics(mech, Task("left_tip", ("x", "y", "z"))).check_controlled(home)
