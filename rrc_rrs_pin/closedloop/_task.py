@@ -55,9 +55,10 @@ TASK_TOLERANCE = 1e-11
 MAX_TASK_STEP = 0.3
 """Largest change of any coordinate in one Gauss-Newton step [rad or m]: keeps a warm start on its branch."""
 
-STALL = 1e-3
-"""A full step that lowers the residual by less than this fraction has reached a least-squares minimum [-]:
-Gauss-Newton converges quadratically onto a reachable pose, so only an unreachable one crawls."""
+STALL = 0.1
+"""A step that lowers the residual by less than this fraction has reached a least-squares minimum [-]:
+Gauss-Newton converges quadratically onto a reachable pose, and linearly with ratio 1/2 onto one at a
+stretched or folded leg (a square-root singularity), so only an unreachable pose crawls slower."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,7 +191,7 @@ class TaskKinematics:
         model = self.mech.model
         x = np.asarray(x, dtype=float)
         q = np.array(q_guess, dtype=float)
-        lam, iteration = 1e-10, 0
+        lam, iteration = 0.0, 0
 
         def system(q):
             r, J = residual_and_jacobian(self.mech, self.data, q)
@@ -205,9 +206,12 @@ class TaskKinematics:
         norm = float(np.linalg.norm(residual))
         while norm > tol and iteration < max_iter:
             iteration += 1
-            scale = max(float(np.abs(A).max()), 1e-12)
-            damped = np.vstack([A, np.sqrt(lam) * scale * np.eye(model.nv)])
-            step = np.linalg.lstsq(damped, np.concatenate([-residual, np.zeros(model.nv)]), rcond=None)[0]
+            if lam > 1e-10:  # after a rejected step: Levenberg-Marquardt's damped step
+                scale = max(float(np.abs(A).max()), 1e-12)
+                damped = np.vstack([A, np.sqrt(lam) * scale * np.eye(model.nv)])
+                step = np.linalg.lstsq(damped, np.concatenate([-residual, np.zeros(model.nv)]), rcond=None)[0]
+            else:  # the Gauss-Newton step, minimum-norm
+                step = np.linalg.lstsq(A, -residual, rcond=None)[0]
             step *= min(1.0, MAX_TASK_STEP / max(float(np.abs(step).max()), 1e-300))
             trial = pin.integrate(model, q, step)
             trial_residual, trial_A = system(trial)
@@ -215,11 +219,11 @@ class TaskKinematics:
             if trial_norm < norm:
                 stalled = trial_norm > (1.0 - STALL) * norm
                 q, residual, A, norm = trial, trial_residual, trial_A, trial_norm
-                lam = max(lam * 0.1, 1e-16)
+                lam = lam * 0.1 if lam > 1e-9 else 0.0
                 if stalled:  # a least-squares minimum off the closures: the pose is out of reach
                     break
             else:
-                lam *= 100.0
+                lam = max(lam * 100.0, 1e-8)
                 if lam > 1e4:
                     break
         if not norm <= tol:

@@ -49,7 +49,7 @@ def grid_poses(axes: list[np.ndarray]) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class Branch:
-    """A working mode: a guess of some passive joints, and the branch test it implies.
+    """A working mode: a guess of some joints, and the branch test its passive ones imply.
 
     Attributes:
         name: the mode's name.
@@ -63,6 +63,12 @@ class Branch:
         """(configuration indices, guess values) of the mode's joints; ParameterError on an unknown joint."""
         idx = np.array([mech.joint_index_q(name) for name in self.guess], dtype=int)
         return idx, np.array(list(self.guess.values()), dtype=float)
+
+    def passive(self, mech: Mechanism) -> tuple[np.ndarray, np.ndarray]:
+        """(configuration indices, guess values) of the mode's passive joints: the ones the branch test reads."""
+        idx, value = self.bind(mech)
+        keep = ~np.isin(idx, mech.actuated_q)
+        return idx[keep], value[keep]
 
 
 class TaskMapper:
@@ -78,7 +84,7 @@ class TaskMapper:
     def __init__(self, mech: Mechanism, task: Task, home: np.ndarray, branch: Branch | None = None):
         self.kin = TaskKinematics(mech, task)
         self.mech, self.task, self.home = mech, task, np.asarray(home, dtype=float)
-        self.branch_idx, self.branch_sign = (np.zeros(0, int), np.zeros(0)) if branch is None else branch.bind(mech)
+        self.branch_idx, self.branch_sign = (np.zeros(0, int), np.zeros(0)) if branch is None else branch.passive(mech)
         self.branch_sign = np.sign(np.sin(self.branch_sign))
         self.reference = self.kin.indices(self.home)
 

@@ -128,6 +128,8 @@ class DesignProblem:
     workspace: WorkspaceSpec
     optimize: OptimizeSpec | None = None
 
+    columns = None  # a record's metric columns: RECORD_METRICS (see DesignResult.record)
+
     @classmethod
     def from_study(cls, study: Study) -> DesignProblem:
         study.require("study", "sweep")
@@ -227,10 +229,11 @@ class DesignResult:
     metrics: dict[str, float]
     error: str
 
-    def record(self, design_id: int) -> dict[str, Any]:
-        """A flat JSON-ready dict: id, the variables, status, every metric (None if not computed), error."""
+    def record(self, design_id: int, columns: tuple[str, ...] | None = None) -> dict[str, Any]:
+        """A flat JSON-ready dict: id, the variables, status, every metric of ``columns``
+        (default :data:`RECORD_METRICS`; None if not computed), error."""
         out: dict[str, Any] = {"id": int(design_id), **self.values, "status": self.status}
-        out.update({m: self.metrics.get(m) for m in RECORD_METRICS})
+        out.update({m: self.metrics.get(m) for m in (RECORD_METRICS if columns is None else columns)})
         out["error"] = self.error
         return out
 

@@ -142,3 +142,76 @@ def comparison_figure(report: dict[str, Any]) -> Figure:
     ax.set_title(f"minimised {report['objective']}: best design (base design) [N m, J, W, -, m$^2$ rad]; "
                  "blue: better, red: worse", fontsize=9)  # fmt: skip
     return figure
+
+
+_TASK_COLOURS = {1: "#e8e8e8", 2: "#ff8c00", 3: "#d62728"}
+"""A template map's classes other than regular: unreachable grey, inverse-singular orange, direct-singular red."""
+
+
+def task_map_figure(maps: list, axes_values: list[np.ndarray], labels: tuple[str, str], titles: list[str],
+                    path: np.ndarray | None, tolerance: float, heading: str) -> Figure:  # fmt: skip
+    """Panels of 2-coordinate task maps (closedloop TaskMap, C order over ``axes_values``): kappa where regular,
+    a colour per other class, and the trajectory's path in magenta."""
+    from ..closedloop._workspace import CLASSES as TASK_CLASSES
+
+    u, w = axes_values
+    cols = min(3, len(maps))
+    rows = math.ceil(len(maps) / cols)
+    figure = Figure(figsize=(4.0 * cols + 1.0, 3.8 * rows + 0.9), layout="constrained")
+    panels = np.atleast_1d(figure.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)).ravel()
+    extent = (u[0], u[-1], w[0], w[-1])
+    colours = ListedColormap([(1, 1, 1, 0), _TASK_COLOURS[1], _TASK_COLOURS[2], _TASK_COLOURS[3]])
+    image = None
+    for ax, m, title in zip(panels, maps, titles):
+        shape = (len(u), len(w))
+        klass = m.klass.reshape(shape).T
+        kappa = np.where(m.regular, m.conditioning, np.nan).reshape(shape).T
+        image = ax.imshow(kappa, origin="lower", extent=extent, aspect="auto", cmap="viridis", vmin=0.0, vmax=1.0)
+        ax.imshow(np.where(klass == 0, np.nan, klass), origin="lower", extent=extent, aspect="auto", cmap=colours,
+                  vmin=-0.5, vmax=3.5, interpolation="nearest")  # fmt: skip
+        if path is not None:
+            ax.plot(path[:, 0], path[:, 1], color="w", lw=3.0)
+            ax.plot(path[:, 0], path[:, 1], color="#e6007e", lw=1.5)
+        ax.set_title(f"{title}: {100 * np.mean(m.regular):.0f} % regular", fontsize=10)
+        ax.set_aspect("equal")
+    for ax in panels[len(maps):]:
+        ax.set_visible(False)
+    for ax in panels[(rows - 1) * cols:]:
+        ax.set_xlabel(labels[0])
+    for ax in panels[::cols]:
+        ax.set_ylabel(labels[1])
+    figure.colorbar(image, ax=list(panels[: len(maps)]), label=r"conditioning index $\kappa$ = 1/cond(T G) [-]", shrink=0.8)
+    handles = [Patch(color=_TASK_COLOURS[k], label=TASK_CLASSES[k] + (f" ($\\kappa$ < {tolerance:g})" if k > 1 else ""))
+               for k in (1, 2, 3)]  # fmt: skip
+    figure.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    figure.suptitle(heading, fontsize=10)
+    return figure
+
+
+def objectives_figure(records: list[dict[str, Any]], pareto: list[dict[str, Any]], senses: dict[str, str],
+                      feasible_ids: set[int], chosen: dict[str, Any] | None = None) -> Figure:  # fmt: skip
+    """The first two objectives of every evaluated design: feasible ones coloured by margin, infeasible ones hollow,
+    the Pareto set joined in magenta and the chosen design starred."""
+    (fx, sx), (fy, sy) = list(senses.items())[:2]
+    figure = Figure(figsize=(7.5, 5.0), layout="constrained")
+    ax = figure.subplots()
+    ok = [r for r in records if r["status"] == "ok"]
+    feasible = [r for r in ok if r["id"] in feasible_ids]
+    infeasible = [r for r in ok if r["id"] not in feasible_ids]
+    if infeasible:
+        ax.scatter([r[fx] for r in infeasible], [r[fy] for r in infeasible], s=24, facecolors="none", edgecolors="0.55",
+                   linewidths=0.8, label="infeasible (margin, box, torque or linear constraint)")  # fmt: skip
+    if feasible:
+        points = ax.scatter([r[fx] for r in feasible], [r[fy] for r in feasible], c=[r["margin"] for r in feasible],
+                            cmap="viridis", s=28, edgecolors="k", linewidths=0.3, label="feasible")  # fmt: skip
+        figure.colorbar(points, ax=ax, label=r"least $\kappa$ along the trajectory [-]")
+    ax.plot([r[fx] for r in pareto], [r[fy] for r in pareto], "-o", color="#e6007e", ms=4, lw=1.5, label=f"Pareto set ({len(pareto)})")
+    if chosen is not None:
+        ax.plot(chosen[fx], chosen[fy], "*", color="#e6007e", ms=15, mec="k", label="chosen (knee)")
+    ax.set_xlabel(f"{fx} ({sx}imise)")
+    ax.set_ylabel(f"{fy} ({sy}imise)")
+    failed = len(records) - len(ok)
+    ax.set_title(f"{len(records)} designs evaluated, {len(feasible)} feasible, {failed} failed (not shown)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return figure

@@ -391,6 +391,11 @@ def load_study(path: str | Path) -> Study:
     """
     path = Path(path)
     data = read_toml(path, "study file")
+    mechanism = data.pop("mechanism", None)
+    if mechanism is not None and mechanism != {"template": "rrc_rrs"}:
+        # Only the paper's template is read here (its closed form); any other is a template study (_template_spec).
+        raise StudyError(f"{path}: [mechanism] of the 2-RRC/1-RRS study must be just template = \"rrc_rrs\" (its "
+                         f"parameters go in [parameters]), got {mechanism!r}")  # fmt: skip
     for table, value in data.items():
         if table not in STUDY_TABLES:
             raise StudyError(f"{path}: " + unknown_name_message("table", table, STUDY_TABLES))

@@ -65,15 +65,15 @@ class EvaluateTask:
 
     def __call__(self, item: tuple[int, dict[str, float]]) -> dict[str, Any]:
         design_id, values = item
-        return self.problem.evaluate(values).record(design_id)
+        return self.problem.evaluate(values).record(design_id, self.problem.columns)
 
 
 class ResultStore:
     """The append-only results of one sweep folder (``results.jsonl`` and its CSV mirror)."""
 
-    def __init__(self, out: Path, names: tuple[str, ...]):
+    def __init__(self, out: Path, names: tuple[str, ...], metrics: tuple[str, ...] | None = None):
         self.out = out
-        self.columns = ("id", *names, "status", *RECORD_METRICS, "error")
+        self.columns = ("id", *names, "status", *(RECORD_METRICS if metrics is None else metrics), "error")
 
     @property
     def jsonl(self) -> Path:
@@ -184,6 +184,45 @@ def sweep_summary(study: Study, records: list[dict[str, Any]]) -> dict[str, Any]
     }
 
 
+def problem_of(study):
+    """The evaluator of a study's designs: the closed-form 2-RRC/1-RRS one, or a template's generic one."""
+    from ._template_spec import TemplateStudy
+
+    if isinstance(study, TemplateStudy):
+        from ._template_design import TemplateProblem
+
+        problem = TemplateProblem(study)
+        problem.check()
+        return problem
+    return DesignProblem.from_study(study)
+
+
+def template_sweep_summary(study, records: list[dict[str, Any]], columns: tuple[str, ...]) -> dict[str, Any]:
+    """A template sweep's counts per status, best design per figure, and Pareto front (peak |tau| vs workspace volume)."""
+    from ._template_spec import metric_sense
+
+    ok = [r for r in records if r["status"] == "ok"]
+    best = {}
+    for metric in (m for m in columns if metric_sense(m)):
+        if ok:
+            pick = (min if metric_sense(metric) == "min" else max)(ok, key=lambda r: r[metric])
+            best[metric] = {"id": pick["id"], "value": pick[metric]}
+    tolerance = study.workspace.singular_tolerance
+    return {
+        "study": str(study.path),
+        "template": str(study.template.path),
+        "mode": study.mode,
+        "method": study.space.method,
+        "variables": {n: list(b) for n, b in study.space.bounds.items()},
+        "designs": len(records),
+        "status": {s: sum(r["status"] == s for r in records) for s in STATUSES},
+        "best": best,
+        "pareto_margin": tolerance,
+        "pareto_front": pareto_front(records, tolerance),
+        "units": {"peak_tau": "N m", "energy": "J", "peak_power": "W", "workspace_volume": "m^nx", "margin": "-"},
+    }
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepResult:
     """A finished sweep: every record by id, what this run evaluated, and the summary."""
@@ -214,11 +253,11 @@ def run_sweep(
         StudyError: the folder holds another study's results.
         OutputError: a file cannot be written.
     """
-    problem = DesignProblem.from_study(study)
+    problem = problem_of(study)
     designs = design_points(study.space)
     ensure_directory(out)
     _check_folder(out, study, designs)
-    store = ResultStore(out, study.space.names)
+    store = ResultStore(out, study.space.names, problem.columns)
     records = {r["id"]: r for r in store.load()}
     todo = [(k, d) for k, d in enumerate(designs) if k not in records]
     if records:
@@ -231,5 +270,5 @@ def run_sweep(
             if on_record is not None:
                 on_record(record)
     ordered = [records[k] for k in sorted(records)]
-    summary = sweep_summary(study, ordered)
+    summary = sweep_summary(study, ordered) if problem.columns is None else template_sweep_summary(study, ordered, problem.columns)
     return SweepResult(ordered, len(todo), summary)

@@ -1,4 +1,8 @@
-"""The built-in verbs: workspace, sweep, optimize. Each computes and renders first, then writes."""
+"""The built-in verbs: workspace, sweep, optimize, evaluate, robustness. Each computes and renders first, then writes.
+
+A study file with a [mechanism] table naming a template (see _template_spec) takes the generic route of
+each verb; any other is a 2-RRC/1-RRS study, whose route is its closed form, unchanged.
+"""
 
 from __future__ import annotations
 
@@ -31,8 +35,27 @@ def _slice_name(gamma: float) -> str:
     return f"map_gamma_{math.degrees(gamma):+.1f}deg.png".replace("+", "p").replace("-", "m")
 
 
+def _load(path: Path):
+    """The study file as a template study (a [mechanism] other than the paper's) or a 2-RRC/1-RRS one."""
+    from ..tomlfile import read_toml
+    from ._template_spec import is_template_study, load_template_study
+
+    data = read_toml(path, "study file")
+    return load_template_study(path, data) if is_template_study(data) else load_study(path)
+
+
+def _is_template(study) -> bool:
+    from ._template_spec import TemplateStudy
+
+    return isinstance(study, TemplateStudy)
+
+
 def run_workspace(args: argparse.Namespace) -> list[Path]:
-    study = load_study(args.config)
+    study = _load(args.config)
+    if _is_template(study):
+        from ._template_verbs import template_workspace_verb
+
+        return template_workspace_verb(study, args)
     with executor(args.scheduler, args.workers) as run:
         result = workspace_maps(study, run, progress=not args.quiet)
     pngs = {_slice_name(g): png_bytes(map_figure(result, k)) for k, g in enumerate(study.workspace.slices)}
@@ -69,8 +92,12 @@ def _workspace_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_sweep_verb(args: argparse.Namespace) -> list[Path]:
-    study = load_study(args.config)
+    study = _load(args.config)
     study.require("study", "sweep")
+    if _is_template(study):
+        from ._template_verbs import template_sweep_verb
+
+        return template_sweep_verb(study, args)
     problem = DesignProblem.from_study(study)
     base = problem.evaluate({n: getattr(study.run.params, n) for n in study.space.names}).record(-1)
     with executor(args.scheduler, args.workers) as run:
@@ -82,9 +109,13 @@ def run_sweep_verb(args: argparse.Namespace) -> list[Path]:
 
 
 def run_optimize_verb(args: argparse.Namespace) -> list[Path]:
-    study = load_study(args.config)
+    study = _load(args.config)
     study.require("study", "optimize")
     study.require("optimize", "optimize")
+    if _is_template(study):
+        from ._template_verbs import template_optimize_verb
+
+        return template_optimize_verb(study, args)
     with executor(args.scheduler, args.workers) as run:
         result = run_optimize(study, run, progress=not args.quiet)
     header = (f"The best design of {study.path} for {result.report['objective']} = {result.objective!r}\n"
@@ -107,7 +138,34 @@ register(Verb("sweep", "evaluate a grid or Latin hypercube of designs on the tra
               description="Evaluates each design of [study] on the trajectory (reachability and margin, peak and RMS "
               "|tau|, energy, peak power, workspace volume, conditioning); appends results.jsonl/results.csv as they "
               "arrive (a re-run resumes), then writes summary.json and pareto.png."))  # fmt: skip
-register(Verb("optimize", "minimise an objective over the design space (differential evolution)", run_optimize_verb,
-              description="Minimises [optimize] objective subject to the trajectory's and the box's singularity margin "
-              "with scipy's differential evolution, the population evaluated on dask; writes best.toml (a run config), "
-              "best.json and compare.png (the best design against the base design)."))  # fmt: skip
+register(Verb("optimize", "optimise the design space: a weighted objective, or a Pareto set of a template's objectives",
+              run_optimize_verb, description="2-RRC/1-RRS: minimises [optimize] objective subject to the trajectory's and "
+              "the box's singularity margin with scipy's differential evolution, the population evaluated on dask; writes "
+              "best.toml (a run config), best.json and compare.png. Template study: NSGA-II (pymoo) over [optimize] "
+              "objectives under the margin, box, torque and linear constraints, each design a dask task (resumable); writes "
+              "results.jsonl/csv, pareto.csv/jsonl, pareto.png, designs/pareto_<id>.toml and summary.json with the "
+              "sensitivity table."))  # fmt: skip
+
+
+def _template_only(verb: str):
+    def run(args: argparse.Namespace) -> list[Path]:
+        from . import _template_verbs
+        from ._spec import StudyError
+
+        study = _load(args.config)
+        if not _is_template(study):
+            raise StudyError(f"{args.config}: '{verb}' studies a template's design: the file needs a [mechanism] table "
+                             "(see rrc_rrs_pin/configs/studies/five_bar.toml); for the 2-RRC/1-RRS, use python -m rrc_rrs_pin.run")  # fmt: skip
+        return getattr(_template_verbs, f"template_{verb}_verb")(study, args)
+
+    return run
+
+
+register(Verb("evaluate", "evaluate one design of a template on its trajectory (a Pareto design's config re-runs here)",
+              _template_only("evaluate"), description="Evaluates the base design ([mechanism.parameters]) of a template "
+              "study: margin along the trajectory and over the box, peak and RMS |tau|, energy, peak power, workspace "
+              "volume; writes design.json."))  # fmt: skip
+register(Verb("robustness", "Monte-Carlo of one design under manufacturing tolerances", _template_only("robustness"),
+              description="Perturbs the [robustness] design's parameters by their tolerances (uniform or normal), "
+              "evaluates every sample as a dask task, and writes robustness.json (each figure's spread, the probability "
+              "of losing the margin) and samples.csv."))  # fmt: skip
