@@ -50,11 +50,12 @@ def cluster():
 
 
 def _crosses_a_singularity(record) -> bool:
-    """A design recorded 'singular' because its motion crosses det Jx = 0 between samples (its margin is small there)."""
+    """A design recorded 'singular' because its motion crosses det Jx = 0 between samples (its margin is 0 there,
+    never the small positive sampled minimum)."""
     return (
         record["status"] == "singular"
         and record["error"].startswith("direct singularity of Jx between t = ")
-        and 0 < record["margin"] < 0.01
+        and record["margin"] == 0.0
     )
 
 
@@ -224,3 +225,4 @@ def test_a_design_whose_motion_crosses_a_singularity_between_samples_is_recorded
     result = problem.evaluate({"b4": 0.12})
     assert result.status == "singular"
     assert "direct singularity" in result.error and "peak_tau" not in result.metrics
+    assert result.metrics["margin"] == 0.0  # where the motion meets the singularity, not the sampled minimum

@@ -189,6 +189,8 @@ class DesignProblem:
             # A singularity crossed between samples would only show as a sampling-dependent torque spike.
             singularity.check_motion(s.t, ind)
         except SingularConfigurationError as error:
+            # The margin is 0 where the motion meets the singularity, not the sampled minimum (issue 16).
+            metrics["margin"], metrics["margin_time"] = 0.0, float(getattr(error, "interval", (metrics["margin_time"],))[0])
             return DesignResult(values, "singular", metrics, str(error))
         with quiet_model_notes():
             mech = rrc_rrs_mechanism(params)

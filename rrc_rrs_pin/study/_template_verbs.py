@@ -46,7 +46,7 @@ def template_workspace_verb(study: TemplateStudy, args: argparse.Namespace) -> l
     pngs = {}
     path = result.path[:, :2] if result.path is not None else None
     for m, value in zip(result.slices, result.slice_values):
-        title = f"{study.template.name}, mode {study.mode}" + ("" if value is None else f", {names[2]} = {value:g}")
+        title = study.template.name + (f", mode {study.mode}" if study.mode else "") + ("" if value is None else f", {names[2]} = {value:g}")
         heading = f"Workspace of frame '{study.task.frame}'; the trajectory in magenta"
         pngs[_slice_name(names[-1], value)] = png_bytes(task_map_figure([m], axes, labels, [title], path, grid.singular_tolerance, heading))
     npz = io.BytesIO()

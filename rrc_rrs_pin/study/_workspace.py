@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ..rrc_rrs import dynamics
+from ..errors import SingularConfigurationError
+from ..rrc_rrs import dynamics, singularity
 from ..rrc_rrs.model import Mechanism
 from ..rrc_rrs.trajectory import PoseSamples, sample_times
 from ..rrc_rrs.working_modes import WorkingMode
@@ -187,6 +188,12 @@ class ModeTask:
                   for g in spec.slices]  # fmt: skip
         margin, ind = pose_margin(mech.params, path, mode)
         k = int(np.argmin(margin))
+        crossing = None
+        if np.all(ind.reachable):
+            try:
+                singularity.check_motion(t, ind)
+            except SingularConfigurationError as error:  # met or crossed between samples: the least margin is 0
+                crossing = {"kind": error.kind, "between": list(error.interval), "message": str(error)}
         cell = spec.volume / len(poses)
         counts = {name: int(np.sum(m.klass == code)) for code, name in enumerate(CLASSES)}
         reg = m.regular
@@ -199,9 +206,11 @@ class ModeTask:
             "largest_centred_box": largest_centred_box(poses, reg, spec.centre, spec.bounds),
             "trajectory": {
                 "reachable": bool(np.all(ind.reachable)),
-                "min_margin": float(margin[k]),
-                "min_margin_time": float(t[k]),
+                "min_margin": 0.0 if crossing else float(margin[k]),
+                "min_margin_time": crossing["between"][0] if crossing else float(t[k]),
                 "min_margin_pose": path[k].tolist(),
+                "sampled_min_margin": float(margin[k]),
+                "singularity_crossed": crossing,
                 "min_conditioning": float(np.nanmin(ind.conditioning)) if np.any(ind.reachable) else None,
             },
             "max_peak_torque": np.nanmax(m.peak_torque, axis=0).tolist() if np.any(reg) else None,
