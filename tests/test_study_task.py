@@ -164,3 +164,34 @@ def test_bad_tasks_are_one_line(five_bar):
         TaskKinematics(mech, Task("left_tip", ("x", "y"))).check_controlled(home)
     with pytest.raises(closedloop.ParameterError, match=r"a task of 3 coordinates .* needs as many actuators; the mechanism has 2"):
         TaskKinematics(mech, Task("left_tip", ("x", "y", "z"))).check_controlled(home)
+
+
+def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
+    """On the paper's 2-RRC/1-RRS, the generic map (task: the platform's x, z and rotation about X; a mode's knees
+    as its branch) has the closed form's classes cell for cell in all 8 working modes.
+
+    The grid starts above the base plane: there the closed form's IK of one mode puts leg 2's hip 3.6 rad away
+    between neighbouring cells (a leg nearly folded), a jump no continuation makes, so the flood cannot follow it.
+    """
+    import logging
+
+    from rrc_rrs_pin.rrc_rrs.kinematics import inverse_kinematics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+    from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
+    from rrc_rrs_pin.study._workspace import DIRECT_SINGULAR as CF_DIRECT, INVERSE_SINGULAR as CF_INVERSE, REACHABLE, classify
+
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known inertia note
+    params = Parameters()
+    mech = rrc_rrs_mechanism(params)
+    task = Task("platform", ("x", "z", "rx"), length=params.b4)
+    axes = grid_axes([[-0.243, 0.257], [0.063, 0.463], [-0.61, 0.59]], [9, 8, 4])
+    tolerance = 1e-6  # below every grid pose's margin: the classes are reachability and the mode
+    for mode in WorkingMode.all():
+        home = inverse_kinematics(mech, np.array([0.0, 0.24, 0.0]), mode).q
+        knees = {f"leg{i}_knee": float(home[mech.joint_index_q(f"leg{i}_knee")]) for i in (1, 2, 3)}
+        generic = task_map(TaskMapper(mech, task, home, Branch(mode.name, knees)), axes, tolerance)
+        closed, _, _ = classify(params, generic.points, mode, tolerance)
+        expected = np.select([closed == REACHABLE, closed == CF_INVERSE, closed == CF_DIRECT], [REGULAR, INVERSE_SINGULAR, DIRECT_SINGULAR], UNREACHABLE)
+        assert (expected == REGULAR).sum() > 150 and (expected == UNREACHABLE).sum() > 50
+        np.testing.assert_array_equal(generic.klass, expected, err_msg=f"mode {mode.name}")

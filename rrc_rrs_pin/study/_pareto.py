@@ -112,11 +112,14 @@ def run_pareto(study: TemplateStudy, out: Path, executor, *, progress: bool = Tr
     Raises:
         StudyError: the folder holds another study's results, or no design is feasible (an empty Pareto set).
     """
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.evaluator import Evaluator
-    from pymoo.core.problem import Problem
-    from pymoo.operators.sampling.lhs import LHS
-    from pymoo.problems.static import StaticProblem
+    try:
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.evaluator import Evaluator
+        from pymoo.core.problem import Problem
+        from pymoo.operators.sampling.lhs import LHS
+        from pymoo.problems.static import StaticProblem
+    except ModuleNotFoundError as error:
+        raise StudyError(f"a Pareto optimisation needs pymoo, which is not installed ({error}): pip install 'rrc_rrs_pin[study]'") from None
 
     study.require("study", "optimize")
     study.require("optimize", "optimize")
