@@ -56,8 +56,12 @@ def _sweep_seconds(study, out: Path, workers: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", type=int, default=96, help="designs of the throughput sweep (default: 96)")
+    parser.add_argument("--templates", action="store_true", help="the template designs' rows only (see the end of this file)")
     args = parser.parse_args(argv)
     logging.disable(logging.WARNING)
+    if args.templates:
+        template_rows()
+        return 0
     from rrc_rrs_pin.rrc_rrs import dynamics
     from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
     from rrc_rrs_pin.study import DesignProblem
@@ -84,6 +88,62 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sweep throughput, 2 workers / 1 worker: {t1 / t2:.2f}  ({args.designs} designs: {t1:.2f} s / {t2:.2f} s; "
               f"bar >= 1.7 on a free second core; {os.cpu_count()} cores, load average {load:.1f})")  # fmt: skip
     return 0
+
+
+
+# --------------------------------------------------------------------------- template designs (issue 15)
+# PYTHONPATH=. python scripts/bench_study.py --templates
+# Rows, in CPU time of this process:
+# - one generic design evaluation of the shipped five-bar and delta studies (home continuation, the
+#   workspace map of the study's grid, the box, the trajectory's assembly and margin, its dynamics)
+#   / its trajectory's batched inverse dynamics alone (closedloop.inverse_dynamics on the stacked
+#   samples, the route a13's batched dynamics will replace); the issue's goal is <= 3;
+# - map throughput in poses per second: the generic route (inverse kinematics by assembly, kappa)
+#   against the 2-RRC/1-RRS closed form (study._workspace.classify) on the same grid of the paper's design.
+
+
+def template_rows() -> None:
+    import numpy as np
+
+    from rrc_rrs_pin import closedloop
+    from rrc_rrs_pin.closedloop._trajectory import Cycloid, task_motion
+    from rrc_rrs_pin.closedloop._workspace import Branch, TaskMapper, grid_axes, task_map
+    from rrc_rrs_pin.rrc_rrs.kinematics import inverse_kinematics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+    from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE
+    from rrc_rrs_pin.study._template_design import TemplateProblem
+    from rrc_rrs_pin.study._template_spec import load_template_study
+    from rrc_rrs_pin.study._workspace import classify
+
+    root = Path(__file__).resolve().parents[1] / "rrc_rrs_pin" / "configs" / "studies"
+    for name in ("five_bar", "delta"):
+        study = load_template_study(root / f"{name}.toml")
+        problem = TemplateProblem(study)
+        assert problem.evaluate({}).status == "ok"
+        design = problem.build({})
+        spec = study.trajectory
+        t = np.linspace(0.0, spec.duration, spec.samples)
+        motion = task_motion(design.kin, Cycloid(spec.start, spec.end, spec.duration), t, design.mapper.home)
+        t_eval = _cpu_seconds(lambda: problem.evaluate({}), number=1)
+        t_id = min(_cpu_seconds(lambda: closedloop.inverse_dynamics(design.mech, motion.q, motion.v, motion.a), number=3) for _ in range(3))
+        t_map = _cpu_seconds(lambda: problem.workspace_map(design), number=1)
+        cells = int(np.prod(study.workspace.points))
+        print(f"{name}: one design evaluation / its trajectory's batched inverse dynamics ({spec.samples} samples): "
+              f"{t_eval / t_id:.0f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3); of which the "
+              f"workspace map of {cells} poses {1e3 * t_map:.0f} ms")  # fmt: skip
+    params = Parameters()
+    mech = rrc_rrs_mechanism(params)
+    axes = grid_axes([[-0.243, 0.257], [0.063, 0.463], [-0.61, 0.59]], [11, 10, 6])
+    home = inverse_kinematics(mech, np.array([0.0, 0.24, 0.0]), PAPER_MODE).q
+    knees = {f"leg{i}_knee": float(home[mech.joint_index_q(f"leg{i}_knee")]) for i in (1, 2, 3)}
+    mapper = TaskMapper(mech, closedloop.Task("platform", ("x", "z", "rx"), params.b4), home, Branch("RRR", knees))
+    generic = task_map(mapper, axes, 0.05)
+    t_generic = _cpu_seconds(lambda: task_map(mapper, axes, 0.05), number=1)
+    t_closed = _cpu_seconds(lambda: classify(params, generic.points, PAPER_MODE, 0.05), number=20)
+    n = len(generic.points)
+    print(f"2-RRC/1-RRS map throughput, {n} poses: generic {n / t_generic:.0f} poses/s, closed form {n / t_closed:.0f} poses/s "
+          f"(closed form / generic = {t_generic / t_closed:.0f})")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ scheduler equal to a LocalCluster and to --workers 0."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -30,9 +31,9 @@ REPRODUCE = 1e-9
 def _small_five_bar(tmp_path: Path, **changes) -> Path:
     """The shipped five-bar study on a coarser grid and a smaller budget, so that a test takes seconds."""
     data = tomllib.loads(FIVE_BAR.read_text())
-    data["workspace"]["points"] = [13, 10]
-    data["trajectory"]["samples"] = 21
-    data["optimize"].update(population=10, generations=5, box_points=2)
+    data["workspace"]["points"] = [11, 8]
+    data["trajectory"]["samples"] = 15
+    data["optimize"].update(population=16, generations=10, box_points=2)
     data["study"]["designs"] = 4
     for table, values in changes.items():
         data.setdefault(table, {}).update(values)
@@ -139,15 +140,10 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, case):
     """Each bad study is one stderr line naming the file, the key, the value and the limit; no output folder appears."""
     changes, message = BAD[case]
     config = _small_five_bar(tmp_path, **changes)
-    if case == "coordinates not controlled":
-        text = config.read_text().replace("home = [0.0, 0.0]", "home = [0.0, 0.0]")
-        config.write_text(text)
     result = _study("optimize", "--config", config, "--out", tmp_path / "out", "--workers", "0", check=False)
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
     assert str(config) in result.stderr
-    import re
-
     assert re.search(message, result.stderr), result.stderr
     assert not (tmp_path / "out").exists()
 

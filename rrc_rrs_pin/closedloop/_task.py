@@ -234,15 +234,21 @@ class TaskKinematics:
             )  # fmt: skip
         return TaskPose(q, norm, iteration)
 
-    def indices(self, q: np.ndarray) -> PoseIndices:
-        """The singularity indices at an assembled q (module docstring)."""
+    def indices(self, q: np.ndarray, *, gains: bool = True) -> PoseIndices:
+        """The singularity indices at an assembled q (module docstring).
+
+        Args:
+            q: an assembled configuration, shape (nq,).
+            gains: compute |H| and |G|, which only name the kind of a singular pose (NaN without).
+        """
         _, J, T = self.jacobians(q)
         T = T * self.scale[:, None]
-        A = np.vstack([J, T])
-        rhs = np.vstack([np.zeros((len(J), len(T))), np.eye(len(T))])
-        H = np.linalg.lstsq(A, rhs, rcond=None)[0]
-        exists = np.abs(A @ H - rhs).max() <= 1e-8
-        inverse_gain = float(np.linalg.norm(H, 2)) if exists else np.inf
+        inverse_gain = direct_gain = np.nan
+        if gains:
+            A = np.vstack([J, T])
+            rhs = np.vstack([np.zeros((len(J), len(T))), np.eye(len(T))])
+            H = np.linalg.lstsq(A, rhs, rcond=None)[0]
+            inverse_gain = float(np.linalg.norm(H, 2)) if np.abs(A @ H - rhs).max() <= 1e-8 else np.inf
         try:
             G = velocity_basis(self.mech, J) / self.actuator_scale
         except SingularConfigurationError:  # the closures lock the actuators: a direct singularity
@@ -251,7 +257,9 @@ class TaskKinematics:
         s = np.linalg.svd(TG, compute_uv=False)
         conditioning = float(s[-1] / s[0]) if s[0] > 0 else 0.0
         orientation = int(np.sign(np.linalg.det(TG))) if TG.shape[0] == TG.shape[1] else 0
-        return PoseIndices(conditioning, orientation, inverse_gain, float(np.linalg.norm(G, 2)))
+        if gains:
+            direct_gain = float(np.linalg.norm(G, 2))
+        return PoseIndices(conditioning, orientation, inverse_gain, direct_gain)
 
     def check_controlled(self, q: np.ndarray) -> None:
         """ParameterError when the actuators do not control every task coordinate at an assembled q.

@@ -182,7 +182,9 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
         q = mapper.solve(points[k], warm, retry_home=False)
         if q is None:
             continue
-        ind = mapper.kin.indices(q)
+        ind = mapper.kin.indices(q, gains=False)
+        if ind.conditioning < tolerance:  # only a singular pose needs the gains that name its kind
+            ind = mapper.kin.indices(q)
         klass[k] = classify_pose(ind, tolerance, mapper.reference)
         conditioning[k] = ind.conditioning
         theta[k] = mapper.mech.actuator_angles(q)
@@ -257,7 +259,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
             q = mapper.kin.solve(x[k], q).q
         except ClosureError as error:
             raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-        ind = mapper.kin.indices(q)
+        ind = mapper.kin.indices(q, gains=False)
         Q[k], margin[k], orientation[k] = q, ind.margin, ind.orientation
     crossing = None
     branch = np.array([mapper.on_branch(q) for q in Q])

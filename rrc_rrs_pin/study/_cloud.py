@@ -47,6 +47,22 @@ def cloud_points(pose_map: PoseMap, b4: float) -> tuple[np.ndarray, np.ndarray]:
     return position, colour
 
 
+def task_cloud_points(task_map, coordinates: tuple[str, ...], anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and RGB colours of a template map's regular poses, each (3, K) float32.
+
+    A pose's x, y and z coordinates place its point; a position coordinate the
+    task does not control keeps the home frame's (``anchor``, shape (3,) [m]);
+    rotation coordinates are not drawn. Colour: kappa (viridis).
+    """
+    points = task_map.points[task_map.regular]
+    position = np.tile(np.asarray(anchor, dtype=float)[:, None], (1, len(points)))
+    for k, name in enumerate(coordinates):
+        if name in ("x", "y", "z"):
+            position["xyz".index(name)] = points[:, k]
+    colour = colormaps["viridis"](task_map.conditioning[task_map.regular])[:, :3].T
+    return position.astype(np.float32), colour.astype(np.float32)
+
+
 def add_workspace_clouds(viewer, maps: dict[str, PoseMap], b4: float, *, visible: str | None = None) -> list[str]:
     """Add one cloud per mode under :data:`CLOUD_NODE`; only ``visible`` (default: the first) is shown.
 
@@ -58,13 +74,17 @@ def add_workspace_clouds(viewer, maps: dict[str, PoseMap], b4: float, *, visible
     Returns:
         The node paths written.
     """
+    return add_clouds(viewer, {name: cloud_points(m, b4) for name, m in maps.items()}, visible=visible)
+
+
+def add_clouds(viewer, clouds: dict[str, tuple[np.ndarray, np.ndarray]], *, visible: str | None = None) -> list[str]:
+    """Add the point clouds {name: (positions (3, K), colours (3, K))} under :data:`CLOUD_NODE`; only ``visible`` shows."""
     window = _ClientWindow(viewer.zmq_url)
     client = meshcat.Visualizer(window=window)
     try:
         nodes = []
-        visible = visible or next(iter(maps))
-        for name, pose_map in maps.items():
-            position, colour = cloud_points(pose_map, b4)
+        visible = visible or next(iter(clouds))
+        for name, (position, colour) in clouds.items():
             node = client[CLOUD_NODE.removeprefix("/meshcat/")][name]
             node.set_object(mg.PointCloud(position, colour, size=POINT_SIZE))
             node.set_property("visible", name == visible)

@@ -112,6 +112,26 @@ def unreachable_message(params: Parameters, ind: singularity.SingularityIndicato
     )
 
 
+def evaluate_recorded(evaluate, values: dict[str, float], unreachable: tuple[type[Exception], ...]) -> DesignResult:
+    """``evaluate(values)``, with a bad design's error recorded as its status instead of raised.
+
+    ``unreachable`` are the errors that mean "out of reach"; then a singular
+    motion, refused parameters, and anything else (the task boundary: one
+    design's failure never stops a study).
+    """
+    try:
+        return evaluate(values)
+    except unreachable as error:
+        return DesignResult(values, "unreachable", {}, str(error))
+    except SingularConfigurationError as error:
+        return DesignResult(values, "singular", {}, str(error))
+    except ParameterError as error:
+        return DesignResult(values, "invalid", {}, str(error))
+    except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
+        line = traceback.format_exception_only(type(error), error)[-1].strip()
+        return DesignResult(values, "error", {}, line)
+
+
 @dataclasses.dataclass(frozen=True)
 class DesignProblem:
     """Everything a worker needs to evaluate designs: picklable, and built once per study.
@@ -161,17 +181,7 @@ class DesignProblem:
     def evaluate(self, values: Mapping[str, float]) -> DesignResult:
         """Evaluate one design; never raises for a bad design, it records why instead."""
         values = {name: float(values[name]) for name in self.space.names}
-        try:
-            return self._evaluate(values)
-        except UnreachablePoseError as error:
-            return DesignResult(values, "unreachable", {}, str(error))
-        except SingularConfigurationError as error:
-            return DesignResult(values, "singular", {}, str(error))
-        except ParameterError as error:
-            return DesignResult(values, "invalid", {}, str(error))
-        except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
-            line = traceback.format_exception_only(type(error), error)[-1].strip()
-            return DesignResult(values, "error", {}, line)
+        return evaluate_recorded(self._evaluate, values, (UnreachablePoseError,))
 
     def _evaluate(self, values: dict[str, float]) -> DesignResult:
         params = self.space.parameters(values)

@@ -188,25 +188,18 @@ class WorkspaceSpec:
 
 
 @dataclasses.dataclass(frozen=True)
-class DesignSpace:
-    """The design variables, their bounds and how a design's parameters follow from them.
+class DesignSampling:
+    """The design variables, their bounds, and how a sweep samples them.
 
     Attributes:
-        base: the base design; every other parameter keeps its value.
         bounds: {name: (low, high)} of each design variable [SI].
-        tied: {name: source}: ``name`` takes the value of ``source`` in every design.
-        scale_link_masses: a link whose length changes keeps its linear density:
-            m = m_base l / l_base and J = J_base (l / l_base)^3 (a slender bar).
         method: "lhs" (Latin hypercube) or "grid".
         designs: how many designs of a Latin hypercube.
         levels: values per variable of a grid.
         seed: the hypercube's seed.
     """
 
-    base: Parameters
     bounds: dict[str, tuple[float, float]]
-    tied: dict[str, str]
-    scale_link_masses: bool
     method: str
     designs: int
     levels: int
@@ -216,6 +209,22 @@ class DesignSpace:
     def names(self) -> tuple[str, ...]:
         """The design variables, in file order."""
         return tuple(self.bounds)
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignSpace(DesignSampling):
+    """The 2-RRC/1-RRS's design space: the sampling, and how a design's parameters follow from its variables.
+
+    Attributes:
+        base: the base design; every other parameter keeps its value.
+        tied: {name: source}: ``name`` takes the value of ``source`` in every design.
+        scale_link_masses: a link whose length changes keeps its linear density:
+            m = m_base l / l_base and J = J_base (l / l_base)^3 (a slender bar).
+    """
+
+    base: Parameters = None
+    tied: dict[str, str] = dataclasses.field(default_factory=dict)
+    scale_link_masses: bool = True
 
     def parameters(self, values: Mapping[str, float]) -> Parameters:
         """The design's full parameters.
@@ -359,8 +368,8 @@ def _space(data: dict, source: str, base: Parameters) -> DesignSpace:
         if name in bounds:
             raise StudyError(f"{source} [study.tied]: '{name}' is a design variable in [study.bounds]; it cannot be tied too")
         tied[name] = src
-    return DesignSpace(base, bounds, tied, t.boolean("scale_link_masses", True), t.choice("method", "lhs", ("lhs", "grid")),
-                       t.integer("designs", 16, low=1), t.integer("levels", 3, low=2), t.integer("seed", 1, low=0))  # fmt: skip
+    return DesignSpace(bounds, t.choice("method", "lhs", ("lhs", "grid")), t.integer("designs", 16, low=1), t.integer("levels", 3, low=2),
+                       t.integer("seed", 1, low=0), base=base, tied=tied, scale_link_masses=t.boolean("scale_link_masses", True))  # fmt: skip
 
 
 def _optimize(data: dict, source: str, workspace: WorkspaceSpec) -> OptimizeSpec:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import traceback
 from collections.abc import Mapping
 from typing import Any
 
@@ -35,9 +34,9 @@ from .. import closedloop
 from ..closedloop._task import TaskKinematics
 from ..closedloop._trajectory import Cycloid, task_motion
 from ..closedloop._workspace import REGULAR, UNREACHABLE, Branch, TaskMapper, grid_axes, motion_margin, task_map
-from ..errors import ClosureError, ParameterError, SingularConfigurationError
+from ..errors import ClosureError, ParameterError
 from ..rrc_rrs import analysis
-from ._evaluate import DesignResult
+from ._evaluate import DesignResult, evaluate_recorded
 from ._spec import StudyError
 from ._template_spec import TemplateStudy, template_metrics
 
@@ -154,18 +153,7 @@ class TemplateProblem:
 
     def evaluate(self, values: Mapping[str, float]) -> DesignResult:
         """Evaluate one design; never raises for a bad design, it records why instead."""
-        values = {name: float(v) for name, v in values.items()}
-        try:
-            return self._evaluate(values)
-        except ClosureError as error:
-            return DesignResult(values, "unreachable", {}, str(error))
-        except SingularConfigurationError as error:
-            return DesignResult(values, "singular", {}, str(error))
-        except ParameterError as error:
-            return DesignResult(values, "invalid", {}, str(error))
-        except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
-            line = traceback.format_exception_only(type(error), error)[-1].strip()
-            return DesignResult(values, "error", {}, line)
+        return evaluate_recorded(self._evaluate, {name: float(v) for name, v in values.items()}, (ClosureError,))
 
     def workspace_map(self, design: DesignMechanism):
         """The map of the study's grid for this design."""
@@ -204,15 +192,15 @@ class TemplateProblem:
         else:
             theta, theta_dot, theta_ddot = path.sample(t)
             joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home)
-            indices = [design.kin.indices(qk) for qk in joint.q]
+            indices = [design.kin.indices(qk, gains=False) for qk in joint.q]
             margin = np.array([i.conditioning for i in indices])
             orientation = np.array([i.orientation for i in indices])
             flips = np.flatnonzero(orientation[:-1] * orientation[1:] < 0)
             crossing = None
             if len(flips):
                 k = int(flips[0])
-                nearer = indices[k] if indices[k].conditioning < indices[k + 1].conditioning else indices[k + 1]
-                crossing = {"kind": nearer.kind(design.mapper.reference), "time": float(0.5 * (t[k] + t[k + 1])),
+                nearer = joint.q[k] if indices[k].conditioning < indices[k + 1].conditioning else joint.q[k + 1]
+                crossing = {"kind": design.kin.indices(nearer).kind(design.mapper.reference), "time": float(0.5 * (t[k] + t[k + 1])),
                             "between": [float(t[k]), float(t[k + 1])]}  # fmt: skip
             q, v, a, omega = joint.q, joint.v, joint.a, theta_dot
         k = int(np.argmin(margin))

@@ -77,7 +77,7 @@ from ..closedloop._task import COORDINATES, Task
 from ..closedloop._template import Template
 from ..errors import ParameterError, unknown_name_message
 from ..tomlfile import read_toml
-from ._spec import StudyError, _is_number, _Table
+from ._spec import DesignSampling, StudyError, _is_number, _Table
 
 PAPER_TEMPLATE = "rrc_rrs"
 """The template name of the paper's 2-RRC/1-RRS: its study keeps the closed-form route (see _spec)."""
@@ -150,19 +150,8 @@ class GridSpec:
         return float(np.prod(self.bounds[:, 1] - self.bounds[:, 0]))
 
 
-@dataclasses.dataclass(frozen=True)
-class TemplateSpace:
-    """The design variables: template parameters and their bounds (within the template's), and the sampling."""
-
-    bounds: dict[str, tuple[float, float]]
-    method: str
-    designs: int
-    levels: int
-    seed: int
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(self.bounds)
+TemplateSpace = DesignSampling
+"""A template study's design space: template parameters, their bounds (within the template's), the sampling."""
 
 
 @dataclasses.dataclass(frozen=True)

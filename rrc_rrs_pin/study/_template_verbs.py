@@ -13,10 +13,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from ..outputs import atomic_write, ensure_directory, write_json
 from ._cluster import executor
-from ._plots import objectives_figure, pareto_figure, png_bytes, task_map_figure
+from ._plots import objectives_figure, png_bytes, task_map_figure
 from ._template_spec import TemplateStudy
 from ._toml import tables_toml
 
@@ -51,24 +52,37 @@ def template_workspace_verb(study: TemplateStudy, args: argparse.Namespace) -> l
         pngs[_slice_name(names[-1], value)] = png_bytes(task_map_figure([m], axes, labels, [title], path, grid.singular_tolerance, heading))
     npz = io.BytesIO()
     np.savez_compressed(npz, **result.arrays(study))
-    out = ensure_directory(args.out)
-    written = [_write_bytes(out / name, data) for name, data in pngs.items()]
+    out = Path(args.out)
+    written = [] if args.no_html else _workspace_html(study, result, out, args.view)
+    ensure_directory(out)
+    written += [_write_bytes(out / name, data) for name, data in pngs.items()]
     written.append(_write_bytes(out / "grid.npz", npz.getvalue()))
     written.append(write_json(out / "summary.json", result.summary))
     return written
 
 
-def template_sweep_verb(study: TemplateStudy, args: argparse.Namespace) -> list[Path]:
-    from ._sweep import problem_of, run_sweep
+def _workspace_html(study: TemplateStudy, result, out: Path, view: bool) -> list[Path]:
+    """workspace.html: the base design at home in the meshcat scene, with the regular poses as a point cloud."""
+    from ..viz import MechanismViewer
+    from ._cloud import add_clouds, task_cloud_points
+    from ._template_design import TemplateProblem
 
-    problem = problem_of(study)
-    base = problem.evaluate({n: study.base[n] for n in study.space.names}).record(-1, problem.columns)
-    with executor(args.scheduler, args.workers) as run:
-        result = run_sweep(study, args.out, run, progress=not args.quiet)
-    summary = {**result.summary, "base": base, "evaluated_now": result.evaluated}
-    png = png_bytes(pareto_figure(result.records, result.summary["pareto_front"], result.summary["pareto_margin"], base))
-    out = Path(args.out)
-    return [out / "results.jsonl", out / "results.csv", _write_bytes(out / "pareto.png", png), write_json(out / "summary.json", summary)]
+    design = TemplateProblem(study).build({})
+    mech = study.template.load(study.base, visuals=True)
+    data = mech.create_data()
+    pin.framesForwardKinematics(mech.model, data, design.mapper.home)
+    anchor = data.oMf[design.kin.frame].translation
+    with MechanismViewer(mech.model, mech.visual_model, q=design.mapper.home) as viewer:
+        add_clouds(viewer, {study.mode or "workspace": task_cloud_points(result.grid, study.task.coordinates, anchor)})
+        written = [viewer.static_html(out / "workspace.html")]
+        if view:
+            print(f"meshcat: {viewer.url}  (workspace of {study.template.name}; Ctrl-C to stop)", flush=True)
+            try:
+                while True:
+                    input()
+            except (KeyboardInterrupt, EOFError):
+                pass
+    return written
 
 
 def template_optimize_verb(study: TemplateStudy, args: argparse.Namespace) -> list[Path]:
@@ -139,5 +153,4 @@ def template_robustness_verb(study: TemplateStudy, args: argparse.Namespace) -> 
     return [atomic_write(out / "samples.csv", lambda h: h.write(csv)), write_json(out / "robustness.json", result.report)]
 
 
-__all__ = ["template_evaluate_verb", "template_optimize_verb", "template_robustness_verb", "template_sweep_verb",
-           "template_workspace_verb"]  # fmt: skip
+__all__ = ["template_evaluate_verb", "template_optimize_verb", "template_robustness_verb", "template_workspace_verb"]  # fmt: skip

@@ -94,12 +94,11 @@ def _workspace_arguments(parser: argparse.ArgumentParser) -> None:
 def run_sweep_verb(args: argparse.Namespace) -> list[Path]:
     study = _load(args.config)
     study.require("study", "sweep")
-    if _is_template(study):
-        from ._template_verbs import template_sweep_verb
+    from ._sweep import problem_of
 
-        return template_sweep_verb(study, args)
-    problem = DesignProblem.from_study(study)
-    base = problem.evaluate({n: getattr(study.run.params, n) for n in study.space.names}).record(-1)
+    problem = problem_of(study)
+    base_values = study.base if _is_template(study) else {n: getattr(study.run.params, n) for n in study.space.names}
+    base = problem.evaluate({n: base_values[n] for n in study.space.names}).record(-1, problem.columns)
     with executor(args.scheduler, args.workers) as run:
         result = run_sweep(study, args.out, run, progress=not args.quiet)
     summary = {**result.summary, "base": base, "evaluated_now": result.evaluated}
