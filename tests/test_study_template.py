@@ -89,3 +89,45 @@ def test_bad_template_file(tmp_path):
     path.write_text('urdf = "x.urdf.in"\nclosures = "x.toml"\nparameter = 1\n')
     with pytest.raises(closedloop.ParameterError, match=r"unknown key 'parameter'; did you mean 'parameters'"):
         Template.from_file(path)
+
+
+def test_the_papers_template_name_keeps_the_closed_form_study(tmp_path):
+    """[mechanism] template = "rrc_rrs" reads the file as today's 2-RRC/1-RRS study: the same design, the same record."""
+    from rrc_rrs_pin.study import DesignProblem, load_study
+    from rrc_rrs_pin.study._verbs import _load
+
+    body = '[run]\nsamples = 201\n[workspace]\npoints = [7, 7, 3]\n[study]\ndesigns = 2\n[study.bounds]\nl21 = [0.18, 0.22]\n'
+    (tmp_path / "plain.toml").write_text(body)
+    (tmp_path / "named.toml").write_text('[mechanism]\ntemplate = "rrc_rrs"\n' + body)
+    plain, named = load_study(tmp_path / "plain.toml"), _load(tmp_path / "named.toml")
+    assert type(named) is type(plain)
+    a = DesignProblem.from_study(plain).evaluate({"l21": 0.2}).record(0)
+    b = DesignProblem.from_study(named).evaluate({"l21": 0.2}).record(0)
+    assert a == b and a["status"] == "ok"
+
+
+def test_joint_space_trajectory_of_a_template(tmp_path):
+    """A joint-space cycloid of the five-bar's motors evaluates through the generic route: torques equal
+    trajectory_inverse_dynamics' on the same motion, and the margin is the least kappa at its samples."""
+    import tomllib
+
+    from rrc_rrs_pin.closedloop._trajectory import Cycloid
+    from rrc_rrs_pin.study._template_design import TemplateProblem
+    from rrc_rrs_pin.study._template_spec import load_template_study
+    from rrc_rrs_pin.study._toml import tables_toml
+
+    data = tomllib.loads((Path(__file__).resolve().parents[1] / "rrc_rrs_pin" / "configs" / "studies" / "five_bar.toml").read_text())
+    data["trajectory"] = {"space": "joint", "start": [1.92, 1.22], "end": [2.02, 1.32], "duration": 1.0, "samples": 21}
+    data["workspace"]["points"] = [5, 5]
+    path = tmp_path / "joint.toml"
+    path.write_text(tables_toml(data))
+    problem = TemplateProblem(load_template_study(path))
+    result = problem.evaluate({})
+    assert result.status == "ok", result.error
+    design = problem.build({})
+    t = np.linspace(0.0, 1.0, 21)
+    theta, theta_dot, theta_ddot = Cycloid([1.92, 1.22], [2.02, 1.32], 1.0).sample(t)
+    joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home)
+    assert result.metrics["peak_tau"] == pytest.approx(np.abs(joint.tau).max(), rel=1e-12)
+    kappa = [design.kin.indices(q).conditioning for q in joint.q]
+    assert result.metrics["margin"] == pytest.approx(min(kappa), rel=1e-12)

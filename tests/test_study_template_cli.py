@@ -135,16 +135,27 @@ BAD = {
 }  # fmt: skip
 
 
+SUBPROCESS_CASE = "empty Pareto set"
+"""The case run as a real subprocess (the others call the same main() in-process, to keep the tests quick)."""
+
+
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, case):
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, case, capsys):
     """Each bad study is one stderr line naming the file, the key, the value and the limit; no output folder appears."""
+    from rrc_rrs_pin.study import main
+
     changes, message = BAD[case]
     config = _small_five_bar(tmp_path, **changes)
-    result = _study("optimize", "--config", config, "--out", tmp_path / "out", "--workers", "0", check=False)
-    assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
-    assert str(config) in result.stderr
-    assert re.search(message, result.stderr), result.stderr
+    args = ["optimize", "--config", str(config), "--out", str(tmp_path / "out"), "--workers", "0", "--quiet"]
+    if case == SUBPROCESS_CASE:
+        result = _study(*args[:-1], check=False)
+        code, stderr = result.returncode, result.stderr
+    else:
+        code, stderr = main(args), capsys.readouterr().err
+    assert code == 2, stderr
+    assert len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr
+    assert str(config) in stderr
+    assert re.search(message, stderr), stderr
     assert not (tmp_path / "out").exists()
 
 
@@ -157,10 +168,12 @@ def test_external_scheduler_equals_local_cluster_and_serial(tmp_path):
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--dashboard-address", "127.0.0.1:0",
                                "--scheduler-file", str(file)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while not file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(file.read_text())["address"]
+        deadline, address = time.monotonic() + 60, None
+        while address is None and time.monotonic() < deadline:  # the file appears before its content
+            try:
+                address = json.loads(file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.2)
         for _ in range(2):
             procs.append(subprocess.Popen([str(dask), "worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
                                           env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip

@@ -1,7 +1,10 @@
-"""Design studies of the 2-RRC/1-RRS: workspace and singularity maps, design sweeps, dimension optimisation.
+"""Design studies: workspace and singularity maps, design sweeps, dimension optimisation and robustness.
 
-Every evaluation is a task on dask.distributed (a LocalCluster by default).
-The command line is ``python -m rrc_rrs_pin.study workspace|sweep|optimize``;
+Of the 2-RRC/1-RRS by its closed form, or of any parameterised mechanism
+(a study file whose [mechanism] table names a template, see _template_spec)
+by the generic layer, with Pareto sets from NSGA-II. Every evaluation is a
+task on dask.distributed (a LocalCluster by default). The command line is
+``python -m rrc_rrs_pin.study workspace|sweep|optimize|evaluate|robustness``;
 :func:`register` adds a verb to it.
 """
 
