@@ -18,6 +18,11 @@ try:
     from ._spec import METRICS, Study, StudyError, load_study
     from ._sweep import SweepResult, design_points, pareto_front, run_sweep
     from ._workspace import CLASSES, PoseMap, WorkspaceResult, classify, largest_centred_box, pose_map, workspace_maps
+    from ._pareto import ParetoResult, run_pareto
+    from ._robustness import RobustnessResult, run_robustness
+    from ._template_design import TemplateProblem
+    from ._template_spec import TemplateStudy, load_template_study
+    from ._template_workspace import TemplateWorkspace, template_workspace
     from . import _verbs  # noqa: F401  registers the built-in verbs
 except ModuleNotFoundError as error:
     # Without the study extra the command still starts, and says in one line what to install.
@@ -30,4 +35,6 @@ __all__ = [
     "SerialExecutor", "Study", "StudyError", "SweepResult", "Verb", "WorkspaceResult", "classify", "design_points",
     "executor", "largest_centred_box", "load_study", "main", "pareto_front", "pose_map", "pose_margin", "register",
     "run_optimize", "run_sweep", "workspace_maps",
+    "ParetoResult", "RobustnessResult", "TemplateProblem", "TemplateStudy", "TemplateWorkspace", "load_template_study",
+    "run_pareto", "run_robustness", "template_workspace",
 ]  # fmt: skip

@@ -18,7 +18,6 @@ from ..rrc_rrs.model import rrc_rrs_mechanism
 from ..outputs import atomic_write, ensure_directory, write_json
 from ._cli import Verb, register
 from ._cluster import executor
-from ._evaluate import DesignProblem
 from ._optimize import run_optimize
 from ._plots import comparison_figure, map_figure, pareto_figure, png_bytes
 from ._spec import load_study
