@@ -92,3 +92,16 @@ def add_clouds(viewer, clouds: dict[str, tuple[np.ndarray, np.ndarray]], *, visi
         return nodes
     finally:
         window.zmq_socket.close(linger=0)
+
+
+def publish(viewer, path, *, view: bool, what: str):
+    """Write the viewer's scene as one static HTML file; with ``view``, keep the live page open until Ctrl-C."""
+    written = viewer.static_html(path)
+    if view:
+        print(f"meshcat: {viewer.url}  ({what}; Ctrl-C to stop)", flush=True)
+        try:
+            while True:
+                input()
+        except (KeyboardInterrupt, EOFError):
+            pass
+    return written

@@ -64,7 +64,7 @@ def template_workspace_verb(study: TemplateStudy, args: argparse.Namespace) -> l
 def _workspace_html(study: TemplateStudy, result, out: Path, view: bool) -> list[Path]:
     """workspace.html: the base design at home in the meshcat scene, with the regular poses as a point cloud."""
     from ..viz import MechanismViewer
-    from ._cloud import add_clouds, task_cloud_points
+    from ._cloud import add_clouds, publish, task_cloud_points
     from ._template_design import TemplateProblem
 
     design = TemplateProblem(study).build({})
@@ -74,15 +74,7 @@ def _workspace_html(study: TemplateStudy, result, out: Path, view: bool) -> list
     anchor = data.oMf[design.kin.frame].translation
     with MechanismViewer(mech.model, mech.visual_model, q=design.mapper.home) as viewer:
         add_clouds(viewer, {study.mode or "workspace": task_cloud_points(result.grid, study.task.coordinates, anchor)})
-        written = [viewer.static_html(out / "workspace.html")]
-        if view:
-            print(f"meshcat: {viewer.url}  (workspace of {study.template.name}; Ctrl-C to stop)", flush=True)
-            try:
-                while True:
-                    input()
-            except (KeyboardInterrupt, EOFError):
-                pass
-    return written
+        return [publish(viewer, out / "workspace.html", view=view, what=f"workspace of {study.template.name}")]
 
 
 def template_optimize_verb(study: TemplateStudy, args: argparse.Namespace) -> list[Path]:

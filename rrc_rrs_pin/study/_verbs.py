@@ -64,20 +64,13 @@ def run_workspace(args: argparse.Namespace) -> list[Path]:
     written = []
     if not args.no_html:
         from ..viz import MechanismViewer
-        from ._cloud import add_workspace_clouds
+        from ._cloud import add_workspace_clouds, publish
 
         mech = rrc_rrs_mechanism(study.run.params)
         centre = inverse_kinematics(mech, study.workspace.centre, study.run.mode).q
         with MechanismViewer(mech.model, mech.visual_model, q=centre) as viewer:
             add_workspace_clouds(viewer, result.grid, study.run.params.b4, visible=study.run.mode.name)
-            written.append(viewer.static_html(out / "workspace.html"))
-            if args.view:
-                print(f"meshcat: {viewer.url}  (workspace of mode {study.run.mode.name}; Ctrl-C to stop)", flush=True)
-                try:
-                    while True:
-                        input()
-                except (KeyboardInterrupt, EOFError):
-                    pass
+            written.append(publish(viewer, out / "workspace.html", view=args.view, what=f"workspace of mode {study.run.mode.name}"))
     ensure_directory(out)
     written += [_write_bytes(out / name, data) for name, data in pngs.items()]
     written.append(_write_bytes(out / "grid.npz", npz.getvalue()))
