@@ -49,6 +49,10 @@ _EXPORTS = {
     "_simplify": ("merge_revolute_balls", "revolute_balls", "RevoluteBall"),
     "_simulate": ("BAUMGARTE_GAINS", "mechanical_energy", "METHODS", "simulate", "Simulation", "STABILISATIONS", "TorqueLaw"),
     "_spec": ("Closure", "CLOSURE_KINDS", "ClosureSpec"),
+    "_task": ("COORDINATES", "PoseIndices", "Task", "TaskKinematics", "TaskPose"),
+    "_template": ("load_template", "MassRule", "render_template", "Template", "TemplateParameter"),
+    "_trajectory": ("Cycloid", "task_motion", "task_rates", "TaskMotion"),
+    "_workspace": ("Branch", "grid_axes", "grid_poses", "motion_margin", "MotionMargin", "task_map", "TaskMap", "TaskMapper"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
 
@@ -97,6 +101,10 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
     from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
+    from ._task import COORDINATES, PoseIndices, Task, TaskKinematics, TaskPose
+    from ._template import MassRule, Template, TemplateParameter, load_template, render_template
+    from ._trajectory import Cycloid, TaskMotion, task_motion, task_rates
+    from ._workspace import Branch, MotionMargin, TaskMap, TaskMapper, grid_axes, grid_poses, motion_margin, task_map
 
 from ._errors import __all__ as _error_names  # noqa: E402
 

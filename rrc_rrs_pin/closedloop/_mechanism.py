@@ -18,6 +18,7 @@ import pinocchio as pin
 from ._errors import ParameterError, unknown_name_message
 from ._files import MAX_MODEL_BYTES, read_text_file
 from ._spec import Closure, ClosureSpec
+from ._template import render_template
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -390,6 +391,7 @@ def load_mechanism(
     visuals: bool = True,
     root: str | None = None,
     merge_ball_joints: bool = False,
+    parameters: dict[str, float] | None = None,
 ) -> Mechanism:
     """Load a mechanism from a URDF and a closures file (TOML or Gepetto's robot.yaml), or from one MJCF file.
 
@@ -404,6 +406,8 @@ def load_mechanism(
         root: the URDF's root: None/"fixed", or "free_flyer" (see
             :func:`build_mechanism`); an MJCF's ``free`` joint is its own.
         merge_ball_joints: merge three concurrent revolutes through massless links into one spherical joint (see _simplify).
+        parameters: the URDF is a template: the value of each ``${name}`` placeholder
+            (see ``_template``; a Template's ``placeholders()`` gives them).
 
     Raises:
         ParameterError: a file is missing or malformed, or a name is unknown.
@@ -414,6 +418,8 @@ def load_mechanism(
     if path.suffix.lower() in MJCF_SUFFIXES:
         from ._mjcf_import import load_mjcf  # MJCF needs MuJoCo, which a URDF user need not have
 
+        if parameters is not None:
+            raise ParameterError(f"{path} is an MJCF: parameters= fills a URDF template's ${{name}} placeholders, not an MJCF")
         if closures is not None:
             raise ParameterError(f"{path} is an MJCF: its <equality> and <actuator> give the closures and actuation; pass closures=None")
         if root not in (None, "fixed"):
@@ -421,6 +427,8 @@ def load_mechanism(
         mech = load_mjcf(path, visuals=visuals)
     else:
         text = read_text_file(path, "URDF", MAX_MODEL_BYTES)
+        if parameters is not None:
+            text = render_template(text, parameters, source=str(path))
         if closures is None:
             raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
         if package_dirs is None:

@@ -112,6 +112,26 @@ def unreachable_message(params: Parameters, ind: singularity.SingularityIndicato
     )
 
 
+def evaluate_recorded(evaluate, values: dict[str, float], unreachable: tuple[type[Exception], ...]) -> DesignResult:
+    """``evaluate(values)``, with a bad design's error recorded as its status instead of raised.
+
+    ``unreachable`` are the errors that mean "out of reach"; then a singular
+    motion, refused parameters, and anything else (the task boundary: one
+    design's failure never stops a study).
+    """
+    try:
+        return evaluate(values)
+    except unreachable as error:
+        return DesignResult(values, "unreachable", {}, str(error))
+    except SingularConfigurationError as error:
+        return DesignResult(values, "singular", {}, str(error))
+    except ParameterError as error:
+        return DesignResult(values, "invalid", {}, str(error))
+    except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
+        line = traceback.format_exception_only(type(error), error)[-1].strip()
+        return DesignResult(values, "error", {}, line)
+
+
 @dataclasses.dataclass(frozen=True)
 class DesignProblem:
     """Everything a worker needs to evaluate designs: picklable, and built once per study.
@@ -127,6 +147,8 @@ class DesignProblem:
     space: DesignSpace
     workspace: WorkspaceSpec
     optimize: OptimizeSpec | None = None
+
+    columns = None  # a record's metric columns: RECORD_METRICS (see DesignResult.record)
 
     @classmethod
     def from_study(cls, study: Study) -> DesignProblem:
@@ -159,17 +181,7 @@ class DesignProblem:
     def evaluate(self, values: Mapping[str, float]) -> DesignResult:
         """Evaluate one design; never raises for a bad design, it records why instead."""
         values = {name: float(values[name]) for name in self.space.names}
-        try:
-            return self._evaluate(values)
-        except UnreachablePoseError as error:
-            return DesignResult(values, "unreachable", {}, str(error))
-        except SingularConfigurationError as error:
-            return DesignResult(values, "singular", {}, str(error))
-        except ParameterError as error:
-            return DesignResult(values, "invalid", {}, str(error))
-        except Exception as error:  # noqa: BLE001  the task boundary: any failure is this design's, recorded
-            line = traceback.format_exception_only(type(error), error)[-1].strip()
-            return DesignResult(values, "error", {}, line)
+        return evaluate_recorded(self._evaluate, values, (UnreachablePoseError,))
 
     def _evaluate(self, values: dict[str, float]) -> DesignResult:
         params = self.space.parameters(values)
@@ -187,6 +199,8 @@ class DesignProblem:
             # A singularity crossed between samples would only show as a sampling-dependent torque spike.
             singularity.check_motion(s.t, ind)
         except SingularConfigurationError as error:
+            # The margin is 0 where the motion meets the singularity, not the sampled minimum (issue 16).
+            metrics["margin"], metrics["margin_time"] = 0.0, float(getattr(error, "interval", (metrics["margin_time"],))[0])
             return DesignResult(values, "singular", metrics, str(error))
         with quiet_model_notes():
             mech = rrc_rrs_mechanism(params)
@@ -227,10 +241,11 @@ class DesignResult:
     metrics: dict[str, float]
     error: str
 
-    def record(self, design_id: int) -> dict[str, Any]:
-        """A flat JSON-ready dict: id, the variables, status, every metric (None if not computed), error."""
+    def record(self, design_id: int, columns: tuple[str, ...] | None = None) -> dict[str, Any]:
+        """A flat JSON-ready dict: id, the variables, status, every metric of ``columns``
+        (default :data:`RECORD_METRICS`; None if not computed), error."""
         out: dict[str, Any] = {"id": int(design_id), **self.values, "status": self.status}
-        out.update({m: self.metrics.get(m) for m in RECORD_METRICS})
+        out.update({m: self.metrics.get(m) for m in (RECORD_METRICS if columns is None else columns)})
         out["error"] = self.error
         return out
 
