@@ -70,8 +70,8 @@ def dynamics_section(args: argparse.Namespace) -> None:
     motion = kinematics.tree_motion(mech, samples.pose[:1], samples.pose_dot[:1], samples.pose_ddot[:1])
     q, v, a = motion.q[0], motion.v[0], motion.a[0]
     rnea = best_of(lambda: pin.rnea(model, data, q, v, a), args.repeats, 2000)
-    solver = dynamics.DynamicsSolver(mech)
     tau0 = dynamics.driving_torques(mech, trajectory.sample([0.0])).tau[0]
+    solver = dynamics.DynamicsSolver(mech, calibrate_at=(q, v, tau0))
     lcaba = best_of(lambda: solver.lcaba(q, v, tau0), args.repeats, 2000)
     crba = best_of(lambda: pin.crba(model, data, q), args.repeats, 2000)
 

@@ -66,8 +66,7 @@ def rows(name: str, mech, q, v, repeats: int, steps: int):
     n = 200
     Q, V, A = np.tile(q, (n, 1)), np.tile(v, (n, 1)), np.tile(a, (n, 1))
     inverse = best_of(lambda: closedloop.inverse_dynamics(mech, Q, V, A), repeats) / n
-    solver = closedloop.DynamicsSolver(mech)
-    solver.lcaba(q, v, tau)  # measures mu once
+    solver = closedloop.DynamicsSolver(mech, calibrate_at=(q, v, tau))  # measures mu once, here
     forward = best_of(lambda: solver.lcaba(q, v, tau), repeats, 2000)
     kkt = best_of(lambda: closedloop.kkt_acceleration(mech, data, q, v, S_T @ tau), repeats, 200)
     zero = np.zeros(na)

@@ -28,9 +28,11 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from rrc_rrs_pin import closedloop, dynamics, kinematics, mjcf
-from rrc_rrs_pin.model import rrc_rrs_mechanism
-from rrc_rrs_pin.trajectory import CycloidTrajectory
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.rrc_rrs import dynamics, kinematics
+from tests.oracles import mjcf
+from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
 from tests.models.heavy_five_bar import ELBOW_GUESS, THETA0, heavy_five_bar
 from tests.models.mujoco_reference import MujocoReference
 from tests.test_closedloop_mechanisms import CASES
@@ -99,7 +101,7 @@ def passive_rows(name, spec, mech, q0, repeats):
 
 
 def paper_rows(duration, repeats):
-    logging.getLogger("rrc_rrs_pin.model").setLevel(logging.ERROR)
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)
     mech = rrc_rrs_mechanism()
     trajectory = CycloidTrajectory()
     law = dynamics.computed_torque(mech, trajectory, DT, duration=duration)

@@ -31,7 +31,7 @@ def rows(mech, theta, guess=None):
     data = mech.create_data()
     v = closedloop.consistent_velocity(mech, data, q, np.ones(len(theta)))
     tau = np.zeros(len(theta))
-    solver = closedloop.DynamicsSolver(mech)
+    solver = closedloop.DynamicsSolver(mech, calibrate_at=(q, v, tau))
     kinematics = best_of(lambda: (closedloop.closure_jacobian(mech, data, q), closedloop.closure_drift(mech, data, q, v)))
     kkt = best_of(lambda: solver.kkt(q, v, tau))
     lcaba = None if mech.partial_closures else best_of(lambda: solver.lcaba(q, v, tau))

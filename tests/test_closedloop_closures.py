@@ -45,7 +45,7 @@ def assembled(request, tmp_path_factory):
     """(name, mechanism, a configuration on its closures)."""
     if request.param == "paper":
         mech = request.getfixturevalue("mech")
-        from rrc_rrs_pin import kinematics
+        from rrc_rrs_pin.rrc_rrs import kinematics
 
         return "paper", mech, kinematics.inverse_kinematics(mech, np.array([0.02, 0.24, 0.1])).q
     return (request.param, *_load(request.param, tmp_path_factory))

@@ -188,7 +188,7 @@ def test_armature_is_carried_over(case, rng):  # noqa: F811
     model.armature[:] = 0.0
     for joint in model.joints[1:]:
         model.armature[joint.idx_v : joint.idx_v + joint.nv] = rng.uniform(0.01, 0.1)
-    armed = type(mech)(**{**{f: getattr(mech, f) for f in mech.__dataclass_fields__ if f != "_scratch"}, "model": model})
+    armed = type(mech)(**{**{f: getattr(mech, f) for f in mech.__dataclass_fields__}, "model": model})
     mass, _ = _mass_and_bias_errors(armed, closedloop.mjcf_twin(armed), rng, count=2)
     assert mass <= MASS_TOLERANCE
 

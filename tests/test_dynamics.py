@@ -82,7 +82,7 @@ def test_lcaba_of_the_inverse_dynamics_torques_returns_the_acceleration(mech, rn
     pose_dot = rng.normal(0, [0.3, 0.3, 2.0], (6, 3))
     pose_ddot = rng.normal(0, [5.0, 5.0, 30.0], (6, 3))
     inverse = dynamics.driving_torques(mech, PoseSamples(np.zeros(6), poses, pose_dot, pose_ddot), mode)
-    solver = dynamics.DynamicsSolver(mech)
+    solver = dynamics.DynamicsSolver(mech, calibrate_at=(inverse.motion.q[0], inverse.motion.v[0], inverse.tau[0]))
     for q, v, a, tau in zip(inverse.motion.q, inverse.motion.v, inverse.motion.a, inverse.tau):
         a_lcaba = solver.lcaba(q, v, tau)
         assert np.abs(a_lcaba - a).max() < FD_ID_TOLERANCE * np.abs(a).max()
@@ -217,7 +217,7 @@ def test_welded_arm_passes_fd_of_id(rng):
     mech, q0 = welded_arm()
     data = mech.create_data()
     assert mech.model.nv - closedloop.numerical_rank(closedloop.closure_jacobian(mech, data, q0)) == 1
-    solver = dynamics.DynamicsSolver(mech)
+    solver = dynamics.DynamicsSolver(mech, calibrate_at=(q0, np.zeros(mech.model.nv), np.zeros(len(mech.actuated))))
     for theta_dot, theta_ddot in rng.normal(size=(4, 2)):
         J = closedloop.closure_jacobian(mech, data, q0)
         v = closedloop.velocity_basis(mech, J) @ [theta_dot]

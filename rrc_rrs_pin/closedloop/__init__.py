@@ -29,7 +29,7 @@ _EXPORTS = {
     "_floating": (
         "assemble_floating", "BASE_COMPONENTS", "base_prescribed", "floating_inverse_dynamics", "FloatingInverseDynamics",
     ),
-    "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration", "solver_for"),
+    "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration"),
     "_gains": ("check_gains", "DEFAULT_TORQUE_HEADROOM", "gain_sweep", "GainSweep", "score_gains"),
     "_guards": ("check_work", "require_consistent_state", "STATE_TOLERANCE"),
     "_integrators": ("DOPRI5", "EULER", "RK4", "rk_step", "Tableau"),
@@ -38,7 +38,10 @@ _EXPORTS = {
         "TrajectoryInverseDynamics",
     ),
     "_laws": ("FeedForwardPD", "grid_position"),
-    "_mechanism": ("build_mechanism", "frame_id", "joint_id", "load_mechanism", "Mechanism", "mechanism_from_model", "ROOTS"),
+    "_mechanism": (
+        "build_mechanism", "frame_id", "joint_id", "load_mechanism", "Mechanism", "mechanism_from_model", "MechanismData",
+        "ROOTS",
+    ),
     "_mjcf_export": ("mjcf_twin", "MjcfTwin"),
     "_mjcf_import": ("load_mjcf", "MjcfMechanism", "MujocoCoordinates"),
     "_motion": ("actuated_motion", "Motion"),
@@ -80,7 +83,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._coordinates import ActuatedCoordinates, Coordinates, Point
     from ._events import GIMBAL_TOLERANCE, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch
     from ._floating import BASE_COMPONENTS, FloatingInverseDynamics, assemble_floating, base_prescribed, floating_inverse_dynamics
-    from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration, solver_for
+    from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration
     from ._gains import DEFAULT_TORQUE_HEADROOM, GainSweep, check_gains, gain_sweep, score_gains
     from ._guards import STATE_TOLERANCE, check_work, require_consistent_state
     from ._integrators import DOPRI5, EULER, RK4, Tableau, rk_step
@@ -92,7 +95,16 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         trajectory_inverse_dynamics,
     )
     from ._laws import FeedForwardPD, grid_position
-    from ._mechanism import ROOTS, Mechanism, build_mechanism, frame_id, joint_id, load_mechanism, mechanism_from_model
+    from ._mechanism import (
+        ROOTS,
+        Mechanism,
+        MechanismData,
+        build_mechanism,
+        frame_id,
+        joint_id,
+        load_mechanism,
+        mechanism_from_model,
+    )
     from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
     from ._motion import Motion, actuated_motion

@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import weakref
 
 import numpy as np
 import pinocchio as pin
 
 from . import _partial
 from ._errors import ParameterError, SingularConfigurationError
-from ._mechanism import Mechanism
+from ._mechanism import Mechanism, MechanismData
 from ._spec import Closure
 
 RANK_TOLERANCE = 1e-9
@@ -52,32 +51,30 @@ MODE_COMPONENT_TOLERANCE = 1e-6
 """A joint takes part in an internal mode when its share of the mode exceeds this [-]."""
 
 
-_ITEMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+def _items(mech: Mechanism, data: pin.Data) -> tuple[tuple[Closure, pin.RigidConstraintModel, pin.RigidConstraintData], ...]:
+    """(closure, constraint model, constraint data) of each closure, from the mechanism's own data.
 
-
-def _items(mech: Mechanism) -> tuple[tuple[Closure, pin.RigidConstraintModel, pin.RigidConstraintData], ...]:
-    """(closure, constraint model, scratch data) of each closure, as a Python tuple built once per mechanism.
-
-    Iterating Pinocchio's StdVec containers from Python costs about 20 us per
-    pass (measured in pin 4.1); their elements are references, so a tuple of
-    them is the same objects, read at Python speed.
+    A plain ``pin.Data`` (not made by ``mech.create_data()``) gets fresh
+    constraint datas: correct, only slower.
     """
-    items = _ITEMS.get(mech)
-    if items is None:
-        items = _ITEMS[mech] = tuple(zip(mech.closures, list(mech.constraint_models), list(mech._scratch)))
+    if isinstance(data, MechanismData) and data.mechanism is mech:
+        return data.closure_items
+    return tuple(zip(mech.closures, list(mech.constraint_models), list(mech.create_constraint_datas())))
+
+
+def _update(mech: Mechanism, data: pin.Data) -> tuple:
+    """Closure placements oMc1, oMc2 into the constraint datas (data.oMi must be current); returns the items."""
+    model = mech.model
+    items = _items(mech, data)
+    for _, cm, cd in items:
+        cm.calc(model, data, cd)
     return items
 
 
-def _update(mech: Mechanism, data: pin.Data) -> None:
-    """Closure placements oMc1, oMc2 into the scratch datas (data.oMi must be current)."""
-    model = mech.model
-    for _, cm, cd in _items(mech):
-        cm.calc(model, data, cd)
-
-
-def _residual_of_placements(mech: Mechanism) -> np.ndarray:
+def _residual_of_placements(items: tuple) -> np.ndarray:
+    """r from the placements ``_update`` left in the constraint datas."""
     parts = []
-    for closure, _, cd in _items(mech):
+    for closure, _, cd in items:
         oMc1, oMc2 = cd.oMc1, cd.oMc2
         if closure.partial:
             parts.append(_partial.residual(closure, oMc1, oMc2))
@@ -91,8 +88,7 @@ def _residual_of_placements(mech: Mechanism) -> np.ndarray:
 def closure_residual(mech: Mechanism, data: pin.Data, q: np.ndarray) -> np.ndarray:
     """Stacked closure residual r(q) in world axes, shape (m,) [m, rad]."""
     pin.forwardKinematics(mech.model, data, q)
-    _update(mech, data)
-    return _residual_of_placements(mech)
+    return _residual_of_placements(_update(mech, data))
 
 
 def _log3_coefficients(theta: float) -> tuple[float, float]:
@@ -131,11 +127,11 @@ def _frame_jacobian(model: pin.Model, data: pin.Data, joint: int, placement: pin
     return pin.getFrameJacobian(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
 
 
-def _rows(mech: Mechanism, data: pin.Data) -> np.ndarray:
+def _rows(mech: Mechanism, data: pin.Data, items: tuple) -> np.ndarray:
     """The exact derivative of the residual (module docstring), from current joint Jacobians and placements."""
     model = mech.model
     blocks = []
-    for closure, cm, cd in _items(mech):
+    for closure, cm, cd in items:
         J1 = _frame_jacobian(model, data, cm.joint1_id, cm.joint1_placement)
         J2 = _frame_jacobian(model, data, cm.joint2_id, cm.joint2_placement)
         if closure.partial:
@@ -157,19 +153,20 @@ def closure_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray, *, world: b
     """
     model = mech.model
     pin.computeJointJacobians(model, data, q)
-    _update(mech, data)
+    items = _update(mech, data)
     if not world:
         if any(closure.partial for closure in mech.closures):
             raise ParameterError("a partial closure (hinge, cylinder, planar, distance) has no Pinocchio constraint Jacobian: use world=True")
-        return pin.getConstraintsJacobian(model, data, mech.constraint_models, mech._scratch)
-    return _rows(mech, data)
+        cdatas = pin.StdVec_RigidConstraintData([cd for _, _, cd in items])
+        return pin.getConstraintsJacobian(model, data, mech.constraint_models, cdatas)
+    return _rows(mech, data, items)
 
 
 def residual_and_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(r(q), J(q)) in world axes from one kinematics pass: what a Newton step needs."""
     pin.computeJointJacobians(mech.model, data, q)
-    _update(mech, data)
-    return _residual_of_placements(mech), _rows(mech, data)
+    items = _update(mech, data)
+    return _residual_of_placements(items), _rows(mech, data, items)
 
 
 def _classical(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> tuple[np.ndarray, ...]:
@@ -198,9 +195,8 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
     """
     model = mech.model
     pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-    _update(mech, data)
     parts = []
-    for closure, cm, cd in _items(mech):
+    for closure, cm, cd in _update(mech, data):
         lin1, w1, alpha1 = _classical(model, data, cm.joint1_id, cm.joint1_placement)
         lin2, w2, alpha2 = _classical(model, data, cm.joint2_id, cm.joint2_placement)
         if closure.partial:

@@ -61,7 +61,6 @@ def base_prescribed(mech: Mechanism) -> Mechanism:
         actuated=(*mech.actuated, *(f"{mech.base_joint} ({c})" for c in BASE_COMPONENTS)),
         actuated_v=actuated_v,
         passive_v=np.setdiff1d(np.arange(mech.model.nv), actuated_v),
-        _scratch=None,
     )
 
 

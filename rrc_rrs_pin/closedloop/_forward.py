@@ -6,8 +6,10 @@ need (mu = 0 gives NaN). Two things can go wrong, silently in Pinocchio:
 - too large a mu converges slowly and stops at the iteration cap, wrong;
 - too small a mu loses accuracy to rounding (about eps * sigma_max / mu, with
   sigma_max the largest eigenvalue of the Delassus matrix J M^-1 J^T).
-No single mu suits every model: here mu is chosen by measurement, once per
-solver, at the first state it sees. Each candidate mu (relative to
+No single mu suits every model: here mu is chosen by measurement, in a
+visible step, :meth:`DynamicsSolver.calibrate` at a state the caller names
+(``simulate`` calibrates at its start, ``forward_dynamics`` at the state it is
+given, so that no result depends on what was computed before). Each candidate mu (relative to
 sigma_max) is run there against the exact solution, and the one that meets
 ``MU_SELECTION_ACCURACY`` in the fewest iterations wins. If no candidate is accurate
 enough, every call uses the exact solve below. Every later call reads
@@ -28,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import weakref
 
 import numpy as np
 import pinocchio as pin
@@ -115,11 +116,19 @@ class DynamicsSolver:
     fault needs a fresh Data, see ``__init__``).
     """
 
-    def __init__(self, mech: Mechanism, mu: float | None = None, baumgarte: tuple[float, float] | None = None):
+    def __init__(
+        self,
+        mech: Mechanism,
+        mu: float | None = None,
+        baumgarte: tuple[float, float] | None = None,
+        *,
+        calibrate_at: tuple | None = None,
+    ):
         """Args:
             mech: the mechanism.
             mu: proximal damping, > 0 [same units as the Delassus matrix];
-                None chooses it by measurement at the first call.
+                None: measured by :meth:`calibrate`, which lcaba needs first.
+            calibrate_at: (q, v, tau) to calibrate at now, when mu is None.
             baumgarte: (Kp [1/s^2], Kd [1/s]) closure-error feedback for
                 :meth:`constraint_dynamics`; lcaba in pin 4.1 ignores these gains.
         """
@@ -155,6 +164,35 @@ class DynamicsSolver:
         # Data per call is right every time; closures between two moving
         # bodies do not show the fault.
         self._fresh_data = mech.attached_to_world
+        if mu is None and calibrate_at is not None:
+            self.calibrate(*calibrate_at)
+
+    @property
+    def calibrated(self) -> bool:
+        """True once lcaba has a damping: given, measured, or not needed (every call exact)."""
+        return self.mu is not None or self.exact
+
+    def calibrate(self, q, v, tau) -> float | None:
+        """Measure lcaba's damping at the state (q, v) under actuator torques tau, and keep it.
+
+        Each candidate of ``MU_CANDIDATES`` is run there against the exact KKT
+        solve; the one that reaches ``MU_SELECTION_ACCURACY`` in the fewest
+        iterations wins. When none does, every later call is the exact solve
+        (``exact`` becomes True) and None is returned.
+
+        Returns:
+            The chosen mu, or None when every call will be exact.
+        """
+        q, v, tau = (np.asarray(x, dtype=float) for x in (q, v, tau))
+        if not self.exact:
+            self.mu = self._choose_mu(q, v, self._S_T @ tau)
+        return None if self.exact else self.mu
+
+    def _require_calibration(self) -> None:
+        if not self.calibrated:
+            raise ParameterError(
+                "this DynamicsSolver has no lcaba damping yet: pass mu=..., or call calibrate(q, v, tau) at a representative state first"
+            )
 
     def generalized_torque(self, tau: np.ndarray) -> np.ndarray:
         """S^T tau, shape (nv,)."""
@@ -212,8 +250,7 @@ class DynamicsSolver:
             ForwardDynamicsError: when neither lcaba nor the exact solve gives a trustworthy a.
         """
         tau_generalized = self._S_T @ tau
-        if self.mu is None and not self.exact:
-            self.mu = self._choose_mu(q, v, tau_generalized)
+        self._require_calibration()
         if self.exact:
             return kkt_acceleration(self.mech, self._kkt_data, q, v, tau_generalized)
         a = self._lcaba(q, v, tau_generalized, self.mu)
@@ -237,25 +274,14 @@ class DynamicsSolver:
             self._cd_data = self.mech.create_data()
             self._cd_cdatas = pin.StdVec_RigidConstraintData([cm.createData() for cm in self.cmodels])
             pin.initConstraintDynamics(self.mech.model, self._cd_data, self.cmodels, self._cd_cdatas)
-        if self.mu is None:
-            self.mu = self._choose_mu(q, v, self._S_T @ tau)
+        if self.mu is None:  # constraintDynamics has no exact route of its own: it needs a damping
+            raise ParameterError("constraint_dynamics needs a damping: pass mu=..., or calibrate(q, v, tau) first")
         if self.settings.mu != self.mu:
             self.settings = pin.ProximalSettings(PROXIMAL_ACCURACY, self.mu, PROXIMAL_MAX_ITER)
         a = pin.constraintDynamics(self.mech.model, self._cd_data, q, v, self._S_T @ tau, self.cmodels, self._cd_cdatas, self.settings)
         if not math.isfinite(float(np.sum(a))):
             raise ForwardDynamicsError("constraintDynamics returned a non-finite acceleration (singular mass matrix?)", residual=math.inf)
         return a.copy()
-
-
-_SOLVERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def solver_for(mech: Mechanism) -> DynamicsSolver:
-    """The mechanism's shared solver, built (and its mu measured) once."""
-    solver = _SOLVERS.get(mech)
-    if solver is None:
-        solver = _SOLVERS[mech] = DynamicsSolver(mech)
-    return solver
 
 
 @dataclasses.dataclass(frozen=True)
@@ -286,7 +312,7 @@ def forward_dynamics(mech: Mechanism, q, v, tau, *, mu: float | None = None) -> 
         q: a configuration on the closures, shape (nq,).
         v: a velocity with J v = 0, shape (nv,).
         tau: actuator torques, shape (na,) [N m or N].
-        mu: lcaba's damping; None uses the mechanism's measured one.
+        mu: lcaba's damping; None measures it at this state (see DynamicsSolver.calibrate).
 
     Raises:
         ParameterError: on wrong shapes or non-finite values.
@@ -299,7 +325,8 @@ def forward_dynamics(mech: Mechanism, q, v, tau, *, mu: float | None = None) -> 
     if not (np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(tau).all()):
         raise ParameterError("q, v or tau contains NaN or infinity")
     require_consistent_state(mech, q, v, what="forward_dynamics")
-    solver = solver_for(mech) if mu is None else DynamicsSolver(mech, mu)
+    # mu None: calibrated at this very state, so that the answer depends on the state alone.
+    solver = DynamicsSolver(mech, mu, calibrate_at=(q, v, tau) if mu is None else None)
     fallbacks = solver.fallbacks
     a = solver.lcaba(q, v, tau).copy()
     data = mech.create_data()

@@ -21,6 +21,29 @@ from ._spec import Closure, ClosureSpec
 from ._template import render_template
 
 
+class MechanismData(pin.Data):
+    """A mechanism's scratch space: Pinocchio's Data for its tree, plus one constraint data per closure.
+
+    It is to a :class:`Mechanism` what ``pin.Data`` is to ``pin.Model``:
+    every function that computes writes here, never into the mechanism.
+    It is a ``pin.Data``, so every Pinocchio algorithm takes it.
+
+    Attributes:
+        mechanism: the mechanism it belongs to.
+        constraint_datas: one ``RigidConstraintData`` per closure (the
+            closures' placements oMc1, oMc2 after a kinematics pass).
+        closure_items: (closure, constraint model, constraint data) of each
+            closure as a Python tuple: iterating Pinocchio's StdVec
+            containers from Python costs about 20 us a pass (pin 4.1).
+    """
+
+    def __init__(self, mechanism: "Mechanism"):
+        super().__init__(mechanism.model)
+        self.mechanism = mechanism
+        self.constraint_datas = mechanism.create_constraint_datas()
+        self.closure_items = tuple(zip(mechanism.closures, list(mechanism.constraint_models), list(self.constraint_datas)))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Mechanism:
     """A closed-loop mechanism: a Pinocchio tree, its closures and its actuated joints.
@@ -41,9 +64,10 @@ class Mechanism:
         mjcf: the MJCF text it came from, or "".
         base_joint: the free-flyer joint of a floating base, or None (fixed base).
 
-    The closure functions write their placements into scratch constraint
-    datas held here, so one Mechanism serves one thread at a time; build one
-    per thread to compute in parallel.
+    A Mechanism never changes after it is built (Pinocchio's Model); every
+    scratch array lives in the :class:`MechanismData` that ``create_data``
+    returns (Pinocchio's Data, plus the closures' constraint datas). Keep one
+    data per thread; results never depend on what was computed before.
     """
 
     model: pin.Model
@@ -58,13 +82,6 @@ class Mechanism:
     urdf: str
     mjcf: str = ""
     base_joint: str | None = None
-    # Scratch constraint datas for the closure kinematics (cm.calc writes only
-    # placements into them), so that a residual does not allocate.
-    _scratch: pin.StdVec_RigidConstraintData = dataclasses.field(default=None, repr=False)
-
-    def __post_init__(self):
-        if self._scratch is None:
-            object.__setattr__(self, "_scratch", self.create_constraint_datas())
 
     @property
     def constraint_rows(self) -> int:
@@ -89,9 +106,9 @@ class Mechanism:
         """True when a closure has an end on the universe (joint 0)."""
         return any(cm.joint1_id == 0 or cm.joint2_id == 0 for cm in self.constraint_models)
 
-    def create_data(self) -> pin.Data:
-        """A fresh Pinocchio Data for the tree."""
-        return self.model.createData()
+    def create_data(self) -> MechanismData:
+        """Fresh scratch space for this mechanism: a Pinocchio Data with the closures' constraint datas."""
+        return MechanismData(self)
 
     def create_constraint_datas(self) -> pin.StdVec_RigidConstraintData:
         """Fresh constraint datas matching ``constraint_models``."""

@@ -202,7 +202,6 @@ def merge_revolute_balls(mech: Mechanism) -> Mechanism:
         actuated_v=actuated_v,
         actuated_q=np.array([j.idx_q for j in joints], dtype=int),
         passive_v=np.setdiff1d(np.arange(model.nv), actuated_v),
-        _scratch=None,
     )
 
 

@@ -325,6 +325,9 @@ def simulate(
     if q.shape != (model.nq,) or v.shape != (model.nv,) or not (np.isfinite(q).all() and np.isfinite(v).all()):
         raise ParameterError(f"q0 and v0 must be finite with shapes ({model.nq},), ({model.nv},); got {q.shape}, {v.shape}")
     solver = solver if solver is not None else DynamicsSolver(mech, mu)
+    if forward == "lcaba" and not solver.calibrated:
+        # The visible calibration step: lcaba's damping is measured at the start state (zero torques).
+        solver.calibrate(q, v, np.zeros(len(mech.actuated)))
     run = _Run(mech, law, solver, forward, baumgarte if use_baumgarte else None, stabilisation in ("projection", "both"), projection_tolerance)
     _check_start(run, q, v)
     watch = singularity_watch if singularity_watch is not None else SingularityWatch(mech, q)
