@@ -76,6 +76,7 @@ def test_frame_rows_equal_the_constraint_model_rows(case, rng):
         r, J = loops.residual_and_jacobian(data, qk)
         r_ref, J_ref = closedloop.residual_and_jacobian(mech, mech.create_data(), qk)
         assert np.abs(r - r_ref).max() <= KINEMATICS_TOLERANCE
+        assert np.abs(loops.residual(data, qk) - r_ref).max() <= KINEMATICS_TOLERANCE
         if not np.abs(r_ref).max() > 1e-3 or all(c.rows == 3 for c in mech.closures):  # a weld's rotation rows agree on the closure only
             assert np.abs(J - J_ref).max() <= KINEMATICS_TOLERANCE
         drift = loops.drift(data, q, v)

@@ -93,6 +93,19 @@ class _FrameLoops:
             row += 6 if weld else 3
         return r, J
 
+    def residual(self, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """r(q) alone, from the frames' placements."""
+        pin.framesForwardKinematics(self.model, data, q)
+        r = np.empty(self.rows)
+        row = 0
+        for f1, f2, weld in self.pairs:
+            o1, o2 = data.oMf[f1], data.oMf[f2]
+            r[row:row + 3] = o1.translation - o2.translation
+            if weld:
+                r[row + 3:row + 6] = pin.log3(o1.rotation @ o2.rotation.T)
+            row += 6 if weld else 3
+        return r
+
     def drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         model = self.model
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
@@ -224,6 +237,7 @@ class ActuatedCoordinates(Coordinates):
         self.size, self.names = len(mech.actuated), tuple(mech.actuated)
         self.q_reference = q_reference
         self._loops = _FrameLoops(mech)
+        self._lower = np.tril_indices(mech.model.nv, -1)
         J_p = closure_jacobian(mech, mech.create_data(), q_reference)[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
         actuation_bases(mech, closure_jacobian(mech, mech.create_data(), q_reference))  # refuses locked actuators at once
@@ -269,7 +283,7 @@ class ActuatedCoordinates(Coordinates):
             N = np.zeros((mech.model.nv, len(passive) - rank))
             N[passive] = Vt[rank:].T
             M = pin.crba(mech.model, data.data, q)
-            M = np.triu(M) + np.triu(M, 1).T
+            M[self._lower] = M.T[self._lower]  # crba fills the upper triangle only
             MN = M @ N
             G = G - N @ np.linalg.solve(N.T @ MN, MN.T @ G)
         v = G @ x_dot

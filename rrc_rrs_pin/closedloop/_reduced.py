@@ -31,7 +31,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ._closures import closure_residual
+from ._coordinates import _FrameLoops
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
 from ._integrators import DOPRI5, EULER, RK4, rk_step
 from ._mechanism import Mechanism
@@ -126,10 +126,14 @@ class ReducedTerms:
         return Mx, b
 
 
-def single_terms(model: pin.Model, data: pin.Data, p) -> tuple[np.ndarray, np.ndarray]:
-    """(H^T M H, H^T rnea(q, v, a0)) of one sample by crba and rnea: ``ReducedTerms``' maths, unbatched."""
+def single_terms(model: pin.Model, data: pin.Data, p, lower=None) -> tuple[np.ndarray, np.ndarray]:
+    """(H^T M H, H^T rnea(q, v, a0)) of one sample by crba and rnea: ``ReducedTerms``' maths, unbatched.
+
+    ``lower``: ``np.tril_indices(nv, -1)``, to pass when calling often (crba fills the upper triangle only).
+    """
     M = pin.crba(model, data, p.q)
-    M = np.triu(M) + np.triu(M, 1).T
+    lower = np.tril_indices(model.nv, -1) if lower is None else lower
+    M[lower] = M.T[lower]
     return p.H.T @ M @ p.H, p.H.T @ pin.rnea(model, data, p.q, p.v, p.a0)
 
 
@@ -165,6 +169,7 @@ def simulate_reduced(
     model, na = mech.model, len(mech.actuated)
     check_work_size(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
     data, pdata = coordinates.create_data(), mech.create_data()
+    lower = np.tril_indices(model.nv, -1)
     lean = getattr(law, "actuators", None)
 
     def evaluate(t, x, x_dot):
@@ -176,7 +181,7 @@ def simulate_reduced(
             tau = np.asarray(law(t, p.q, p.v), dtype=float)
         if tau.shape != (na,) or not np.all(np.isfinite(tau)):
             raise ParameterError(f"the torque law returned {tau!r} at t = {t:.6g} s; it must return {na} finite values")
-        Mx, b = single_terms(model, pdata, p)
+        Mx, b = single_terms(model, pdata, p, lower)
         x_ddot = np.linalg.solve(Mx, SH.T @ tau - b)
         return x_ddot, tau, p, Mx
 
@@ -190,8 +195,8 @@ def simulate_reduced(
     stored = 0
 
     def result(k):
-        kdata = mech.create_data()
-        drift = max((float(np.abs(closure_residual(mech, kdata, q)).max(initial=0.0)) for q in Q[:k]), default=0.0)
+        loops, kdata = _FrameLoops(mech), mech.create_data()
+        drift = max((float(np.abs(loops.residual(kdata, q)).max(initial=0.0)) for q in Q[:k]), default=0.0)
         fields = (dt * np.arange(k), Q[:k].copy(), V[:k].copy(), TAU[:k].copy(), drift, drift)
         return ReducedSimulation(*fields, x=X[:k].copy(), x_dot=XD[:k].copy())
 

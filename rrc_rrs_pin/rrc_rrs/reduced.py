@@ -143,6 +143,13 @@ _HT = tuple(terms.leg_offset(i, terms.H_THETA) for i in range(3))
 _HA = tuple(terms.leg_offset(i, terms.H_ALPHA) for i in range(3))
 
 
+_Y_LEGS = np.array(_TH + _AL)
+_YD_LEGS = np.array(_TD + _AD)
+_YDD0_LEGS = np.array(_TDD + _ADD)
+_DY_LEGS = np.array([[h + j for j in range(3)] for h in _HT + _HA])
+"""Where y = (theta, alpha), its rate, its rate at x_ddot = 0 and dy/dx sit in the kernel's flat output."""
+
+
 def _leg_vectors(o, x, xd):
     """y, y_dot and y_ddot0 (at x_ddot = 0), each (9,), from a flat kernel output ``o``."""
     y = np.array([o[_TH[0]], o[_TH[1]], o[_TH[2]], o[_AL[0]], o[_AL[1]], o[_AL[2]], *x])
@@ -230,12 +237,11 @@ class PlatformCoordinates(closedloop.Coordinates):
             raise _leg_failure(terms.diagnose(kc, x, xd), x, None) from None
         if not (o[terms.OUT_REACH] > 0.0 and o[terms.OUT_SIN_KNEE] >= kinematics.LEG_SINGULARITY_TOLERANCE):
             raise _leg_failure(terms.diagnose(kc, x, xd), x, None)
-        y, yd, ydd0 = _leg_vectors(o, x, xd)
-        dy = np.zeros((9, 3))
-        for i in range(3):
-            dy[i] = o[_HT[i]:_HT[i] + 3]
-            dy[3 + i] = o[_HA[i]:_HA[i] + 3]
-        dy[6:9] = np.eye(3)
+        o = np.asarray(o)
+        y, yd, ydd0 = np.empty(9), np.empty(9), np.zeros(9)
+        y[:6], y[6:], yd[:6], yd[6:], ydd0[:6] = o[_Y_LEGS], x, o[_YD_LEGS], xd, o[_YDD0_LEGS]
+        dy = np.empty((9, 3))
+        dy[:6], dy[6:] = o[_DY_LEGS], np.eye(3)
         T = self._T
         return closedloop.Point(T @ y, T @ yd, T @ dy, T @ ydd0)
 
