@@ -6,7 +6,7 @@ import pytest
 
 from rrc_rrs_pin.rrc_rrs import _reduced_terms as terms
 from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
-from rrc_rrs_pin.errors import ClosureError, ParameterError, UnreachablePoseError
+from rrc_rrs_pin.errors import ClosureError, ParameterError, SingularConfigurationError, UnreachablePoseError
 from rrc_rrs_pin.rrc_rrs.grid_law import GridTorqueLaw
 from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
 from rrc_rrs_pin.rrc_rrs.working_modes import WorkingMode
@@ -182,3 +182,25 @@ def test_the_scalar_kernel_in_use_equals_the_pure_python_kernel(mech, rng):
         xd = rng.normal(size=3)
         args = (kc.b4, kc.m0, kc.Jx, kc.weight, *x.tolist(), *xd.tolist())
         np.testing.assert_allclose(kernel(legs_of(kc), *args), terms.python_kernel(kc.legs, *args), rtol=1e-13, atol=1e-13)
+
+
+def _leg1_upright(mech):
+    """A pose with leg 1's proximal link along u and its distal link vertical: cos(alpha_1) = 0, so det Jx = 0 (a direct singularity)."""
+    p = mech.params
+    return np.array([p.l11 + p.b1 - p.b3, p.l12, 0.0])
+
+
+@pytest.mark.parametrize("route", reduced.ROUTES)
+def test_a_start_at_a_direct_singularity_is_refused(mech, route):
+    """Both routes refuse, before any step, a start where the actuators do not hold the platform."""
+    pose = _leg1_upright(mech)
+    theta, alpha = kinematics.solve_legs(mech.params, pose)
+    assert theta[0] == pytest.approx(0.0, abs=1e-12) and alpha[0] == pytest.approx(np.pi / 2, abs=1e-12)
+    with pytest.raises(SingularConfigurationError, match=r"the start is refused: direct-kinematics singularity at \(x_p, z_p, gamma\)"):
+        reduced.simulate_reduced(mech, pose, np.zeros(3), lambda t, q, v: np.zeros(3), dt=DT, duration=0.01, route=route)
+
+
+def test_too_long_a_run_is_refused_before_allocating(mech):
+    """A step count past the work limit names the product, the limit and the keyword to raise it."""
+    with pytest.raises(ParameterError, match=r"= 100000001 x 1 x 21 = 2\.1e\+09 values exceed the work limit of 5e\+07; .*max_values="):
+        reduced.simulate_reduced(mech, kinematics.CENTRE_POSE, np.zeros(3), lambda t, q, v: np.zeros(3), dt=1e-6, duration=100.0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rrc_rrs_pin.rrc_rrs import dynamics, kinematics, reduced
-from rrc_rrs_pin.errors import ParameterError
+from rrc_rrs_pin.errors import ParameterError, SingularConfigurationError
 from rrc_rrs_pin.rrc_rrs.grid_law import BatchedGridLaw, GridTorqueLaw
 from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
 from rrc_rrs_pin.rrc_rrs.rollout import rollout
@@ -120,3 +120,20 @@ def test_bad_batches_are_rejected(mech, workload):
         rollout(mech, X0, XD0, law, dt=DT, duration=0.01, route="pinocchio", params=[mech.params] * 4)
     with pytest.raises(ParameterError, match="batch sizes"):
         BatchedGridLaw.computed_torque(mech, trajectory, DT, kp, kd[:3], duration=0.01)
+
+
+def test_a_batch_with_a_start_at_a_direct_singularity_is_refused(mech):
+    """One start where det Jx = 0 (leg 1's distal link vertical) refuses the whole batch before any step."""
+    from .test_reduced import _leg1_upright
+
+    law = BatchedGridLaw(mech, 0.0, 0.01, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), 0.0, 0.0)
+    with pytest.raises(SingularConfigurationError, match="the start is refused: direct-kinematics singularity"):
+        rollout(mech, np.stack([kinematics.CENTRE_POSE, _leg1_upright(mech)]), np.zeros((2, 3)), law, dt=DT, duration=0.01)
+
+
+def test_too_big_a_batch_is_refused_before_allocating(mech):
+    """B x steps past the work limit names the product, the limit and the keyword to raise it."""
+    law = BatchedGridLaw(mech, 0.0, 0.01, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), 0.0, 0.0)
+    X0 = np.tile(kinematics.CENTRE_POSE, (1000, 1))
+    with pytest.raises(ParameterError, match=r"= 10001 x 1000 x 15 = 1\.5e\+08 values exceed the work limit of 5e\+07; .*max_values="):
+        rollout(mech, X0, np.zeros_like(X0), law, dt=DT, duration=10.0)
