@@ -59,8 +59,8 @@ class ReducedSimulation(Simulation):
         x, x_dot: the reduced state, shape (N, n) each.
     """
 
-    x: np.ndarray = None
-    x_dot: np.ndarray = None
+    x: np.ndarray
+    x_dot: np.ndarray
 
 
 def check_simulation_options(integrator: str, dt: float, duration: float) -> int:
