@@ -202,6 +202,7 @@ class ActuatedData:
     Attributes:
         data: the Pinocchio Data the closure kinematics write into.
         x, q, H: the last assembled coordinates, configuration and basis (the warm start).
+        pinv: the last point's J_p^+, for the next assembly's Newton steps.
         conditioning: the last point's smallest kept singular value of J_p over its largest [-].
     """
 
@@ -209,6 +210,7 @@ class ActuatedData:
     x: np.ndarray
     q: np.ndarray
     H: np.ndarray | None = None
+    pinv: np.ndarray | None = None
     conditioning: float = 1.0
 
 
@@ -246,20 +248,21 @@ class ActuatedCoordinates(Coordinates):
         return ActuatedData(self.mech.create_data(), self.q_reference[self.mech.actuated_q].copy(), self.q_reference.copy())
 
     def _assemble(self, d: ActuatedData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, J): plain Newton from the first-order prediction (1 to 3 steps at a simulation's pace),
-        the damped one of ``project_configuration`` when that fails."""
-        mech, model = self.mech, self.mech.model
+        """(q, J): Newton from the first-order prediction q_last (+) H_last (x - x_last), the damped assembly
+        of ``project_configuration`` when it fails. Its steps use the last point's J_p^+ (a chord method:
+        at a simulation's pace J_p hardly moves, and the factorisation is the stage's dearest call)."""
+        model, passive = self.mech.model, self.mech.passive_v
         guess = d.q if d.H is None else pin.integrate(model, d.q, d.H @ (x - d.x))
-        guess[mech.actuated_q] = x
-        q, passive = guess, mech.passive_v
+        guess[self.mech.actuated_q] = x
+        q, tol2 = guess, self.tol**2
         for _ in range(NEWTON_STEPS):
             r, J = self._loops.residual_and_jacobian(d.data, q)
-            if float(np.linalg.norm(r)) <= self.tol:
+            if r @ r <= tol2:
                 return q, J
             dv = np.zeros(model.nv)
-            dv[passive] = -np.linalg.lstsq(J[:, passive], r, rcond=None)[0]
+            dv[passive] = -(d.pinv @ r if d.pinv is not None else np.linalg.lstsq(J[:, passive], r, rcond=None)[0])
             q = pin.integrate(model, q, dv)
-        q = project_configuration(mech, guess, fixed_v=mech.actuated_v, tol=self.tol, data=d.data).q
+        q = project_configuration(self.mech, guess, fixed_v=self.mech.actuated_v, tol=self.tol, data=d.data).q
         return q, self._loops.residual_and_jacobian(d.data, q)[1]
 
     def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
@@ -289,7 +292,7 @@ class ActuatedCoordinates(Coordinates):
         v = G @ x_dot
         a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
         a0[passive] = -pinv @ self._loops.drift(data.data, q, v)
-        data.x, data.q, data.H = x.copy(), q, G
+        data.x, data.q, data.H, data.pinv = x.copy(), q, G, pinv
         data.conditioning = float(s[rank - 1] / s[0]) if rank else 1.0
         return Point(q, v, G, a0)
 
