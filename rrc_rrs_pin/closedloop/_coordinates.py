@@ -93,6 +93,19 @@ class _FrameLoops:
             row += 6 if weld else 3
         return r, J
 
+    def residual(self, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """r(q) alone, from the frames' placements."""
+        pin.framesForwardKinematics(self.model, data, q)
+        r = np.empty(self.rows)
+        row = 0
+        for f1, f2, weld in self.pairs:
+            o1, o2 = data.oMf[f1], data.oMf[f2]
+            r[row:row + 3] = o1.translation - o2.translation
+            if weld:
+                r[row + 3:row + 6] = pin.log3(o1.rotation @ o2.rotation.T)
+            row += 6 if weld else 3
+        return r
+
     def drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         model = self.model
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
@@ -189,6 +202,7 @@ class ActuatedData:
     Attributes:
         data: the Pinocchio Data the closure kinematics write into.
         x, q, H: the last assembled coordinates, configuration and basis (the warm start).
+        pinv: the last point's J_p^+, for the next assembly's Newton steps.
         conditioning: the last point's smallest kept singular value of J_p over its largest [-].
     """
 
@@ -196,6 +210,7 @@ class ActuatedData:
     x: np.ndarray
     q: np.ndarray
     H: np.ndarray | None = None
+    pinv: np.ndarray | None = None
     conditioning: float = 1.0
 
 
@@ -224,6 +239,7 @@ class ActuatedCoordinates(Coordinates):
         self.size, self.names = len(mech.actuated), tuple(mech.actuated)
         self.q_reference = q_reference
         self._loops = _FrameLoops(mech)
+        self._lower = np.tril_indices(mech.model.nv, -1)
         J_p = closure_jacobian(mech, mech.create_data(), q_reference)[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
         actuation_bases(mech, closure_jacobian(mech, mech.create_data(), q_reference))  # refuses locked actuators at once
@@ -232,20 +248,21 @@ class ActuatedCoordinates(Coordinates):
         return ActuatedData(self.mech.create_data(), self.q_reference[self.mech.actuated_q].copy(), self.q_reference.copy())
 
     def _assemble(self, d: ActuatedData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, J): plain Newton from the first-order prediction (1 to 3 steps at a simulation's pace),
-        the damped one of ``project_configuration`` when that fails."""
-        mech, model = self.mech, self.mech.model
+        """(q, J): Newton from the first-order prediction q_last (+) H_last (x - x_last), the damped assembly
+        of ``project_configuration`` when it fails. Its steps use the last point's J_p^+ (a chord method:
+        at a simulation's pace J_p hardly moves, and the factorisation is the stage's dearest call)."""
+        model, passive = self.mech.model, self.mech.passive_v
         guess = d.q if d.H is None else pin.integrate(model, d.q, d.H @ (x - d.x))
-        guess[mech.actuated_q] = x
-        q, passive = guess, mech.passive_v
+        guess[self.mech.actuated_q] = x
+        q, tol2 = guess, self.tol**2
         for _ in range(NEWTON_STEPS):
             r, J = self._loops.residual_and_jacobian(d.data, q)
-            if float(np.linalg.norm(r)) <= self.tol:
+            if r @ r <= tol2:
                 return q, J
             dv = np.zeros(model.nv)
-            dv[passive] = -np.linalg.lstsq(J[:, passive], r, rcond=None)[0]
+            dv[passive] = -(d.pinv @ r if d.pinv is not None else np.linalg.lstsq(J[:, passive], r, rcond=None)[0])
             q = pin.integrate(model, q, dv)
-        q = project_configuration(mech, guess, fixed_v=mech.actuated_v, tol=self.tol, data=d.data).q
+        q = project_configuration(self.mech, guess, fixed_v=self.mech.actuated_v, tol=self.tol, data=d.data).q
         return q, self._loops.residual_and_jacobian(d.data, q)[1]
 
     def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
@@ -269,13 +286,13 @@ class ActuatedCoordinates(Coordinates):
             N = np.zeros((mech.model.nv, len(passive) - rank))
             N[passive] = Vt[rank:].T
             M = pin.crba(mech.model, data.data, q)
-            M = np.triu(M) + np.triu(M, 1).T
+            M[self._lower] = M.T[self._lower]  # crba fills the upper triangle only
             MN = M @ N
             G = G - N @ np.linalg.solve(N.T @ MN, MN.T @ G)
         v = G @ x_dot
         a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
         a0[passive] = -pinv @ self._loops.drift(data.data, q, v)
-        data.x, data.q, data.H = x.copy(), q, G
+        data.x, data.q, data.H, data.pinv = x.copy(), q, G, pinv
         data.conditioning = float(s[rank - 1] / s[0]) if rank else 1.0
         return Point(q, v, G, a0)
 
