@@ -11,7 +11,6 @@ import pinocchio as pin
 import pytest
 
 from rrc_rrs_pin import closedloop
-from rrc_rrs_pin.closedloop import _coordinates
 
 from .models import mechanisms
 from .test_closedloop_mechanisms import CASES, INTERNAL_MODES
@@ -19,7 +18,6 @@ from .test_closedloop_mechanisms import CASES, INTERNAL_MODES
 DT = 1e-3
 AGREEMENT_TOLERANCE = 1e-9  # [rad, m]: the acceptance bound, reduced against constrained over 1 s; measured 1e-14 to 3e-11
 BATCH_TOLERANCE = 1e-12  # [rad, rad/s, N m]: the acceptance bound, a batch against its single runs; measured 1e-16
-KINEMATICS_TOLERANCE = 1e-12  # [m, -]: frame rows against _closures' constraint-model rows; measured 1e-13
 FD_TOLERANCE = 1e-6  # relative: central differences of the assembly at step 1e-5 (truncation 1e-10, rounding 1e-7)
 SECOND_FD_TOLERANCE = 1e-5  # relative: second central differences at step 1e-3 (see the test)
 REFERENCE_TOLERANCE = 1e-6  # [rad]: the acceptance bound, fixed step at 1 ms against an error-controlled integration
@@ -64,23 +62,6 @@ def joint_positions(mech, Q):
         pin.forwardKinematics(mech.model, data, q)
         out.append([data.oMi[j].translation.copy() for j in range(1, mech.model.njoints)])
     return np.array(out)
-
-
-def test_frame_rows_equal_the_constraint_model_rows(case, rng):
-    """The coordinates' r, J and Jdot v from frame calls equal _closures' rows from Pinocchio's constraint models."""
-    _, mech, q, coords = case
-    loops, data = _coordinates._FrameLoops(mech), mech.create_data()
-    for _ in range(3):
-        qk = pin.integrate(mech.model, q, 0.1 * rng.normal(size=mech.model.nv))  # off the closures too
-        v = rng.normal(size=mech.model.nv)
-        r, J = loops.residual_and_jacobian(data, qk)
-        r_ref, J_ref = closedloop.residual_and_jacobian(mech, mech.create_data(), qk)
-        assert np.abs(r - r_ref).max() <= KINEMATICS_TOLERANCE
-        assert np.abs(loops.residual(data, qk) - r_ref).max() <= KINEMATICS_TOLERANCE
-        if not np.abs(r_ref).max() > 1e-3 or all(c.rows == 3 for c in mech.closures):  # a weld's rotation rows agree on the closure only
-            assert np.abs(J - J_ref).max() <= KINEMATICS_TOLERANCE
-        drift = loops.drift(data, q, v)
-        assert np.abs(drift - closedloop.closure_drift(mech, mech.create_data(), q, v)).max() <= KINEMATICS_TOLERANCE * max(1.0, np.abs(drift).max())
 
 
 def test_basis_and_bias_meet_the_closures_and_differentiate_the_assembly(case, rng):
@@ -130,7 +111,7 @@ def test_reduced_and_constrained_simulations_agree_over_one_second(case):
     theta0 = mech.actuator_angles(q)
     law, reference = tracking_law(coords, theta0, 1.0)
     reduced = closedloop.simulate_reduced(coords, theta0, np.zeros(coords.size), law, dt=DT, duration=1.0)
-    constrained = closedloop.simulate(mech, q, np.zeros(mech.model.nv), law, dt=DT, duration=1.0)
+    constrained = closedloop.simulate(mech, q, np.zeros(mech.model.nv), law, dt=DT, duration=1.0, method="rk4")
     theta_gap = np.abs(mech.actuator_angles(reduced.q) - mech.actuator_angles(constrained.q)).max()
     position_gap = np.abs(joint_positions(mech, reduced.q) - joint_positions(mech, constrained.q)).max()
     moved = np.abs(reduced.x - theta0).max()

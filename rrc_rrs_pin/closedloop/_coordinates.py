@@ -46,7 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._assembly import ASSEMBLY_TOLERANCE, project_configuration
-from ._closures import RANK_TOLERANCE, actuation_bases, closure_jacobian, numerical_rank
+from ._closures import RANK_TOLERANCE, actuation_bases, closure_drift, closure_jacobian, numerical_rank, residual_and_jacobian
 from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
@@ -57,68 +57,6 @@ stops about sqrt(its tolerance) = 1e-6 short of the singularity itself."""
 
 NEWTON_STEPS = 6
 """Plain Newton steps tried from the predicted configuration before the damped assembly takes over."""
-
-
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-class _FrameLoops:
-    """The closures' r, J and Jdot v from the closure frames' own placements and Jacobians (world axes).
-
-    The same rows as ``_closures`` (which rotates Pinocchio's constraint
-    Jacobian to world axes), by frame calls that cost a third as much: the
-    reduced simulator evaluates them at every Runge-Kutta stage.
-    tests/test_closedloop_reduced.py checks them against ``_closures``.
-    """
-
-    def __init__(self, mech: Mechanism):
-        self.model = mech.model
-        self.pairs = [(f1, f2, closure.rows == 6) for (f1, f2), closure in zip(mech.frame_pairs, mech.closures)]
-        self.rows = mech.constraint_rows
-
-    def residual_and_jacobian(self, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        model = self.model
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        r, J = np.empty(self.rows), np.empty((self.rows, model.nv))
-        row = 0
-        for f1, f2, weld in self.pairs:
-            o1, o2 = data.oMf[f1], data.oMf[f2]
-            J12 = pin.getFrameJacobian(model, data, f1, _LWA) - pin.getFrameJacobian(model, data, f2, _LWA)
-            r[row:row + 3] = o1.translation - o2.translation
-            J[row:row + 3] = J12[:3]
-            if weld:
-                r[row + 3:row + 6] = pin.log3(o1.rotation @ o2.rotation.T)
-                J[row + 3:row + 6] = J12[3:]
-            row += 6 if weld else 3
-        return r, J
-
-    def residual(self, data: pin.Data, q: np.ndarray) -> np.ndarray:
-        """r(q) alone, from the frames' placements."""
-        pin.framesForwardKinematics(self.model, data, q)
-        r = np.empty(self.rows)
-        row = 0
-        for f1, f2, weld in self.pairs:
-            o1, o2 = data.oMf[f1], data.oMf[f2]
-            r[row:row + 3] = o1.translation - o2.translation
-            if weld:
-                r[row + 3:row + 6] = pin.log3(o1.rotation @ o2.rotation.T)
-            row += 6 if weld else 3
-        return r
-
-    def drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        model = self.model
-        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        out = np.empty(self.rows)
-        row = 0
-        for f1, f2, weld in self.pairs:
-            a1 = pin.getFrameClassicalAcceleration(model, data, f1, _LWA)
-            a2 = pin.getFrameClassicalAcceleration(model, data, f2, _LWA)
-            out[row:row + 3] = a1.linear - a2.linear
-            if weld:
-                out[row + 3:row + 6] = a1.angular - a2.angular
-            row += 6 if weld else 3
-        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,7 +176,6 @@ class ActuatedCoordinates(Coordinates):
         self.mech, self.tol = mech, tol
         self.size, self.names = len(mech.actuated), tuple(mech.actuated)
         self.q_reference = q_reference
-        self._loops = _FrameLoops(mech)
         self._lower = np.tril_indices(mech.model.nv, -1)
         J_p = closure_jacobian(mech, mech.create_data(), q_reference)[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
@@ -256,14 +193,14 @@ class ActuatedCoordinates(Coordinates):
         guess[self.mech.actuated_q] = x
         q, tol2 = guess, self.tol**2
         for _ in range(NEWTON_STEPS):
-            r, J = self._loops.residual_and_jacobian(d.data, q)
+            r, J = residual_and_jacobian(self.mech, d.data, q)
             if r @ r <= tol2:
                 return q, J
             dv = np.zeros(model.nv)
             dv[passive] = -(d.pinv @ r if d.pinv is not None else np.linalg.lstsq(J[:, passive], r, rcond=None)[0])
             q = pin.integrate(model, q, dv)
         q = project_configuration(self.mech, guess, fixed_v=self.mech.actuated_v, tol=self.tol, data=d.data).q
-        return q, self._loops.residual_and_jacobian(d.data, q)[1]
+        return q, residual_and_jacobian(self.mech, d.data, q)[1]
 
     def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
         mech = self.mech
@@ -291,7 +228,7 @@ class ActuatedCoordinates(Coordinates):
             G = G - N @ np.linalg.solve(N.T @ MN, MN.T @ G)
         v = G @ x_dot
         a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
-        a0[passive] = -pinv @ self._loops.drift(data.data, q, v)
+        a0[passive] = -pinv @ closure_drift(mech, data.data, q, v)
         data.x, data.q, data.H, data.pinv = x.copy(), q, G, pinv
         data.conditioning = float(s[rank - 1] / s[0]) if rank else 1.0
         return Point(q, v, G, a0)

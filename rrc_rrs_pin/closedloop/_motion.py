@@ -225,11 +225,34 @@ def _resolve_modes(mech: Mechanism, data: pin.Data, Q: np.ndarray, V: np.ndarray
         a += N @ mode_solve(N.T @ MN, -N.T @ generalized)
 
 
+MODE_INERTIA_FLOOR = 1e-12
+"""Inertia of an internal mode below which it counts as massless [kg m^2 or kg].
+
+A massless mode (a rod of zero mass spinning between two ball joints) moves
+no inertia and takes no force, so its acceleration acts on nothing: it gets
+zero, the minimum-norm choice, instead of the rounding noise a solve of its
+1e-20-sized N^T M N would return."""
+
+
 def mode_solve(NMN: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """np.linalg.solve(N^T M N, rhs), stacked or not; SingularConfigurationError when a mode carries no inertia."""
-    try:
+    """(N^T M N)^-1 rhs, stacked or not, over the modes that carry inertia; massless modes get 0 (MODE_INERTIA_FLOOR).
+
+    Raises:
+        SingularConfigurationError: when a massless mode is pushed (rhs along it
+            is not negligible): its acceleration would be unbounded.
+    """
+    w, U = np.linalg.eigh(NMN)
+    carried = w > MODE_INERTIA_FLOOR
+    if carried.all():
         return np.linalg.solve(NMN, rhs)
-    except np.linalg.LinAlgError:
+    vector = rhs.ndim == NMN.ndim - 1
+    projected = np.swapaxes(U, -1, -2) @ (rhs[..., None] if vector else rhs)
+    pushed = np.abs(np.where(carried[..., None], 0.0, projected)).max(initial=0.0)
+    if pushed > 1e-9 * max(1.0, float(np.abs(rhs).max(initial=0.0))):
         raise SingularConfigurationError(
-            "N^T M N is singular at a sample: an internal mode carries no inertia, so its acceleration is not determined"
-        ) from None
+            f"an internal mode carries no inertia (below {MODE_INERTIA_FLOOR:g}) yet a force of {pushed:.3g} acts along it: "
+            "its acceleration is not determined"
+        )
+    inverse = np.where(carried, 1.0 / np.where(carried, w, 1.0), 0.0)
+    solution = U @ (inverse[..., None] * projected)
+    return solution[..., 0] if vector else solution

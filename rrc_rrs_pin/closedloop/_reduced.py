@@ -31,7 +31,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ._coordinates import _FrameLoops
+from ._closures import closure_residual
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
 from ._integrators import DOPRI5, EULER, RK4, rk_step
 from ._mechanism import Mechanism
@@ -59,6 +59,7 @@ class ReducedSimulation(Simulation):
         x, x_dot: the reduced state, shape (N, n) each.
     """
 
+    _: dataclasses.KW_ONLY  # after Simulation's defaulted fields
     x: np.ndarray
     x_dot: np.ndarray
 
@@ -195,8 +196,8 @@ def simulate_reduced(
     stored = 0
 
     def result(k):
-        loops, kdata = _FrameLoops(mech), mech.create_data()
-        drift = max((float(np.abs(loops.residual(kdata, q)).max(initial=0.0)) for q in Q[:k]), default=0.0)
+        kdata = mech.create_data()
+        drift = max((float(np.abs(closure_residual(mech, kdata, q)).max(initial=0.0)) for q in Q[:k]), default=0.0)
         fields = (dt * np.arange(k), Q[:k].copy(), V[:k].copy(), TAU[:k].copy(), drift, drift)
         return ReducedSimulation(*fields, x=X[:k].copy(), x_dot=XD[:k].copy())
 
