@@ -38,7 +38,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from .errors import OutputError, ParameterError
+from .errors import ClosedLoopError, OutputError, ParameterError
 
 logger = logging.getLogger(__name__)
 
@@ -566,6 +566,10 @@ class OutputSet:
 
     def __exit__(self, kind, error, traceback) -> None:
         if kind is not None:
+            if self.resume and isinstance(error, ClosedLoopError) and self.folder.absolute() in self._created:
+                # Refused (bad input found midway, e.g. an empty Pareto set) in a folder this run made:
+                # everything in it is this run's, so nothing is left. An interrupt keeps it, to resume.
+                shutil.rmtree(self.folder, ignore_errors=True)
             self._discard()
             if isinstance(error, OSError) and not isinstance(error, OutputError):
                 # A write into the staging folder failed (full disk, file size limit, ...).

@@ -35,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._guards import require_consistent_state
-from ._closures import RANK_TOLERANCE, _residual_of_placements, closure_drift, closure_jacobian
+from ._closures import RANK_TOLERANCE, _items, _residual_of_placements, closure_drift, closure_jacobian
 from ._errors import ForwardDynamicsError, ParameterError
 from ._mechanism import Mechanism
 
@@ -85,7 +85,7 @@ def kkt_acceleration(
     gamma = closure_drift(mech, data, q, v)
     if baumgarte is not None:
         kp, kd = baumgarte
-        gamma = gamma + kd * (J @ v) + kp * _residual_of_placements(mech)  # closure_drift's calc left the placements of q
+        gamma = gamma + kd * (J @ v) + kp * _residual_of_placements(_items(mech, data))  # closure_drift left the placements of q
     M = _dense_inertia(model, data, q)
     h = pin.nonLinearEffects(model, data, q, v).copy()
     U, s, Vt = np.linalg.svd(J)

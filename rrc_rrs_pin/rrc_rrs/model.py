@@ -68,35 +68,36 @@ def rrc_rrs_mechanism(params: Parameters | None = None, *, visuals: bool = True)
 
 
 def load_mechanism(
-    urdf: str | Path | Parameters | None = None,
+    description: str | Path | Parameters | None = None,
     closures: str | Path | None = None,
-    *,
-    package_dirs: list[str] | None = None,
-    visuals: bool = True,
+    **options,
 ) -> Mechanism:
-    """Load a closed-loop mechanism; with no arguments, the paper's 2-RRC/1-RRS.
+    """Load a closed-loop mechanism (``closedloop.load_mechanism``); with no arguments, the paper's 2-RRC/1-RRS.
 
     Args:
-        urdf: path to a URDF file; None (with ``closures`` None) loads the
-            paper's mechanism. A Parameters instance builds the 2-RRC/1-RRS for
-            those parameters, as in the first release.
-        closures: path to a closures TOML or a Gepetto-style robot.yaml.
-        package_dirs: folders to resolve ``package://`` meshes in.
-        visuals: load the visuals; False needs no meshes.
+        description: a URDF or an MJCF file; None (with ``closures`` None)
+            loads the paper's mechanism. A Parameters instance builds the
+            2-RRC/1-RRS for those parameters, as in the first release.
+        closures: path to a closures TOML or a Gepetto-style robot.yaml
+            (None for an MJCF).
+        options: ``closedloop.load_mechanism``'s keywords (package_dirs,
+            visuals, root, merge_ball_joints, parameters); the paper's
+            mechanism takes ``visuals`` only.
 
     Raises:
         ParameterError: a missing file or name, a malformed closures file, or
-            only one of urdf and closures given.
+            a URDF without its closures file.
     """
     from ..errors import ParameterError
 
-    if isinstance(urdf, Parameters):
-        return rrc_rrs_mechanism(urdf, visuals=visuals)
-    if urdf is None and closures is None:
-        return rrc_rrs_mechanism(visuals=visuals)
-    if urdf is None or closures is None:
-        raise ParameterError("load_mechanism needs both a URDF path and a closures path (or neither, for the paper's mechanism)")
-    return load_closed_loop(urdf, closures, package_dirs=package_dirs, visuals=visuals)
+    if isinstance(description, Parameters) or description is None:
+        extra = sorted(set(options) - {"visuals"})
+        if extra:
+            raise ParameterError(f"the paper's mechanism takes visuals= only, not {', '.join(extra)}")
+        if closures is not None:
+            raise ParameterError("closures given without a URDF: pass load_mechanism(urdf, closures), or neither for the paper's mechanism")
+        return rrc_rrs_mechanism(description, visuals=options.get("visuals", True))
+    return load_closed_loop(description, closures, **options)
 
 
 __all__ = [

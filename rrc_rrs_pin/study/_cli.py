@@ -83,8 +83,9 @@ def _common_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
-        description="Design studies of the 2-RRC/1-RRS parallel manipulator: workspace and singularity maps, "
-        "design sweeps and dimension optimisation, with every evaluation a task on dask.distributed.",
+        description="Design studies of the 2-RRC/1-RRS or of any mechanism given as a URDF template: workspace and "
+        "singularity maps, design sweeps, dimensional synthesis (one objective or a Pareto set) and tolerance studies, "
+        "with every evaluation a task on dask.distributed.",
         epilog="A study file is a run config ([parameters], [trajectory], [run]: the base design) plus "
         "[workspace], [study] and [optimize] tables; see rrc_rrs_pin/configs/studies/ and "
         "rrc_rrs_pin/study/_spec.py for every key.",
@@ -104,8 +105,8 @@ def _missing_extra_exit(name: str) -> int:
     return 2
 
 
-RESUMABLE_VERBS = ("sweep",)
-"""Verbs that write into their folder as they go, so that a re-run resumes (see OutputSet's ``resume``)."""
+RESUMABLE_VERBS = ("sweep", "optimize")
+"""Verbs that write into their folder as they go (each design as it finishes), so that a re-run resumes (see OutputSet's ``resume``)."""
 
 
 def _run_verb(args: argparse.Namespace) -> int:
