@@ -283,6 +283,12 @@ class OptimizeSpec:
         return " + ".join(f"{w:g} * {m}" for m, w in self.weights.items())
 
 
+def require_table(study, table: str, verb: str, example: str) -> None:
+    """StudyError naming the file, the verb and an example when ``study`` lacks the verb's table ([study] is its ``space``)."""
+    if getattr(study, {"study": "space"}.get(table, table)) is None:
+        raise StudyError(f"{study.path}: '{verb}' needs a [{table}] table (see {example})")
+
+
 @dataclasses.dataclass(frozen=True)
 class Study:
     """A parsed study file.
@@ -305,10 +311,12 @@ class Study:
     optimize: OptimizeSpec | None
     fingerprint: str
 
+    EXAMPLE = "rrc_rrs_pin/configs/studies/{verb}.toml"
+    """The shipped study file a missing table's message points to."""
+
     def require(self, table: str, verb: str) -> None:
         """Raise a StudyError when the verb's table is missing."""
-        if getattr(self, {"study": "space"}.get(table, table)) is None:
-            raise StudyError(f"{self.path}: '{verb}' needs a [{table}] table (see rrc_rrs_pin/configs/studies/{verb}.toml)")
+        require_table(self, table, verb, self.EXAMPLE.format(verb=verb))
 
 
 # --------------------------------------------------------------------------- parsing

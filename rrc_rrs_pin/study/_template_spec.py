@@ -77,7 +77,7 @@ from ..closedloop._task import COORDINATES, Task
 from ..closedloop._template import Template
 from ..errors import ParameterError, unknown_name_message
 from ..tomlfile import read_toml
-from ._spec import DesignSampling, StudyError, _is_number, _Table
+from ._spec import DesignSampling, StudyError, _is_number, _Table, require_table
 
 PAPER_TEMPLATE = "rrc_rrs"
 """The template name of the paper's 2-RRC/1-RRS: its study keeps the closed-form route (see _spec)."""
@@ -231,8 +231,7 @@ class TemplateStudy:
 
     def require(self, table: str, verb: str) -> None:
         """Raise a StudyError when the verb's table is missing."""
-        if getattr(self, {"study": "space"}.get(table, table)) is None:
-            raise StudyError(f"{self.path}: '{verb}' needs a [{table}] table (see rrc_rrs_pin/configs/studies/five_bar.toml)")
+        require_table(self, table, verb, "rrc_rrs_pin/configs/studies/five_bar.toml")
 
     @property
     def guess(self) -> dict[str, float]:
