@@ -3,6 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
+from pathlib import Path
 
 import rrc_rrs_pin
 from rrc_rrs_pin import closedloop
@@ -80,11 +81,14 @@ def test_missing_mesh_is_one_clear_error_and_visuals_false_needs_none(tmp_path):
 
 
 def test_top_level_load_mechanism_dispatches():
-    """rrc_rrs_pin.load_mechanism() is the paper's mechanism; with files, any mechanism; one file alone is refused."""
+    """rrc_rrs_pin.load_mechanism() is the paper's mechanism; with files, any mechanism; a URDF alone is refused."""
     paper = rrc_rrs_pin.load_mechanism()
     assert paper.actuated == ("leg1_hip", "leg2_hip", "leg3_hip") and paper.params is not None
-    with pytest.raises(ParameterError, match="both a URDF path and a closures path"):
-        rrc_rrs_pin.load_mechanism("robot.urdf")
+    urdf = Path(__file__).resolve().parent.parent / "examples" / "five_bar" / "five_bar.urdf"
+    with pytest.raises(ParameterError, match="is a URDF: it needs a closures file"):
+        rrc_rrs_pin.load_mechanism(urdf)
+    with pytest.raises(ParameterError, match="the paper's mechanism takes visuals= only"):
+        rrc_rrs_pin.load_mechanism(root="free_flyer")
 
 
 def test_files_through_the_top_level_loader(rssr_files):
