@@ -87,7 +87,7 @@ def dynamics_section(args: argparse.Namespace) -> None:
     duration = args.sim_steps * dt
     law = dynamics.computed_torque(mech, trajectory, dt, duration=duration)
     q0, v0 = kinematics.trajectory_state(mech, trajectory, 0.0)
-    step = best_of(lambda: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=duration), max(1, args.repeats // 2)) / args.sim_steps
+    step = best_of(lambda: dynamics.simulate(mech, q0, v0, law, dt=dt, duration=duration, method="rk4"), max(1, args.repeats // 2)) / args.sim_steps
 
     us = 1e6
     print(f"2-RRC/1-RRS, nv = {model.nv}, {mech.constraint_rows} closure rows; best of {args.repeats} rounds")

@@ -129,7 +129,7 @@ def single_trajectory(mech, repeats: int) -> list[tuple[str, float, float, str]]
     pin_euler = best_of(reduced_run(integrator="euler", route="pinocchio"), 1)
     short = 500  # the constrained simulator is slow: time 0.5 s of it, per step
     slaw = dynamics.computed_torque(mech, trajectory, DT, duration=short * DT)
-    constrained = best_of(lambda: dynamics.simulate(mech, q0, v0, slaw, dt=DT, duration=short * DT), 1) / short * steps
+    constrained = best_of(lambda: dynamics.simulate(mech, q0, v0, slaw, dt=DT, duration=short * DT, method="rk4"), 1) / short * steps
 
     def bare_steps():
         loop.set_state(loop.data, q0, v0)
