@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from .closedloop._lazy import lazy_attributes as _lazy_attributes  # the closed-loop layer is cheap to import: its names are lazy too
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _EXPORTS = {
     "load_mechanism": "rrc_rrs.model",
