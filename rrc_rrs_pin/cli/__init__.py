@@ -1,6 +1,6 @@
 """The one command line of rrc_rrs_pin, with a subcommand per front-end.
 
-    rrc-rrs-pin run|study|gains [ARGS...]      (or: python -m rrc_rrs_pin ...)
+    rrc-rrs-pin run|study|gains|show [ARGS...]      (or: python -m rrc_rrs_pin ...)
 
 ``python -m rrc_rrs_pin.run`` and ``python -m rrc_rrs_pin.study`` keep
 working. Each subcommand's module is imported only when it is chosen, so
@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "run": ("rrc_rrs_pin.cli.run", "the paper's example end to end: tables, figures, outputs and the meshcat animation"),
     "study": ("rrc_rrs_pin.study._cli", "design studies: workspace and singularity maps, sweeps, dimensional synthesis"),
     "gains": ("rrc_rrs_pin.cli.gains", "a PD-gain study of computed torque in one batched rollout"),
+    "show": ("rrc_rrs_pin.cli.show", "any mechanism (URDF + closures, robot.yaml, MJCF): assemble, simulate or follow, animate"),
 }
 """Each subcommand: the module whose ``main(argv)`` runs it, and its one-line help."""
 
