@@ -9,8 +9,11 @@ positions against ``pin.updateGeometryPlacements`` at the same sample.
 
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
+import urllib.request
 from pathlib import Path
 
 import mujoco
@@ -171,3 +174,31 @@ def test_pages_scrub_to_pinocchios_placements(five_bar, tmp_path):
             print(f"{name}: {len(expected)} visuals, page vs Pinocchio at t = {table[k, 0]:g} s: {error:.1e} m (moved {moved:.1e} m)")
             assert error < POSITION_TOLERANCE
             assert moved > 100 * POSITION_TOLERANCE  # not vacuous: the scrubbed instant differs from the start
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 0), (signal.SIGTERM, 128 + signal.SIGTERM)])
+def test_live_page_is_served_on_loopback_until_stopped(signum, code, tmp_path):
+    """The live page answers on 127.0.0.1 at --port; Ctrl-C is the normal stop (exit 0), SIGTERM exits 143."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
+    process = subprocess.Popen([sys.executable, "-m", "rrc_rrs_pin", "show", *FIVE_BAR, "--start", START, "--simulate", "0.2",
+                                "--port", str(port), "--out", "o"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=env, cwd=tmp_path)  # fmt: skip
+    try:
+        lines = [process.stdout.readline() for _ in range(3)]
+        assert lines[2].startswith(f"meshcat: http://127.0.0.1:{port}/static/"), (lines, process.stderr.read() if process.poll() is not None else "")
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/static/", timeout=10) as page:
+            assert page.status == 200 and b"meshcat" in page.read().lower()
+        process.send_signal(signum)
+        stdout, stderr = process.communicate(timeout=30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == code, stderr
+    assert "Traceback" not in stderr and (tmp_path / "o" / "motion.csv").exists()
+    if signum == signal.SIGINT:
+        assert "stopped" in stdout
+    else:
+        assert stderr.strip() == "rrc-rrs-pin show: stopped by signal SIGTERM"

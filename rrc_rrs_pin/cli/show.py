@@ -2,7 +2,7 @@
 
     rrc-rrs-pin show FILE [CLOSURES] [--root free_flyer] [--start THETA]
                      [--theta CSV | --simulate SECONDS [--hold]] [--dt S]
-                     [--out DIR] [--html FILE] [--no-viz] [--port N] [--host ADDR]
+                     [--out DIR] [--html FILE] [--no-viz] [--skeleton] [--port N] [--host ADDR]
 
 FILE is a URDF (with CLOSURES, a closures TOML or Gepetto's robot.yaml) or
 an MJCF. The motion is one of:
@@ -21,7 +21,7 @@ It writes motion.csv (t and the configuration, one column per coordinate,
 named by joint) and summary.json into --out, all or nothing
 (:class:`rrc_rrs_pin.outputs.OutputSet`), and animates the motion in meshcat
 until Ctrl-C (unless --no-viz), and into a static HTML with --html. A model
-without visuals is drawn as spheres and capsules (:func:`rrc_rrs_pin.viz.skeleton_visuals`).
+without visuals (or any, with --skeleton) is drawn as spheres and capsules (:func:`rrc_rrs_pin.viz.skeleton_visuals`).
 Errors, exit codes and the loopback default are those of ``run``
 (:mod:`rrc_rrs_pin.cli._lifecycle`).
 """
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default {DEFAULT_OUT}/)")
     parser.add_argument("--html", type=Path, metavar="FILE", help="also write a self-contained HTML of the animation")
     parser.add_argument("--no-viz", action="store_true", help="write the outputs only; no live meshcat page")
+    parser.add_argument("--skeleton", action="store_true", help="draw spheres and capsules instead of the model's visuals (no mesh files needed)")
     parser.add_argument("--port", type=int, metavar="N", help="HTTP port of the meshcat page (default: the first free from 7000)")
     parser.add_argument("--host", default=DEFAULT_HOST, metavar="ADDR", help=f"address the page listens on (default {DEFAULT_HOST}, this machine only)")
     return parser
@@ -285,7 +286,7 @@ def _show(args) -> int:
     from ..outputs import CsvStream, OutputSet, write_json
 
     _check_arguments(args)
-    mech = closedloop.load_mechanism(args.file, args.closures, root=args.root)
+    mech = closedloop.load_mechanism(args.file, args.closures, root=args.root, visuals=not args.skeleton)
     t, qs, described = _motion(mech, args)
     frames, frame_dt = animation_frames(t, qs, args.dt)
     outputs = OutputSet(args.out, OUTPUT_NAMES, command="show", extra=[args.html] if args.html else [])
