@@ -202,3 +202,29 @@ def test_live_page_is_served_on_loopback_until_stopped(signum, code, tmp_path):
         assert "stopped" in stdout
     else:
         assert stderr.strip() == "rrc-rrs-pin show: stopped by signal SIGTERM"
+
+
+def test_skeleton_capsules_join_each_joint_to_its_children(five_bar):
+    """Each capsule's two ends, in Pinocchio's world placement, are its parent joint's origin and its child's (or closure frame's)."""
+    from rrc_rrs_pin.viz import skeleton_visuals
+
+    model = five_bar.model
+    q = np.array([1.9, -1.1, 1.2, 1.1])
+    ends = [f for pair in five_bar.frame_pairs for f in pair]
+    visuals = skeleton_visuals(model, ends)
+    data, gdata = model.createData(), visuals.createData()
+    pin.framesForwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, visuals, gdata)
+    points = {model.names[j]: data.oMi[j].translation for j in range(model.njoints)}
+    points |= {model.frames[f].name: data.oMf[f].translation for f in ends}
+    capsules = [(g, gdata.oMg[i]) for i, g in enumerate(visuals.geometryObjects) if g.name.startswith("link_")]
+    assert len(capsules) == 4 + 2  # two roots and two elbows from their motors, one tip on each elbow
+    for g, placement in capsules:
+        half = placement.rotation[:, 2] * g.geometry.halfLength
+        parent = model.names[g.parentJoint]
+        child = g.name[len(f"link_{parent}_"):]
+        found = sorted([placement.translation - half, placement.translation + half], key=lambda p: np.linalg.norm(p - points[parent]))
+        np.testing.assert_allclose(found[0], points[parent], atol=1e-12)
+        np.testing.assert_allclose(found[1], points[child], atol=1e-12)
+    spheres = [g for g in visuals.geometryObjects if g.name.startswith("joint_")]
+    assert [g.parentJoint for g in spheres] == list(range(1, model.njoints))

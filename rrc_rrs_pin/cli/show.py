@@ -83,6 +83,8 @@ def _check_arguments(args) -> None:
 
     if args.hold and args.simulate is None:
         raise ParameterError("--hold needs --simulate SECONDS")
+    if args.start and args.theta:
+        raise ParameterError("--start and --theta both give the start: the first row of --theta is it")
     if not (math.isfinite(args.dt) and args.dt > 0):
         raise ParameterError(f"--dt must be a finite number > 0, got {args.dt:g}")
     if args.simulate is not None and not (math.isfinite(args.simulate) and args.simulate >= args.dt):
@@ -221,16 +223,13 @@ def _motion(mech, args):
     import numpy as np
 
     actuated = mech.actuated
-    t_given, theta_given = _read_theta(args.theta, actuated) if args.theta else (None, None)
-    if theta_given is not None:
-        theta0 = theta_given[0]
-    elif args.start:
-        theta0 = _numbers(args.start, len(actuated), "--start", actuated)
+    if args.theta:
+        t, theta = _read_theta(args.theta, actuated)
+        return t, _follow(mech, t, theta), {"motion": "given actuator trajectory", "theta_file": str(args.theta)}
+    if args.start:
+        q0 = _assembler(mech)(_numbers(args.start, len(actuated), "--start", actuated), None, "the start")
     else:
-        theta0 = np.zeros(len(actuated))
-    if theta_given is not None:
-        return t_given, _follow(mech, t_given, theta_given), {"motion": "given actuator trajectory", "theta_file": str(args.theta)}
-    q0 = _assembler(mech)(theta0, None, "the start" if args.start else "the start without --start")
+        q0 = _assembler(mech)(np.zeros(len(actuated)), None, "the start without --start")
     if args.simulate is None:
         return np.zeros(1), q0[None], {"motion": "assembled pose"}
     sim, described = _simulate(mech, q0, args)
