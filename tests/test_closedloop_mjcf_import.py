@@ -257,3 +257,30 @@ def test_geoms_become_visuals_where_mujoco_puts_them(tmp_path, rng):
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
         assert np.abs(gdata.oMg[k].translation - d.geom_xpos[g]).max() < 1e-14
         assert np.abs(gdata.oMg[k].rotation - d.geom_xmat[g].reshape(3, 3)).max() < 1e-14
+
+
+def test_round_trip_mjcf_to_mechanism_to_mjcf_keeps_mj_fullM(imported, rng):
+    """MJCF -> mechanism -> closedloop.mjcf_twin -> MuJoCo: the twin's mj_fullM equals the original file's, to 1e-12.
+
+    Both mass matrices are MuJoCo's own, each mapped to Pinocchio's velocity
+    order by its coordinate map (the original's ``mujoco_coordinates``, the
+    twin's ``to_pinocchio_matrix``); Pinocchio's crba is not on this route.
+    """
+    name, mech, m = imported
+    twin = closedloop.mjcf_twin(mech)
+    m_twin = mujoco.MjModel.from_xml_string(twin.xml)
+    worst = 0.0
+    for _ in range(3):
+        q, v = _random_state(mech, rng)
+        d = _mj_state(mech, m, q, v)
+        M_file = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M_file)
+        T = mech.mujoco_coordinates.velocity_map(q)
+        d_twin = mujoco.MjData(m_twin)
+        d_twin.qpos[:] = twin.qpos(q)
+        mujoco.mj_forward(m_twin, d_twin)
+        M_twin = np.zeros((m_twin.nv, m_twin.nv))
+        mujoco.mj_fullM(m_twin, d_twin, M_twin)
+        worst = max(worst, np.abs(twin.to_pinocchio_matrix(M_twin) - T.T @ M_file @ T).max())
+    print(f"{name}: round trip |M_twin - M_file| {worst:.1e}")
+    assert worst < 1e-12
