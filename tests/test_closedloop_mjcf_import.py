@@ -50,6 +50,15 @@ def _mj_state(mech, m, q, v):
     return d
 
 
+def _pinocchio_ordered_full_M(mech, m, q, v):
+    """MuJoCo's mj_fullM of the file at Pinocchio's (q, v), in Pinocchio's velocity order."""
+    d = _mj_state(mech, m, q, v)
+    M_mj = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M_mj)
+    T = mech.mujoco_coordinates.velocity_map(q)
+    return T.T @ M_mj @ T, d, T
+
+
 def _random_state(mech, rng):
     q = pin.integrate(mech.model, pin.neutral(mech.model), rng.normal(scale=0.5, size=mech.model.nv))
     return q, rng.normal(size=mech.model.nv)
@@ -63,13 +72,10 @@ def test_mass_matrix_and_bias_match_mujoco(imported, rng):
     worst_M = worst_h = 0.0
     for _ in range(5):
         q, v = _random_state(mech, rng)
-        d = _mj_state(mech, m, q, v)
-        M_mj = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M_mj)
-        T = mech.mujoco_coordinates.velocity_map(q)
+        M_mj, d, T = _pinocchio_ordered_full_M(mech, m, q, v)
         M = pin.crba(mech.model, data, q)
         M = np.triu(M) + np.triu(M, 1).T
-        worst_M = max(worst_M, np.abs(M - T.T @ M_mj @ T).max())
+        worst_M = max(worst_M, np.abs(M - M_mj).max())
         worst_h = max(worst_h, np.abs(pin.rnea(mech.model, data, q, v, np.zeros(m.nv)) - T.T @ d.qfrc_bias).max())
     print(f"{name}: |M - M_mj| {worst_M:.1e}, |h - bias_mj| {worst_h:.1e}")
     assert worst_M < MUJOCO_TOLERANCE and worst_h < MUJOCO_TOLERANCE
@@ -272,15 +278,12 @@ def test_round_trip_mjcf_to_mechanism_to_mjcf_keeps_mj_fullM(imported, rng):
     worst = 0.0
     for _ in range(3):
         q, v = _random_state(mech, rng)
-        d = _mj_state(mech, m, q, v)
-        M_file = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M_file)
-        T = mech.mujoco_coordinates.velocity_map(q)
+        M_file = _pinocchio_ordered_full_M(mech, m, q, v)[0]
         d_twin = mujoco.MjData(m_twin)
         d_twin.qpos[:] = twin.qpos(q)
         mujoco.mj_forward(m_twin, d_twin)
         M_twin = np.zeros((m_twin.nv, m_twin.nv))
         mujoco.mj_fullM(m_twin, d_twin, M_twin)
-        worst = max(worst, np.abs(twin.to_pinocchio_matrix(M_twin) - T.T @ M_file @ T).max())
+        worst = max(worst, np.abs(twin.to_pinocchio_matrix(M_twin) - M_file).max())
     print(f"{name}: round trip |M_twin - M_file| {worst:.1e}")
     assert worst < 1e-12
