@@ -169,20 +169,13 @@ def residual_and_jacobian(mech: Mechanism, data: pin.Data, q: np.ndarray) -> tup
     return _residual_of_placements(items), _rows(mech, data, items)
 
 
-def _classical(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> tuple[np.ndarray, ...]:
-    """World-axes (classical linear acceleration, angular velocity, angular acceleration) of a frame on ``joint``."""
+def _frame_motion(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> tuple[np.ndarray, ...]:
+    """World-axes (point velocity, angular velocity, classical linear acceleration, angular acceleration) of a frame on ``joint``."""
     if joint == 0:
-        return np.zeros(3), np.zeros(3), np.zeros(3)
+        return np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     a = pin.getFrameClassicalAcceleration(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     v = pin.getFrameVelocity(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-    return a.linear, v.angular, a.angular
-
-
-def _point_velocity(model: pin.Model, data: pin.Data, joint: int, placement: pin.SE3) -> np.ndarray:
-    """World-axes velocity of a point fixed on ``joint`` [m/s]."""
-    if joint == 0:
-        return np.zeros(3)
-    return pin.getFrameVelocity(model, data, joint, placement, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+    return v.linear, v.angular, a.linear, a.angular
 
 
 def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -197,13 +190,13 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
     pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
     parts = []
     for closure, cm, cd in _update(mech, data):
-        lin1, w1, alpha1 = _classical(model, data, cm.joint1_id, cm.joint1_placement)
-        lin2, w2, alpha2 = _classical(model, data, cm.joint2_id, cm.joint2_placement)
+        motion1 = _frame_motion(model, data, cm.joint1_id, cm.joint1_placement)
+        motion2 = _frame_motion(model, data, cm.joint2_id, cm.joint2_placement)
         if closure.partial:
-            motion1 = (_point_velocity(model, data, cm.joint1_id, cm.joint1_placement), w1, lin1, alpha1)
-            motion2 = (_point_velocity(model, data, cm.joint2_id, cm.joint2_placement), w2, lin2, alpha2)
             parts.append(_partial.drift(closure, cd.oMc1, cd.oMc2, motion1, motion2))
             continue
+        _, w1, lin1, alpha1 = motion1
+        _, w2, lin2, alpha2 = motion2
         parts.append(lin1 - lin2)
         if closure.rows == 6:
             E = cd.oMc1.rotation @ cd.oMc2.rotation.T
