@@ -210,7 +210,11 @@ def closure_drift(mech: Mechanism, data: pin.Data, q: np.ndarray, v: np.ndarray)
 
 def numerical_rank(J: np.ndarray, tol: float = RANK_TOLERANCE) -> int:
     """Rank of J from its singular values, relative to the largest (at least 1)."""
-    s = np.linalg.svd(J, compute_uv=False)
+    return rank_of_singular_values(np.linalg.svd(J, compute_uv=False), tol)
+
+
+def rank_of_singular_values(s: np.ndarray, tol: float = RANK_TOLERANCE) -> int:
+    """The number of singular values ``s`` (descending) above tol relative to max(s[0], 1): :func:`numerical_rank` of an SVD already made."""
     return int(np.sum(s > tol * max(s[0], 1.0))) if s.size else 0
 
 

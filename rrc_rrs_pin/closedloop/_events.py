@@ -32,7 +32,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ._closures import RANK_TOLERANCE, closure_jacobian, velocity_owners
+from ._closures import closure_jacobian, numerical_rank, rank_of_singular_values, velocity_owners
 from ._errors import SingularConfigurationError
 from ._mechanism import Mechanism
 from ._simplify import gimbal_measures
@@ -121,8 +121,7 @@ class SingularityWatch:
         self.data = mech.create_data()
         self.owners = velocity_owners(mech.model)
         J = closure_jacobian(mech, self.data, q0)
-        s = np.linalg.svd(J[:, mech.passive_v], compute_uv=False)
-        self.direct_rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        self.direct_rank = numerical_rank(J[:, mech.passive_v])
         self.extra = gimbal_measures(mech) if extra is None else dict(extra)
         self._last = None
 
@@ -139,7 +138,7 @@ class SingularityWatch:
             r = self.direct_rank - 1
             out["direct"] = (float(s[r] / s[0]), _joints(self.owners, mech.passive_v, Vt[r]))
         _, s, Vt = np.linalg.svd(J)
-        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        rank = rank_of_singular_values(s)
         SZ = Vt[rank:][:, mech.actuated_v].T  # (na, nv - rank)
         na = len(mech.actuated_v)
         if na:
@@ -148,8 +147,8 @@ class SingularityWatch:
             out["inverse"] = (value, _joints(self.owners, mech.actuated_v, U[:, na - 1]))
         return out
 
-    def _passive(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(J, J_p, U, Vt) at q, the last one cached: a step's end is measured, tested and anchored at once."""
+    def _passive(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J, J_p, U, s, Vt) at q, the last one cached: a step's end is measured, tested and anchored at once."""
         if self._last is None or not np.array_equal(self._last[0], q):
             J = closure_jacobian(self.mech, self.data, q)
             J_p = J[:, self.mech.passive_v]

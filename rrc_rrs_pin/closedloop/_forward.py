@@ -35,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._guards import require_consistent_state
-from ._closures import RANK_TOLERANCE, _items, _residual_of_placements, closure_drift, closure_jacobian
+from ._closures import _items, _residual_of_placements, closure_drift, closure_jacobian, rank_of_singular_values
 from ._errors import ForwardDynamicsError, ParameterError
 from ._mechanism import Mechanism
 
@@ -89,7 +89,7 @@ def kkt_acceleration(
     M = _dense_inertia(model, data, q)
     h = pin.nonLinearEffects(model, data, q, v).copy()
     U, s, Vt = np.linalg.svd(J)
-    rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+    rank = rank_of_singular_values(s)
     a_p = -Vt[:rank].T @ ((U[:, :rank].T @ gamma) / s[:rank])
     Z = Vt[rank:].T
     rhs = Z.T @ (tau_generalized - h - M @ a_p)
