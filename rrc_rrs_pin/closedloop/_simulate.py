@@ -376,11 +376,11 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
             run.velocity_projections, run.solver.fallbacks - fallbacks0, tuple(events), dict(closest),
         )  # fmt: skip
 
-    def store(y_k: np.ndarray, held_on_closures: bool = False) -> None:
+    def store(y_k: np.ndarray, residual: float | None = None) -> None:
+        """Store y_k; ``residual``: its closure residual when it is already held on the closures."""
         nonlocal stored
-        residual = run.residual(y_k[:nq])
-        if not held_on_closures:  # a state of the continuous extension: held within its own error, atol
-            y_k, residual, _ = run.stabilise(y_k, residual, output_tolerance)
+        if residual is None:  # a state of the continuous extension: held within its own error, atol
+            y_k, residual, _ = run.stabilise(y_k, run.residual(y_k[:nq]), output_tolerance)
         T[stored], Q[stored], V[stored] = stored * dt, y_k[:nq], y_k[nq:]
         TAU[stored] = run.held if sampled else run.torque(stored * dt, y_k[:nq], y_k[nq:])
         drift["stored"] = max(drift["stored"], residual)
@@ -400,7 +400,7 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
     closest: dict[str, tuple[float, float]] = {}  # kind -> (smallest measure at a step's end, its time)
     try:
         sample_if_due(0.0, y)
-        store(y, held_on_closures=True)
+        store(y, drift["stored"])
         if adaptive:
             h = _initial_step(run, tableau, t, y, dt, rtol, atol)
         while stored <= steps:
@@ -478,14 +478,14 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
             watch.anchor(step.y[:nq])
             residual = run.residual(step.y[:nq])
             drift["step"] = max(drift["step"], residual)
-            y_next, _, changed = run.stabilise(step.y, residual)
+            y_next, residual, changed = run.stabilise(step.y, residual)
             # Dense output onto the caller's grid inside the step, under the torque held over it ...
             while adaptive and stored <= steps and (stored * dt - t) / h_try < 1.0 - 1e-12:
                 store(state_at((stored * dt - t) / h_try))
             # ... then the step's end: its held-on state, and a new sample if one is due there.
             resampled = sample_if_due(t1, y_next)
             if stored <= steps and stored * dt <= t1 + GRID_SLACK * dt:
-                store(y_next, held_on_closures=True)
+                store(y_next, residual)
             if adaptive:
                 # No growth right after a rejection (Hairer's rule): it stops the try-reject cycle at a kink of the law.
                 proposal = next_step(h_try, ratio, tableau.order, after_rejection=just_rejected)
@@ -507,8 +507,9 @@ def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, p
 def _initial_step(run: _Run, tableau, t, y, dt, rtol, atol) -> float:
     """Hairer, Norsett and Wanner's starting step (Solving ODEs I, II.4), capped at dt."""
     k0 = run.rate(t, y)
-    scale = atol + rtol * np.abs(run.coordinates(y))
-    d0, d1 = float(np.abs(run.coordinates(y) / scale).max()), float(np.abs(k0 / scale).max())
+    x0 = run.coordinates(y)
+    scale = atol + rtol * np.abs(x0)
+    d0, d1 = float(np.abs(x0 / scale).max()), float(np.abs(k0 / scale).max())
     h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
     k1 = run.rate(t + h0, run.retract(y, h0 * k0))
     d2 = float(np.abs((k1 - k0) / scale).max()) / h0
