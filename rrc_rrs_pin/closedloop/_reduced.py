@@ -31,6 +31,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from ._batched import DynamicsWorkspace
 from ._closures import closure_residual
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
 from ._integrators import DOPRI5, EULER, RK4, rk_step
@@ -95,7 +96,7 @@ def check_start(coordinates, Mx: np.ndarray, x: np.ndarray) -> None:
 
 
 class ReducedTerms:
-    """H^T M H and H^T rnea(q, v, a0) of B stacked samples by ``rneaInParallel``, with the pools built once."""
+    """H^T M H and H^T rnea(q, v, a0) of B stacked samples by ``rneaInParallel`` (a ``DynamicsWorkspace``, pools built once)."""
 
     def __init__(self, mech: Mechanism, size: int, batch: int, threads: int = 1):
         """Args:
@@ -104,26 +105,15 @@ class ReducedTerms:
         batch: B, the samples per call.
         threads: threads of the batched calls.
         """
-        weightless = pin.Model(mech.model)
-        weightless.gravity = pin.Motion.Zero()
         self.threads, self.size, self.batch = threads, size, batch
-        self.pool = pin.ModelPool(mech.model, threads)
-        self.pool_weightless = pin.ModelPool(weightless, threads)
-        nv = mech.model.nv
-        self.bias = np.zeros((nv, batch), order="F")
-        self.MH = np.zeros((nv, size * batch), order="F")
-        self.zero = np.zeros((nv, size * batch), order="F")
+        self.workspace = DynamicsWorkspace(mech, threads)
 
     def __call__(self, Q: np.ndarray, V: np.ndarray, A0: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Mx (B, n, n), b (B, n)) from Q (B, nq), V and A0 (B, nv), H (B, nv, n)."""
-        B, n = len(Q), self.size
-        pin.rneaInParallel(self.threads, self.pool, np.asfortranarray(Q.T), np.asfortranarray(V.T), np.asfortranarray(A0.T), self.bias)
-        columns = np.asfortranarray(H.transpose(1, 2, 0).reshape(H.shape[1], n * B))  # column j B + b is H e_j of sample b
-        pin.rneaInParallel(self.threads, self.pool_weightless, np.asfortranarray(np.tile(Q.T, n)), self.zero, columns, self.MH)
-        MH = self.MH.reshape(H.shape[1], n, B).transpose(2, 0, 1)  # (B, nv, n)
-        Mx = np.swapaxes(H, 1, 2) @ MH
+        bias = self.workspace.rnea(Q, V, A0)  # (B, nv)
+        Mx = np.swapaxes(H, 1, 2) @ self.workspace.mass_times(Q, H)
         Mx = 0.5 * (Mx + np.swapaxes(Mx, 1, 2))
-        b = np.einsum("bvi,vb->bi", H, self.bias)
+        b = np.einsum("bvi,bv->bi", H, bias)
         return Mx, b
 
 
