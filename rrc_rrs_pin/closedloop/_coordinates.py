@@ -177,9 +177,10 @@ class ActuatedCoordinates(Coordinates):
         self.size, self.names = len(mech.actuated), tuple(mech.actuated)
         self.q_reference = q_reference
         self._lower = np.tril_indices(mech.model.nv, -1)
-        J_p = closure_jacobian(mech, mech.create_data(), q_reference)[:, mech.passive_v]
+        J = closure_jacobian(mech, mech.create_data(), q_reference)
+        J_p = J[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
-        actuation_bases(mech, closure_jacobian(mech, mech.create_data(), q_reference))  # refuses locked actuators at once
+        actuation_bases(mech, J)  # refuses locked actuators at once
 
     def create_data(self) -> ActuatedData:
         return ActuatedData(self.mech.create_data(), self.q_reference[self.mech.actuated_q].copy(), self.q_reference.copy())
