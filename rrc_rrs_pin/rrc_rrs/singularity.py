@@ -49,7 +49,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ParameterError, SingularMotionError, UnreachablePoseError
-from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, leg_geometry, solve_legs
+from .kinematics import DIRECT_SINGULARITY_TOLERANCE, LEG_SINGULARITY_TOLERANCE, _leg_lengths, leg_geometry, solve_legs
 from .parameters import Parameters
 from .working_modes import PAPER_MODE, WorkingMode
 
@@ -103,7 +103,7 @@ def indicators(params: Parameters, pose, mode: WorkingMode = PAPER_MODE) -> Sing
         raise ParameterError("pose-like input contains NaN or infinity")
     pose = np.atleast_2d(pose)
     g = pose[:, 2]
-    l1, l2 = np.array([params.l11, params.l21, params.l31]), np.array([params.l12, params.l22, params.l32])
+    l1, l2 = _leg_lengths(params)
     legs = leg_geometry(params, pose, mode)
     outer_gap, inner_gap = (l1 + l2) - legs.r, legs.r - np.abs(l1 - l2)
     reach_margin = np.minimum(outer_gap, inner_gap)
