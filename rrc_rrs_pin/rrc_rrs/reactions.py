@@ -26,7 +26,6 @@ import numpy as np
 from ..errors import ParameterError, SingularConfigurationError
 from .kinematics import TreeMotion
 from .model import Mechanism
-from .working_modes import PAPER_MODE, WorkingMode
 
 _X = np.array([1.0, 0.0, 0.0])
 
