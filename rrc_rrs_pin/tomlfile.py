@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import stat
 import tomllib
 import types
 import typing
@@ -28,9 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from ._checks import real_number, whole_number
-from .closedloop._files import MAX_FILE_BYTES, read_regular_file, read_text_file
+from .closedloop._files import MAX_FILE_BYTES, read_text_file
 from .errors import ParameterError, unknown_name_message
-
 
 
 def read_toml(path: str | os.PathLike[str], what: str) -> dict:
