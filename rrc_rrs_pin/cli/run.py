@@ -81,13 +81,29 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise ParameterError("--out must name a folder, got ''")
     if not (math.isfinite(args.speed) and SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]):
         raise ParameterError(f"--speed must be in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}], got {args.speed:g}")
+    check_page_options(args)
+
+
+def check_page_options(args: argparse.Namespace) -> None:
+    """Refuse a bad --port, --host or --html, each with one line (``run`` and ``show`` share these options)."""
+    from .._checks import listen_address
+    from ..errors import ParameterError
+
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ParameterError(f"--port must be in 1..65535, got {args.port}")
-    from .._checks import listen_address
-
     listen_address(args.host, "--host")
     if args.html is not None and not args.html.name:
         raise ParameterError(f"--html must name a file, got {str(args.html)!r}")
+
+
+def port_in_use(port: int) -> str:
+    """The one line of a --port already taken."""
+    return f"--port {port} is already in use; pass another --port, or leave it out to use the first free port"
+
+
+def exposure_note(host: str) -> str:
+    """What the viewer's line adds when the page listens beyond this machine; empty on loopback."""
+    return "" if ipaddress.ip_address(host).is_loopback else f"  (listening on {host}: reachable from the network)"
 
 
 def model_summary(mech, result) -> str:
@@ -232,15 +248,14 @@ def main(argv: list[str] | None = None) -> int:
                 sys.stdout.flush()  # here, where a closed or full stdout is handled, not at exit
                 return 0
             stage = "serving"
-            exposed = "" if ipaddress.ip_address(args.host).is_loopback else f"  (listening on {args.host}: reachable from the network)"
-            print(f"meshcat: {viewer.url}  (animating at {args.speed:g}x, Ctrl-C to stop){exposed}", flush=True)
+            print(f"meshcat: {viewer.url}  (animating at {args.speed:g}x, Ctrl-C to stop){exposure_note(args.host)}", flush=True)
             frames, frame_dt = _animation_frames(result)
             viewer.play(frames, frame_dt, speed=args.speed, loop=True)
             print("stopped", flush=True)
             return 0
         except ViewerError as error:
             if error.port is not None:
-                print(f"{PROG}: error: --port {error.port} is already in use; pass another --port, or leave it out to use the first free port", file=sys.stderr)
+                print(f"{PROG}: error: {port_in_use(error.port)}", file=sys.stderr)
             else:
                 print(f"{PROG}: error: {error}", file=sys.stderr)
             return 2

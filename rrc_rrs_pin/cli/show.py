@@ -29,12 +29,11 @@ Errors, exit codes and the loopback default are those of ``run``
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import logging
 import sys
 from pathlib import Path
 
-from .run import ANIMATION_FRAME_INTERVAL, DEFAULT_HOST
+from .run import ANIMATION_FRAME_INTERVAL, DEFAULT_HOST, check_page_options, exposure_note, port_in_use
 
 PROG = "rrc-rrs-pin show"
 
@@ -78,7 +77,6 @@ def _check_arguments(args) -> None:
     """Refuse bad option values before any work, each with one line."""
     import math
 
-    from .._checks import listen_address
     from ..errors import ParameterError
 
     if args.hold and args.simulate is None:
@@ -91,11 +89,7 @@ def _check_arguments(args) -> None:
         raise ParameterError(f"--simulate must be at least --dt = {args.dt:g} s, got {args.simulate:g}")
     if not args.out:
         raise ParameterError("--out must name a folder, got ''")
-    if args.port is not None and not 1 <= args.port <= 65535:
-        raise ParameterError(f"--port must be in 1..65535, got {args.port}")
-    listen_address(args.host, "--host")
-    if args.html is not None and not args.html.name:
-        raise ParameterError(f"--html must name a file, got {str(args.html)!r}")
+    check_page_options(args)
 
 
 def _numbers(text: str, count: int, what: str, names) -> "np.ndarray":
@@ -303,7 +297,7 @@ def _show(args) -> int:
                 except ViewerError as error:
                     if error.port is None:
                         raise
-                    raise ParameterError(f"--port {error.port} is already in use; pass another --port, or leave it out to use the first free port") from None
+                    raise ParameterError(port_in_use(error.port)) from None
                 viewer.record_animation(frames, frame_dt)
                 if args.html:
                     viewer.static_html(staged.extra_path(args.html))
@@ -313,8 +307,7 @@ def _show(args) -> int:
             print(f"hold gains: Kp = {np.round(described['Kp'], 6).tolist()} N m/rad, Kd = {np.round(described['Kd'], 6).tolist()} N m s/rad")
         if args.no_viz:
             return 0
-        exposed = "" if ipaddress.ip_address(args.host).is_loopback else f"  (listening on {args.host}: reachable from the network)"
-        print(f"meshcat: {viewer.url}  (Ctrl-C to stop){exposed}", flush=True)
+        print(f"meshcat: {viewer.url}  (Ctrl-C to stop){exposure_note(args.host)}", flush=True)
         viewer.play(frames, frame_dt, loop=True)  # returns on Ctrl-C, the normal stop
         print("stopped", flush=True)
         return 0
