@@ -399,15 +399,15 @@ def _optimize(data: dict, source: str, workspace: WorkspaceSpec) -> OptimizeSpec
     )  # fmt: skip
 
 
-def load_study(path: str | Path) -> Study:
-    """Read and check a study file.
+def load_study(path: str | Path, data: dict | None = None) -> Study:
+    """Read and check a study file; ``data``, when given, is its already parsed TOML (not read again).
 
     Raises:
         ParameterError: (a StudyError for the study's own tables) naming the
             file, the table, the key and the rule broken.
     """
     path = Path(path)
-    data = read_toml(path, "study file")
+    data = read_toml(path, "study file") if data is None else dict(data)
     mechanism = data.pop("mechanism", None)
     if mechanism is not None and mechanism != {"template": "rrc_rrs"}:
         # Only the paper's template is read here (its closed form); any other is a template study (_template_spec).

@@ -40,7 +40,7 @@ def _load(path: Path):
     from ._template_spec import is_template_study, load_template_study
 
     data = read_toml(path, "study file")
-    return load_template_study(path, data) if is_template_study(data) else load_study(path)
+    return load_template_study(path, data) if is_template_study(data) else load_study(path, data)
 
 
 def _is_template(study) -> bool:
