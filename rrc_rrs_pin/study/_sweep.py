@@ -108,12 +108,15 @@ class ResultStore:
         csv.writer(buffer, lineterminator="\n").writerow(row)
         return buffer.getvalue()
 
+    def csv_text(self, records: list[dict[str, Any]]) -> str:
+        """The CSV text of ``records``: the header line, then one line each."""
+        return ",".join(self.columns) + "\n" + "".join(self._csv_line(r) for r in records)
+
     def _rewrite(self, records: list[dict[str, Any]]) -> None:
         from ..outputs import atomic_write
 
         atomic_write(self.jsonl, lambda h: h.write("".join(json.dumps(r) + "\n" for r in records)))
-        header = ",".join(self.columns) + "\n"
-        atomic_write(self.csv, lambda h: h.write(header + "".join(self._csv_line(r) for r in records)))
+        atomic_write(self.csv, lambda h: h.write(self.csv_text(records)))
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record to both files, each as a single write, flushed and fsynced."""

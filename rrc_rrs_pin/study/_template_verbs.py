@@ -20,10 +20,7 @@ from ._cluster import executor
 from ._plots import objectives_figure, png_bytes, task_map_figure
 from ._template_spec import TemplateStudy
 from ._toml import tables_toml
-
-
-def _write_bytes(path: Path, data: bytes) -> Path:
-    return atomic_write(path, lambda handle: handle.write(data), binary=True)
+from ._verbs import _write_bytes
 
 
 def _slice_name(coordinate: str, value: float | None) -> str:
@@ -96,9 +93,8 @@ def template_optimize_verb(study: TemplateStudy, args: argparse.Namespace) -> li
                   f"Re-run it: python -m rrc_rrs_pin.study evaluate --config THIS_FILE --out DIR --workers 0")  # fmt: skip
         configs[f"pareto_{record['id']}.toml"] = tables_toml(design_config(study, record), header)
     out = ensure_directory(args.out)
-    pareto_store = ResultStore(out, names, problem.columns)
     jsonl = "".join(json.dumps(r) + "\n" for r in result.pareto)
-    csv = ",".join(pareto_store.columns) + "\n" + "".join(pareto_store._csv_line(r) for r in result.pareto)
+    csv = ResultStore(out, names, problem.columns).csv_text(result.pareto)
     designs = ensure_directory(out / "designs")
     written = [out / "results.jsonl", out / "results.csv"]
     written.append(atomic_write(out / "pareto.jsonl", lambda h: h.write(jsonl)))
@@ -139,8 +135,7 @@ def template_robustness_verb(study: TemplateStudy, args: argparse.Namespace) -> 
     with executor(args.scheduler, args.workers) as run:
         result = run_robustness(study, run, progress=not args.quiet)
     problem = TemplateProblem(study)
-    store = ResultStore(Path(args.out), tuple(study.robustness.design), problem.columns)
-    csv = ",".join(store.columns) + "\n" + "".join(store._csv_line(r) for r in result.records)
+    csv = ResultStore(Path(args.out), tuple(study.robustness.design), problem.columns).csv_text(result.records)
     out = ensure_directory(args.out)
     return [atomic_write(out / "samples.csv", lambda h: h.write(csv)), write_json(out / "robustness.json", result.report)]
 
