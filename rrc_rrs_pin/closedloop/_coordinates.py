@@ -46,7 +46,14 @@ import numpy as np
 import pinocchio as pin
 
 from ._assembly import ASSEMBLY_TOLERANCE, project_configuration
-from ._closures import RANK_TOLERANCE, actuation_bases, closure_drift, closure_jacobian, numerical_rank, residual_and_jacobian
+from ._closures import (
+    actuation_bases,
+    closure_drift,
+    closure_jacobian,
+    numerical_rank,
+    rank_of_singular_values,
+    residual_and_jacobian,
+)
 from ._errors import ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
@@ -209,7 +216,7 @@ class ActuatedCoordinates(Coordinates):
         passive = mech.passive_v
         J_p = J[:, passive]
         U, s, Vt = np.linalg.svd(J_p)
-        rank = int(np.sum(s > RANK_TOLERANCE * max(s[0], 1.0))) if s.size else 0
+        rank = rank_of_singular_values(s)
         if rank != self.rank:
             values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(self.names, x))
             raise SingularConfigurationError(

@@ -90,6 +90,11 @@ def rollout(
     B, n = x0.shape
     if x_dot0.shape != x0.shape:
         raise ParameterError(f"x0 and x_dot0 must have the same shape (B, {n}), got {x0.shape} and {x_dot0.shape}")
+    if not callable(getattr(law, "actuators", None)):
+        raise ParameterError(
+            f"rollout's law must be batched, with actuators(t, theta, theta_dot) -> tau (B, na), such as "
+            f"closedloop.FeedForwardPD; got {type(law).__name__}"
+        )
     if getattr(law, "batch", B) not in (1, B):
         raise ParameterError(f"the law holds {law.batch} runs, the start states {B}")
     if not (isinstance(threads, int) and threads >= 1):
