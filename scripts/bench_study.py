@@ -147,8 +147,9 @@ def _end_to_end() -> int:
 # Rows, in CPU time of this process:
 # - one generic design evaluation of the shipped five-bar and delta studies (home continuation, the
 #   workspace map of the study's grid, the box, the trajectory's assembly and margin, its dynamics)
-#   / its trajectory's batched inverse dynamics alone (closedloop.inverse_dynamics on the stacked
-#   samples, the route a13's batched dynamics will replace); the issue's goal is <= 3;
+#   / its trajectory's batched inverse dynamics alone (study._template_design.trajectory_dynamics: the
+#   samples' closure Jacobians and bases, then closedloop.batched_inverse_dynamics in the design's
+#   DynamicsWorkspace), and the per-sample closedloop.inverse_dynamics beside it; the issue's goal is <= 3;
 # - map throughput in poses per second: the generic route (inverse kinematics by assembly, kappa)
 #   against the 2-RRC/1-RRS closed form (study._workspace.classify) on the same grid of the paper's design.
 
@@ -163,7 +164,7 @@ def template_rows() -> None:
     from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
     from rrc_rrs_pin.rrc_rrs.parameters import Parameters
     from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE
-    from rrc_rrs_pin.study._template_design import TemplateProblem
+    from rrc_rrs_pin.study._template_design import TemplateProblem, trajectory_dynamics
     from rrc_rrs_pin.study._template_spec import load_template_study
     from rrc_rrs_pin.study._workspace import classify
 
@@ -177,12 +178,13 @@ def template_rows() -> None:
         t = np.linspace(0.0, spec.duration, spec.samples)
         motion = task_motion(design.kin, Cycloid(spec.start, spec.end, spec.duration), t, design.mapper.home)
         t_eval = _cpu_seconds(lambda: problem.evaluate({}), number=1)
-        t_id = min(_cpu_seconds(lambda: closedloop.inverse_dynamics(design.mech, motion.q, motion.v, motion.a), number=3) for _ in range(3))
+        t_id = min(_cpu_seconds(lambda: trajectory_dynamics(design.mech, motion.q, motion.v, motion.a, design.workspace), number=3) for _ in range(3))
+        t_sample = min(_cpu_seconds(lambda: closedloop.inverse_dynamics(design.mech, motion.q, motion.v, motion.a), number=3) for _ in range(3))
         t_map = _cpu_seconds(lambda: problem.workspace_map(design), number=1)
         cells = int(np.prod(study.workspace.points))
         print(f"{name}: one design evaluation / its trajectory's batched inverse dynamics ({spec.samples} samples): "
-              f"{t_eval / t_id:.0f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3); of which the "
-              f"workspace map of {cells} poses {1e3 * t_map:.0f} ms")  # fmt: skip
+              f"{t_eval / t_id:.0f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3; the per-sample "
+              f"route {1e3 * t_sample:.1f} ms); of which the workspace map of {cells} poses {1e3 * t_map:.0f} ms")  # fmt: skip
     params = Parameters()
     mech = rrc_rrs_mechanism(params)
     axes = grid_axes([[-0.243, 0.257], [0.063, 0.463], [-0.61, 0.59]], [11, 10, 6])

@@ -131,3 +131,29 @@ def test_joint_space_trajectory_of_a_template(tmp_path):
     assert result.metrics["peak_tau"] == pytest.approx(np.abs(joint.tau).max(), rel=1e-12)
     kappa = [design.kin.indices(q).conditioning for q in joint.q]
     assert result.metrics["margin"] == pytest.approx(min(kappa), rel=1e-12)
+
+
+BATCHED_TORQUE = 1e-12
+"""The batched route against the per-sample one, relative to the largest torque: rounding only (one uses crba for
+M N, the other a gravity-free rnea) [-]."""
+
+
+@pytest.mark.parametrize("name", ["five_bar", "delta"])
+def test_trajectory_dynamics_is_the_per_sample_inverse_dynamics(name):
+    """The template evaluation's batched torques (one DynamicsWorkspace per design) equal the per-sample
+    closedloop.inverse_dynamics on the study's task-space motion; the delta's spinning rods exercise the
+    internal-mode correction of a."""
+    from rrc_rrs_pin.closedloop._trajectory import Cycloid, task_motion
+    from rrc_rrs_pin.study._template_design import TemplateProblem, trajectory_dynamics
+    from rrc_rrs_pin.study._template_spec import load_template_study
+
+    study = load_template_study(Path(__file__).resolve().parents[1] / "rrc_rrs_pin" / "configs" / "studies" / f"{name}.toml")
+    design = TemplateProblem(study).build({})
+    spec = study.trajectory
+    t = np.linspace(0.0, spec.duration, spec.samples)
+    motion = task_motion(design.kin, Cycloid(spec.start, spec.end, spec.duration), t, design.mapper.home)
+    reference = closedloop.inverse_dynamics(design.mech, motion.q, motion.v, motion.a)
+    tau = trajectory_dynamics(design.mech, motion.q, motion.v, motion.a, design.workspace)
+    assert (reference.internal_modes > 0) == (name == "delta")
+    np.testing.assert_allclose(tau, reference.tau, rtol=0, atol=BATCHED_TORQUE * np.abs(reference.tau).max())
+    assert np.abs(reference.tau).max() > 0.1

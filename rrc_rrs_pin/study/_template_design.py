@@ -10,7 +10,8 @@ A design is a set of template parameter values. Its evaluation:
    samples located and named (status "singular", margin 0: never a sampled
    positive value);
 4. the torques by the batched generic inverse dynamics
-   (:func:`rrc_rrs_pin.closedloop.inverse_dynamics` over the stacked samples),
+   (:func:`rrc_rrs_pin.closedloop.batched_inverse_dynamics` along the samples'
+   Motion, in the design's own DynamicsWorkspace),
    and from them peak and RMS |tau|, the energy (Eq. 29: integral of |tau
    theta_dot|) and the peak power, as ``python -m rrc_rrs_pin.run`` reports
    them for the 2-RRC/1-RRS;
@@ -44,9 +45,25 @@ UNREACHABLE_BOX_MARGIN = -1.0
 """The box margin of a design that cannot reach a pose of the box: below any required margin [-]."""
 
 
-def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Actuator torques (N, na) of a consistent motion: the one seam to the batched generic inverse dynamics."""
-    return closedloop.inverse_dynamics(mech, q, v, a).tau
+def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, workspace: closedloop.DynamicsWorkspace | None = None) -> np.ndarray:
+    """Actuator torques (N, na) [N m or N] of a consistent motion (q, v, a): the one seam to the batched generic inverse dynamics.
+
+    The samples' closure Jacobians give G and the internal modes in one stacked
+    SVD (``actuation_bases``); one batched rnea then gives the torques (and
+    corrects a along the modes, which task_rates leaves at minimum norm, not
+    at the modes' dynamics). The same torques as the per-sample
+    ``closedloop.inverse_dynamics``, at a fraction of its cost.
+
+    Args:
+        mech: the mechanism.
+        q, v, a: shape (N, nq), (N, nv), (N, nv), consistent with the closures (e.g. a TaskMotion).
+        workspace: the design's pools (default: built for this call).
+    """
+    data = mech.create_data()
+    J = np.array([closedloop.closure_jacobian(mech, data, qk) for qk in q])
+    G, N = closedloop.actuation_bases(mech, J)
+    motion = closedloop.Motion(q, v, a, G, modes=N if N.shape[2] else None, J=J)
+    return closedloop.batched_inverse_dynamics(mech, motion, workspace=workspace).tau
 
 
 HOME_STEPS = 8
@@ -76,10 +93,17 @@ def reach_home(kin: TaskKinematics, guess: np.ndarray, home: np.ndarray) -> np.n
 
 @dataclasses.dataclass(frozen=True)
 class DesignMechanism:
-    """A design's mechanism with its task bound and its home pose assembled on the mode's branch."""
+    """A design's mechanism with its task bound, its home pose assembled on the mode's branch, and its dynamics pools.
+
+    Attributes:
+        mech: the mechanism.
+        mapper: its task, mode and home assembly.
+        workspace: the batched dynamics' pools, built once per design (one thread: a study parallelises over designs).
+    """
 
     mech: Any
     mapper: TaskMapper
+    workspace: closedloop.DynamicsWorkspace
 
     @property
     def kin(self) -> TaskKinematics:
@@ -131,7 +155,8 @@ class TemplateProblem:
             idx, value = branch.bind(mech)
             guess[idx] = value
         kin = TaskKinematics(mech, study.task)
-        return DesignMechanism(mech, TaskMapper(mech, study.task, reach_home(kin, guess, study.home), branch))
+        mapper = TaskMapper(mech, study.task, reach_home(kin, guess, study.home), branch)
+        return DesignMechanism(mech, mapper, closedloop.DynamicsWorkspace(mech, threads=1))
 
     def check(self) -> None:
         """The base design's task is usable: its frame exists and the actuators control its coordinates.
@@ -191,7 +216,8 @@ class TemplateProblem:
                 q, v, a, omega = tm.q, tm.v, tm.a, tm.theta_dot
         else:
             theta, theta_dot, theta_ddot = path.sample(t)
-            joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home)
+            joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home,
+                                                           workspace=design.workspace)  # fmt: skip
             indices = [design.kin.indices(qk, gains=False) for qk in joint.q]
             margin = np.array([i.conditioning for i in indices])
             orientation = np.array([i.orientation for i in indices])
@@ -202,7 +228,7 @@ class TemplateProblem:
                 nearer = joint.q[k] if indices[k].conditioning < indices[k + 1].conditioning else joint.q[k + 1]
                 crossing = {"kind": design.kin.indices(nearer).kind(design.mapper.reference), "time": float(0.5 * (t[k] + t[k + 1])),
                             "between": [float(t[k]), float(t[k + 1])]}  # fmt: skip
-            q, v, a, omega = joint.q, joint.v, joint.a, theta_dot
+            q, v, a, omega, tau = joint.q, joint.v, joint.a, theta_dot, joint.tau  # already batched
         k = int(np.argmin(margin))
         metrics["margin"] = 0.0 if crossing is not None else float(margin[k])
         metrics["margin_time"] = float(crossing["time"]) if crossing is not None else float(t[k])
@@ -210,7 +236,8 @@ class TemplateProblem:
             message = (f"the trajectory crosses a {crossing['kind']} singularity at t = {crossing['time']:.6g} s "
                        f"(between samples at {crossing['between'][0]:.6g} and {crossing['between'][1]:.6g} s)")  # fmt: skip
             return DesignResult(values, "singular", metrics, message)
-        tau = trajectory_dynamics(design.mech, q, v, a)
+        if spec.space == "task":
+            tau = trajectory_dynamics(design.mech, q, v, a, design.workspace)
         peak, rms, energy = analysis.peak_torque(tau), analysis.rms(tau), analysis.motor_energy(t, tau, omega)
         for i in range(tau.shape[1]):
             metrics[f"peak_tau{i + 1}"], metrics[f"rms_tau{i + 1}"], metrics[f"energy{i + 1}"] = peak[i], rms[i], energy[i]
