@@ -105,11 +105,13 @@ class TaskPose:
         q: the tree configuration, shape (nq,).
         residual: the residual norm reached (closures and task) [m, rad].
         iterations: Gauss-Newton steps taken.
+        jacobian: [J; T] at q (world axes, T unscaled), shape (m + nx, nv), or None.
     """
 
     q: np.ndarray
     residual: float
     iterations: int
+    jacobian: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,6 +154,7 @@ class TaskKinematics:
         self.frame = frame_id(mech.model, task.frame)
         self.data = mech.create_data()
         self.rows = task.rows
+        self._rotation = self.rows >= 3
         self.scale = task.row_scale
         self.actuator_scale = np.array([task.length if mech.model.joints[mech.model.getJointId(n)].shortname().startswith(("JointModelR", "JointModelRevolute")) else 1.0
                                         for n in mech.actuated])  # fmt: skip
@@ -176,6 +179,18 @@ class TaskKinematics:
         r, J = residual_and_jacobian(self.mech, self.data, q)  # computes the joint Jacobians T reads
         return r, J, self._pose_and_jacobian()[1]
 
+    def _system(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """([r(q); x(q) - x], [J; T]) at q: the inverse kinematics' residual and its Jacobian."""
+        r, J = residual_and_jacobian(self.mech, self.data, q)
+        pose, T = self._pose_and_jacobian()
+        return np.concatenate([r, self._task_error(pose, x)]), np.vstack([J, T])
+
+    def _task_error(self, pose: np.ndarray, x: np.ndarray) -> np.ndarray:
+        error = pose - x
+        if self._rotation.any():  # compare rotation vectors modulo a turn
+            error[self._rotation] = (error[self._rotation] + np.pi) % (2 * np.pi) - np.pi
+        return error
+
     def solve(self, x, q_guess: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> TaskPose:
         """The assembly with the end frame at x, from q_guess: inverse kinematics by assembly.
 
@@ -188,21 +203,11 @@ class TaskKinematics:
             ClosureError: the residual stays above ``tol``: the pose is out of
                 reach from this guess.
         """
-        model = self.mech.model
         x = np.asarray(x, dtype=float)
+        model = self.mech.model
         q = np.array(q_guess, dtype=float)
         lam, iteration = 0.0, 0
-
-        def system(q):
-            r, J = residual_and_jacobian(self.mech, self.data, q)
-            pose, T = self._pose_and_jacobian()
-            error = pose - x
-            if len(self.rows) and np.any(self.rows >= 3):  # compare rotation vectors modulo a turn
-                rot = self.rows >= 3
-                error[rot] = (error[rot] + np.pi) % (2 * np.pi) - np.pi
-            return np.concatenate([r, error]), np.vstack([J, T])
-
-        residual, A = system(q)
+        residual, A = self._system(x, q)
         norm = float(np.linalg.norm(residual))
         while norm > tol and iteration < max_iter:
             iteration += 1
@@ -214,7 +219,7 @@ class TaskKinematics:
                 step = np.linalg.lstsq(A, -residual, rcond=None)[0]
             step *= min(1.0, MAX_TASK_STEP / max(float(np.abs(step).max()), 1e-300))
             trial = pin.integrate(model, q, step)
-            trial_residual, trial_A = system(trial)
+            trial_residual, trial_A = self._system(x, trial)
             trial_norm = float(np.linalg.norm(trial_residual))
             if trial_norm < norm:
                 stalled = trial_norm > (1.0 - STALL) * norm
@@ -232,16 +237,20 @@ class TaskKinematics:
                 f"residual {norm:.3g} after {iteration} steps (out of reach, or too far from the guess)",
                 residual=norm, tolerance=tol,
             )  # fmt: skip
-        return TaskPose(q, norm, iteration)
+        return TaskPose(q, norm, iteration, A)
 
-    def indices(self, q: np.ndarray, *, gains: bool = True) -> PoseIndices:
+    def indices(self, q: np.ndarray, *, gains: bool = True, jacobian: np.ndarray | None = None) -> PoseIndices:
         """The singularity indices at an assembled q (module docstring).
 
         Args:
             q: an assembled configuration, shape (nq,).
             gains: compute |H| and |G|, which only name the kind of a singular pose (NaN without).
+            jacobian: [J; T] at q when known (:attr:`TaskPose.jacobian`), else computed.
         """
-        _, J, T = self.jacobians(q)
+        if jacobian is None:
+            _, J, T = self.jacobians(q)
+        else:
+            J, T = jacobian[: self.mech.constraint_rows], jacobian[self.mech.constraint_rows :]
         T = T * self.scale[:, None]
         inverse_gain = direct_gain = np.nan
         if gains:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ._errors import ClosureError, ParameterError
 from ._mechanism import Mechanism
-from ._task import PoseIndices, Task, TaskKinematics
+from ._task import PoseIndices, Task, TaskKinematics, TaskPose
 
 CLASSES = ("regular", "unreachable", "inverse-singular", "direct-singular")
 """Pose classes by code."""
@@ -94,14 +94,19 @@ class TaskMapper:
 
     def solve(self, x: np.ndarray, warm: np.ndarray | None, *, retry_home: bool = True) -> np.ndarray | None:
         """q with the end frame at x on the branch, from ``warm`` (then from home); None when out of reach."""
+        pose = self.solve_pose(x, warm, retry_home=retry_home)
+        return None if pose is None else pose.q
+
+    def solve_pose(self, x: np.ndarray, warm: np.ndarray | None, *, retry_home: bool = True) -> TaskPose | None:
+        """The assembly with the end frame at x on the branch (with [J; T] at it), or None when out of reach."""
         starts = (self.home,) if warm is None else (warm, self.home) if retry_home else (warm,)
         for start in starts:
             try:
-                q = self.kin.solve(x, start).q
+                pose = self.kin.solve(x, start)
             except ClosureError:
                 continue
-            if self.on_branch(q):
-                return q
+            if self.on_branch(pose.q):
+                return pose
         return None
 
 
@@ -179,12 +184,13 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
         if klass[k] != UNREACHABLE or attempts[k] >= max_attempts:
             continue
         attempts[k] += 1
-        q = mapper.solve(points[k], warm, retry_home=False)
-        if q is None:
+        pose = mapper.solve_pose(points[k], warm, retry_home=False)
+        if pose is None:
             continue
-        ind = mapper.kin.indices(q, gains=False)
+        q = pose.q
+        ind = mapper.kin.indices(q, gains=False, jacobian=pose.jacobian)
         if ind.conditioning < tolerance:  # only a singular pose needs the gains that name its kind
-            ind = mapper.kin.indices(q)
+            ind = mapper.kin.indices(q, jacobian=pose.jacobian)
         klass[k] = classify_pose(ind, tolerance, mapper.reference)
         conditioning[k] = ind.conditioning
         theta[k] = mapper.mech.actuator_angles(q)
