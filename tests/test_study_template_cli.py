@@ -192,3 +192,41 @@ def test_external_scheduler_equals_local_cluster_and_serial(tmp_path):
             proc.terminate()
         for proc in procs:
             proc.wait(timeout=30)
+
+
+SLOPE_AGREEMENT = 1e-2
+"""The knee's d peak_tau / d parameter at the table's step against a step 4 times smaller: equal up to the
+O(h^2) of a central difference of a smooth figure (relative) [-]."""
+
+
+def test_sensitivity_table_slopes_and_grid_counts(pareto_run):
+    """sensitivity.csv: peak_tau's slopes are central differences (they agree with ones at a 4x smaller step);
+    the grid-counted workspace volume, piecewise constant in the parameters, reads "not differentiable (grid
+    count)" rather than a 0 slope."""
+    import csv
+    import math
+
+    from rrc_rrs_pin.study._pareto import SENSITIVITY_STEP
+
+    config, out = pareto_run
+    rows = list(csv.DictReader((out / "sensitivity.csv").read_text().splitlines()))
+    problem = TemplateProblem(load_template_study(config))
+    names = problem.study.space.names
+    assert [r["variable"] for r in rows] == list(names)
+    assert all(r["workspace_volume"] == "not differentiable (grid count)" for r in rows)
+    summary = json.loads((out / "summary.json").read_text())["sensitivity"]
+    design = summary["design"]
+    checked = 0
+    for row in rows:
+        name, slope = row["variable"], float(row["peak_tau"])
+        low, high = problem.study.space.bounds[name]
+        h = SENSITIVITY_STEP * (high - low) / 4
+        if not (low + h <= design[name] <= high - h):
+            continue  # a one-sided difference at a bound: the smaller step is not the same formula
+        plus, minus = (problem.evaluate({**design, name: design[name] + s}) for s in (h, -h))
+        assert plus.status == minus.status == "ok"
+        finer = (plus.metrics["peak_tau"] - minus.metrics["peak_tau"]) / (2 * h)
+        assert math.isfinite(slope) and slope != 0.0
+        assert slope == pytest.approx(finer, rel=SLOPE_AGREEMENT)
+        checked += 1
+    assert checked >= 1

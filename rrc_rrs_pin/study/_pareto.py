@@ -33,7 +33,7 @@ from ._evaluate import DesignResult
 from ._spec import StudyError
 from ._sweep import EvaluateTask, ResultStore, _check_folder
 from ._template_design import TemplateProblem
-from ._template_spec import TemplateStudy
+from ._template_spec import GRID_COUNT_METRICS, NOT_DIFFERENTIABLE, TemplateStudy
 
 SENSITIVITY_STEP = 1e-3
 """The central-difference step of the sensitivity table, as a fraction of each variable's range [-]."""
@@ -68,7 +68,8 @@ class ParetoResult:
         records: every design evaluated, by id.
         pareto: the Pareto designs' records, sorted by the first objective.
         chosen: the Pareto design nearest the ideal point in objectives scaled to [0, 1] (the knee).
-        sensitivity: {objective: {variable: d objective / d variable}} at the chosen design.
+        sensitivity: {objective: {variable: d objective / d variable}} at the chosen design; for a
+            grid-counted volume, :data:`NOT_DIFFERENTIABLE` instead of a number.
         evaluated: designs evaluated by this run (the rest were found in the folder).
         report: the summary.json content.
     """
@@ -76,7 +77,7 @@ class ParetoResult:
     records: list[dict[str, Any]]
     pareto: list[dict[str, Any]]
     chosen: dict[str, Any]
-    sensitivity: dict[str, dict[str, float]]
+    sensitivity: dict[str, dict[str, float | str]]
     evaluated: int
     report: dict[str, Any]
 
@@ -85,9 +86,17 @@ def _key(values: np.ndarray) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
-def _sensitivity(problem: TemplateProblem, executor, chosen: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """Central (one-sided at a bound) differences of each objective metric per design variable at the chosen design."""
+def _sensitivity(problem: TemplateProblem, executor, chosen: dict[str, Any]) -> dict[str, dict[str, float | str]]:
+    """Central (one-sided at a bound) differences of each objective metric per design variable at the chosen design.
+
+    A grid-counted volume (GRID_COUNT_METRICS) changes only when a grid pose changes class, so its
+    difference at a small step is 0 almost everywhere and a jump elsewhere, never its slope: its entry
+    is NOT_DIFFERENTIABLE. No design is evaluated when every objective is one.
+    """
     space, senses = problem.study.space, problem.study.optimize.senses
+    smooth = [m for m in senses if m not in GRID_COUNT_METRICS]
+    if not smooth:
+        return {m: {n: NOT_DIFFERENTIABLE for n in space.names} for m in senses}
     base = {n: chosen[n] for n in space.names}
     items, steps = [], {}
     for name, (low, high) in space.bounds.items():
@@ -96,11 +105,11 @@ def _sensitivity(problem: TemplateProblem, executor, chosen: dict[str, Any]) -> 
         steps[name] = (up, down)
         items += [(len(items), {**base, name: up}), (len(items) + 1, {**base, name: down})]
     records = dict(executor.map_unordered(EvaluateTask(problem), items))
-    table: dict[str, dict[str, float]] = {m: {} for m in senses}
+    table: dict[str, dict[str, float | str]] = {m: {n: NOT_DIFFERENTIABLE for n in space.names} for m in senses}
     for k, name in enumerate(space.names):
         plus, minus = records[2 * k], records[2 * k + 1]
         up, down = steps[name]
-        for metric in senses:
+        for metric in smooth:
             ok = plus["status"] == minus["status"] == "ok"
             table[metric][name] = (plus[metric] - minus[metric]) / (up - down) if ok else math.nan
     return table

@@ -91,6 +91,13 @@ LOWER_IS_BETTER = ("peak_tau", "rms_tau", "energy", "peak_power")
 HIGHER_IS_BETTER = ("margin", "box_margin", "workspace_volume", "reachable_volume")
 
 
+GRID_COUNT_METRICS = ("workspace_volume", "reachable_volume")
+"""Metrics that count grid poses: piecewise constant in the parameters, so they have no finite-difference slope."""
+
+NOT_DIFFERENTIABLE = "not differentiable (grid count)"
+"""The sensitivity table's entry for a :data:`GRID_COUNT_METRICS` objective, in place of a meaningless 0."""
+
+
 def template_metrics(actuators: int) -> tuple[str, ...]:
     """The figures of merit of a design of a mechanism with this many actuators (see _template_design)."""
     per = [f"{m}{i + 1}" for m in ("peak_tau", "rms_tau", "energy") for i in range(actuators)]

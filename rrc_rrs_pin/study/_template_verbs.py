@@ -102,7 +102,7 @@ def template_optimize_verb(study: TemplateStudy, args: argparse.Namespace) -> li
     written.append(_write_bytes(out / "pareto.png", png))
     written += [atomic_write(designs / name, lambda h, text=text: h.write(text)) for name, text in configs.items()]
     sensitivity = "variable," + ",".join(study.optimize.senses) + "\n" + "".join(
-        f"{n}," + ",".join(repr(result.sensitivity[m][n]) for m in study.optimize.senses) + "\n" for n in names
+        f"{n}," + ",".join(_sensitivity_cell(result.sensitivity[m][n]) for m in study.optimize.senses) + "\n" for n in names
     )
     written.append(atomic_write(out / "sensitivity.csv", lambda h: h.write(sensitivity)))
     written.append(write_json(out / "summary.json", result.report))
@@ -141,3 +141,8 @@ def template_robustness_verb(study: TemplateStudy, args: argparse.Namespace) -> 
 
 
 __all__ = ["template_evaluate_verb", "template_optimize_verb", "template_robustness_verb", "template_workspace_verb"]  # fmt: skip
+
+
+def _sensitivity_cell(value: float | str) -> str:
+    """A slope as repr (round-trips), or a grid-counted volume's NOT_DIFFERENTIABLE note as it is."""
+    return value if isinstance(value, str) else repr(value)
