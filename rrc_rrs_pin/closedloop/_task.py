@@ -97,6 +97,24 @@ class Task:
         return np.where(self.rows >= 3, self.length, 1.0)
 
 
+def _least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimum-norm least-squares x of A x = b at K stacked systems, A (K, r, c), b (K, r): lstsq's, stacked.
+
+    The pseudo-inverse with lstsq's own cut-off (rcond=None: eps max(r, c) of the largest singular value).
+    """
+    return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape[1:])) @ b[..., None])[..., 0]
+
+
+def _conditioning(TG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(kappa = sigma_min / sigma_max, 0 where T G vanishes; sign of det(T G), 0 for a non-square task) of T G (..., nx, na)."""
+    s = np.linalg.svd(TG, compute_uv=False)
+    largest = s[..., 0]
+    conditioning = np.where(largest > 0, s[..., -1] / np.where(largest > 0, largest, 1.0), 0.0)
+    square = TG.shape[-1] == TG.shape[-2]
+    orientation = np.sign(np.linalg.det(TG)).astype(int) if square else np.zeros(TG.shape[:-2], dtype=int)
+    return conditioning, orientation
+
+
 @dataclasses.dataclass(frozen=True)
 class TaskPose:
     """An assembly with the end frame at a pose.
@@ -197,47 +215,77 @@ class TaskKinematics:
         Damped Gauss-Newton on [r(q); x(q) - x] over every joint, each step the
         least-squares one (so redundant closure rows and internal modes cost
         nothing), capped at MAX_TASK_STEP and accepted only when it lowers the
-        residual.
+        residual (see :meth:`solve_many`, which this is at one pose).
 
         Raises:
             ClosureError: the residual stays above ``tol``: the pose is out of
                 reach from this guess.
         """
         x = np.asarray(x, dtype=float)
-        model = self.mech.model
-        q = np.array(q_guess, dtype=float)
-        lam, iteration = 0.0, 0
-        residual, A = self._system(x, q)
-        norm = float(np.linalg.norm(residual))
-        while norm > tol and iteration < max_iter:
-            iteration += 1
-            if lam > 1e-10:  # after a rejected step: Levenberg-Marquardt's damped step
-                scale = max(float(np.abs(A).max()), 1e-12)
-                damped = np.vstack([A, np.sqrt(lam) * scale * np.eye(model.nv)])
-                step = np.linalg.lstsq(damped, np.concatenate([-residual, np.zeros(model.nv)]), rcond=None)[0]
-            else:  # the Gauss-Newton step, minimum-norm
-                step = np.linalg.lstsq(A, -residual, rcond=None)[0]
-            step *= min(1.0, MAX_TASK_STEP / max(float(np.abs(step).max()), 1e-300))
-            trial = pin.integrate(model, q, step)
-            trial_residual, trial_A = self._system(x, trial)
-            trial_norm = float(np.linalg.norm(trial_residual))
-            if trial_norm < norm:
-                stalled = trial_norm > (1.0 - STALL) * norm
-                q, residual, A, norm = trial, trial_residual, trial_A, trial_norm
-                lam = lam * 0.1 if lam > 1e-9 else 0.0
-                if stalled:  # a least-squares minimum off the closures: the pose is out of reach
-                    break
-            else:
-                lam = max(lam * 100.0, 1e-8)
-                if lam > 1e4:
-                    break
-        if not norm <= tol:
+        Q, norm, iterations, A = self._gauss_newton(x[None], np.asarray(q_guess, dtype=float)[None], tol, max_iter)
+        if not norm[0] <= tol:
             raise ClosureError(
                 f"the end frame '{self.task.frame}' cannot reach {dict(zip(self.task.coordinates, np.round(x, 6).tolist()))}: "
-                f"residual {norm:.3g} after {iteration} steps (out of reach, or too far from the guess)",
-                residual=norm, tolerance=tol,
+                f"residual {norm[0]:.3g} after {iterations[0]} steps (out of reach, or too far from the guess)",
+                residual=float(norm[0]), tolerance=tol,
             )  # fmt: skip
-        return TaskPose(q, norm, iteration, A)
+        return TaskPose(Q[0], float(norm[0]), int(iterations[0]), A[0])
+
+    def solve_many(self, X, Q_guess, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose | None]:
+        """:meth:`solve` at K poses, each from its own guess: None where a pose is out of reach from its guess.
+
+        The same iteration, pose by pose, as K calls of :meth:`solve`; only the
+        linear algebra is stacked over the poses still iterating (one
+        pseudo-inverse call per step for all of them), which is what a map's
+        flood saves: on these small systems numpy's per-call overhead, not
+        LAPACK, sets the cost of a step.
+
+        Args:
+            X: the poses, shape (K, nx) [m, rad].
+            Q_guess: the guesses, shape (K, nq).
+        """
+        X = np.asarray(X, dtype=float).reshape(-1, len(self.rows))
+        Q, norm, iterations, A = self._gauss_newton(X, np.asarray(Q_guess, dtype=float).reshape(len(X), -1), tol, max_iter)
+        return [TaskPose(Q[i], float(norm[i]), int(iterations[i]), A[i]) if norm[i] <= tol else None for i in range(len(X))]
+
+    def _gauss_newton(self, X: np.ndarray, Q_guess: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
+        """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T] (K, ., nv))."""
+        model = self.mech.model
+        nv, n = model.nv, len(X)
+        Q = np.array(Q_guess, dtype=float)
+        E, A = zip(*(self._system(x, q) for x, q in zip(X, Q)))
+        E, A = np.array(E), np.array(A)
+        norm = np.array([float(np.linalg.norm(e)) for e in E])
+        lam, iterations, stopped = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+        while True:
+            active = np.flatnonzero(~stopped & (norm > tol) & (iterations < max_iter))
+            if not len(active):
+                return Q, norm, iterations, A
+            iterations[active] += 1
+            damped = lam[active] > 1e-10  # after a rejected step: Levenberg-Marquardt's damped step
+            steps = np.empty((len(active), nv))
+            plain = active[~damped]
+            if len(plain):  # the Gauss-Newton step, minimum-norm
+                steps[~damped] = _least_squares(A[plain], -E[plain])
+            if damped.any():
+                idx = active[damped]
+                weight = np.sqrt(lam[idx]) * np.maximum(np.abs(A[idx]).max(axis=(1, 2)), 1e-12)
+                stacked = np.concatenate([A[idx], weight[:, None, None] * np.eye(nv)], axis=1)
+                steps[damped] = _least_squares(stacked, np.concatenate([-E[idx], np.zeros((len(idx), nv))], axis=1))
+            steps *= np.minimum(1.0, MAX_TASK_STEP / np.maximum(np.abs(steps).max(axis=1), 1e-300))[:, None]
+            for step, i in zip(steps, active):
+                trial = pin.integrate(model, Q[i], step)
+                trial_residual, trial_A = self._system(X[i], trial)
+                trial_norm = float(np.linalg.norm(trial_residual))
+                if trial_norm < norm[i]:
+                    # an accepted step that lowers the residual by less than STALL: a least-squares
+                    # minimum off the closures, the pose is out of reach
+                    stopped[i] = trial_norm > (1.0 - STALL) * norm[i]
+                    Q[i], E[i], A[i], norm[i] = trial, trial_residual, trial_A, trial_norm
+                    lam[i] = lam[i] * 0.1 if lam[i] > 1e-9 else 0.0
+                else:
+                    lam[i] = max(lam[i] * 100.0, 1e-8)
+                    stopped[i] = lam[i] > 1e4
 
     def indices(self, q: np.ndarray, *, gains: bool = True, jacobian: np.ndarray | None = None) -> PoseIndices:
         """The singularity indices at an assembled q (module docstring).
@@ -262,13 +310,29 @@ class TaskKinematics:
             G = velocity_basis(self.mech, J) / self.actuator_scale
         except SingularConfigurationError:  # the closures lock the actuators: a direct singularity
             return PoseIndices(0.0, 0, inverse_gain, np.inf)
-        TG = T @ G
-        s = np.linalg.svd(TG, compute_uv=False)
-        conditioning = float(s[-1] / s[0]) if s[0] > 0 else 0.0
-        orientation = int(np.sign(np.linalg.det(TG))) if TG.shape[0] == TG.shape[1] else 0
+        conditioning, orientation = _conditioning(T @ G)
         if gains:
             direct_gain = float(np.linalg.norm(G, 2))
-        return PoseIndices(conditioning, orientation, inverse_gain, direct_gain)
+        return PoseIndices(float(conditioning), int(orientation), inverse_gain, direct_gain)
+
+    def indices_many(self, jacobians: np.ndarray) -> list[PoseIndices]:
+        """``indices(q, gains=False)`` at K assembled poses from their [J; T] (:attr:`TaskPose.jacobian`), stacked.
+
+        One velocity basis and one SVD for all K; where the poses' closure
+        ranks differ or one locks the actuators, pose by pose instead.
+
+        Args:
+            jacobians: shape (K, m + nx, nv).
+        """
+        m = self.mech.constraint_rows
+        if not len(jacobians):
+            return []
+        try:
+            G = velocity_basis(self.mech, jacobians[:, :m]) / self.actuator_scale
+        except SingularConfigurationError:
+            return [self.indices(None, gains=False, jacobian=a) for a in jacobians]
+        conditioning, orientation = _conditioning((jacobians[:, m:] * self.scale[:, None]) @ G)
+        return [PoseIndices(float(c), int(o), np.nan, np.nan) for c, o in zip(conditioning, orientation)]
 
     def check_controlled(self, q: np.ndarray) -> None:
         """ParameterError when the actuators do not control every task coordinate at an assembled q.

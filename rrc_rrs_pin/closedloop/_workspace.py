@@ -109,6 +109,10 @@ class TaskMapper:
                 return pose
         return None
 
+    def solve_many(self, X: np.ndarray, warm: np.ndarray) -> list[TaskPose | None]:
+        """:meth:`solve_pose` at K poses from their own warm starts (no retry from home), solved together."""
+        return [p if p is not None and self.on_branch(p.q) else None for p in self.kin.solve_many(X, warm)]
+
 
 @dataclasses.dataclass(frozen=True)
 class TaskMap:
@@ -178,31 +182,44 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     theta = np.full((n, na), np.nan)
     attempts = np.zeros(n, dtype=int)
     start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
-    queue = collections.deque([(start, mapper.home)])
+    solved = np.zeros(n, dtype=bool)
+    queue = [(start, mapper.home)]
     while queue:
-        k, warm = queue.popleft()
-        if klass[k] != UNREACHABLE or attempts[k] >= max_attempts:
-            continue
-        attempts[k] += 1
-        pose = mapper.solve_pose(points[k], warm, retry_home=False)
-        if pose is None:
-            continue
-        q = pose.q
-        ind = mapper.kin.indices(q, gains=False, jacobian=pose.jacobian)
-        if ind.conditioning < tolerance:  # only a singular pose needs the gains that name its kind
-            ind = mapper.kin.indices(q, jacobian=pose.jacobian)
-        klass[k] = classify_pose(ind, tolerance, mapper.reference)
-        conditioning[k] = ind.conditioning
-        theta[k] = mapper.mech.actuator_angles(q)
-        cell = np.unravel_index(k, shape)
-        for axis in range(len(shape)):
-            for step in (-1, 1):
-                other = list(cell)
-                other[axis] += step
-                if 0 <= other[axis] < shape[axis]:
-                    neighbour = int(np.ravel_multi_index(other, shape))
-                    if klass[neighbour] == UNREACHABLE and attempts[neighbour] < max_attempts:
-                        queue.append((neighbour, q))
+        # The flood is a FIFO queue of (pose, warm start) entries, each skipped when its pose is solved or out of
+        # attempts. Taken one generation (the entries the last one queued) at a time, the outcome of an entry
+        # depends only on earlier entries for its own pose: so each round solves the next live entry of every
+        # pose at once (solve_many), and the next generation is queued in the entries' order, as one by one.
+        entries = collections.defaultdict(list)
+        for e, (k, _) in enumerate(queue):
+            entries[k].append(e)
+        found: dict[int, TaskPose] = {}
+        while batch := [(k, es.pop(0)) for k, es in entries.items() if es and not solved[k] and attempts[k] < max_attempts]:
+            for k, _ in batch:
+                attempts[k] += 1
+            poses = mapper.solve_many(points[[k for k, _ in batch]], np.array([queue[e][1] for _, e in batch]))
+            for (k, e), pose in zip(batch, poses):
+                if pose is not None:
+                    solved[k], found[e] = True, pose
+        order = sorted(found)
+        indices = mapper.kin.indices_many(np.array([found[e].jacobian for e in order]))
+        following = []
+        for e, ind in zip(order, indices):
+            k, pose = queue[e][0], found[e]
+            if ind.conditioning < tolerance:  # only a singular pose needs the gains that name its kind
+                ind = mapper.kin.indices(pose.q, jacobian=pose.jacobian)
+            klass[k] = classify_pose(ind, tolerance, mapper.reference)
+            conditioning[k] = ind.conditioning
+            theta[k] = mapper.mech.actuator_angles(pose.q)
+            cell = np.unravel_index(k, shape)
+            for axis in range(len(shape)):
+                for step in (-1, 1):
+                    other = list(cell)
+                    other[axis] += step
+                    if 0 <= other[axis] < shape[axis]:
+                        neighbour = int(np.ravel_multi_index(other, shape))
+                        if not solved[neighbour] and attempts[neighbour] < max_attempts:
+                            following.append((neighbour, pose.q))
+        queue = following
     return TaskMap(points, klass, conditioning, theta, tolerance)
 
 
