@@ -97,14 +97,6 @@ class Task:
         return np.where(self.rows >= 3, self.length, 1.0)
 
 
-def _least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Minimum-norm least-squares x of A x = b at K stacked systems, A (K, r, c), b (K, r): lstsq's, stacked.
-
-    The pseudo-inverse with lstsq's own cut-off (rcond=None: eps max(r, c) of the largest singular value).
-    """
-    return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape[1:])) @ b[..., None])[..., 0]
-
-
 def _conditioning(TG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(kappa = sigma_min / sigma_max, 0 where T G vanishes; sign of det(T G), 0 for a non-square task) of T G (..., nx, na)."""
     s = np.linalg.svd(TG, compute_uv=False)
@@ -235,10 +227,9 @@ class TaskKinematics:
         """:meth:`solve` at K poses, each from its own guess: None where a pose is out of reach from its guess.
 
         The same iteration, pose by pose, as K calls of :meth:`solve`; only the
-        linear algebra is stacked over the poses still iterating (one
-        pseudo-inverse call per step for all of them), which is what a map's
-        flood saves: on these small systems numpy's per-call overhead, not
-        LAPACK, sets the cost of a step.
+        linear algebra is stacked over the poses still iterating (one SVD
+        call per step for all of them), which is what a map's flood saves: on
+        these small systems numpy's per-call overhead sets much of a step's cost.
 
         Args:
             X: the poses, shape (K, nx) [m, rad].
@@ -249,29 +240,40 @@ class TaskKinematics:
         return [TaskPose(Q[i], float(norm[i]), int(iterations[i]), A[i]) if norm[i] <= tol else None for i in range(len(X))]
 
     def _gauss_newton(self, X: np.ndarray, Q_guess: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
-        """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T] (K, ., nv))."""
+        """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T] (K, ., nv)).
+
+        Both steps come from the SVD A = U S V^T of [J; T] at the current q,
+        computed once per accepted step (stacked over the poses whose q moved)
+        and kept through the rejections that follow: the Gauss-Newton step is
+        lstsq's, -V S^+ U^T e (lstsq's cut-off, eps max(r, c) s_max), and
+        Levenberg-Marquardt's, the least-squares solution of [A; mu I] dq = [-e; 0],
+        is -V diag(s / (s^2 + mu^2)) U^T e.
+        """
         model = self.mech.model
-        nv, n = model.nv, len(X)
+        n = len(X)
         Q = np.array(Q_guess, dtype=float)
         E, A = zip(*(self._system(x, q) for x, q in zip(X, Q)))
         E, A = np.array(E), np.array(A)
         norm = np.array([float(np.linalg.norm(e)) for e in E])
         lam, iterations, stopped = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+        U, S, Vt = np.empty((n, A.shape[1], min(A.shape[1:]))), np.empty((n, min(A.shape[1:]))), np.empty((n, min(A.shape[1:]), A.shape[2]))
+        moved = np.ones(n, dtype=bool)  # A changed since its SVD
+        cutoff = np.finfo(float).eps * max(A.shape[1:])
         while True:
             active = np.flatnonzero(~stopped & (norm > tol) & (iterations < max_iter))
             if not len(active):
                 return Q, norm, iterations, A
             iterations[active] += 1
-            damped = lam[active] > 1e-10  # after a rejected step: Levenberg-Marquardt's damped step
-            steps = np.empty((len(active), nv))
-            plain = active[~damped]
-            if len(plain):  # the Gauss-Newton step, minimum-norm
-                steps[~damped] = _least_squares(A[plain], -E[plain])
-            if damped.any():
-                idx = active[damped]
-                weight = np.sqrt(lam[idx]) * np.maximum(np.abs(A[idx]).max(axis=(1, 2)), 1e-12)
-                stacked = np.concatenate([A[idx], weight[:, None, None] * np.eye(nv)], axis=1)
-                steps[damped] = _least_squares(stacked, np.concatenate([-E[idx], np.zeros((len(idx), nv))], axis=1))
+            fresh = active[moved[active]]
+            if len(fresh):
+                U[fresh], S[fresh], Vt[fresh] = np.linalg.svd(A[fresh], full_matrices=False)
+                moved[fresh] = False
+            s = S[active]
+            mu2 = (lam[active] * np.maximum(np.abs(A[active]).max(axis=(1, 2)), 1e-12) ** 2)[:, None]
+            plain = np.where(s > cutoff * s[:, :1], 1.0 / np.where(s > 0, s, 1.0), 0.0)  # the Gauss-Newton step, minimum-norm
+            weight = np.where(lam[active, None] > 1e-10, s / (s * s + mu2), plain)  # after a rejected step: Levenberg-Marquardt's
+            projected = np.einsum("krs,kr->ks", U[active], -E[active])
+            steps = np.einsum("ksv,ks->kv", Vt[active], weight * projected)
             steps *= np.minimum(1.0, MAX_TASK_STEP / np.maximum(np.abs(steps).max(axis=1), 1e-300))[:, None]
             for step, i in zip(steps, active):
                 trial = pin.integrate(model, Q[i], step)
@@ -281,7 +283,7 @@ class TaskKinematics:
                     # an accepted step that lowers the residual by less than STALL: a least-squares
                     # minimum off the closures, the pose is out of reach
                     stopped[i] = trial_norm > (1.0 - STALL) * norm[i]
-                    Q[i], E[i], A[i], norm[i] = trial, trial_residual, trial_A, trial_norm
+                    Q[i], E[i], A[i], norm[i], moved[i] = trial, trial_residual, trial_A, trial_norm, True
                     lam[i] = lam[i] * 0.1 if lam[i] > 1e-9 else 0.0
                 else:
                     lam[i] = max(lam[i] * 100.0, 1e-8)

@@ -277,13 +277,16 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
     Q = np.empty((len(t), mapper.mech.model.nq))
     margin, orientation = np.empty(len(t)), np.empty(len(t), dtype=int)
     q = np.asarray(q_start, dtype=float)
+    jacobians = []
     for k in range(len(t)):
         try:
-            q = mapper.kin.solve(x[k], q).q
+            pose = mapper.kin.solve(x[k], q)
         except ClosureError as error:
             raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-        ind = mapper.kin.indices(q, gains=False)
-        Q[k], margin[k], orientation[k] = q, ind.margin, ind.orientation
+        Q[k] = q = pose.q
+        jacobians.append(pose.jacobian)
+    for k, ind in enumerate(mapper.kin.indices_many(np.array(jacobians))):
+        margin[k], orientation[k] = ind.margin, ind.orientation
     crossing = None
     branch = np.array([mapper.on_branch(q) for q in Q])
     for k in range(len(t) - 1):
