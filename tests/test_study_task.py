@@ -168,10 +168,13 @@ def test_bad_tasks_are_one_line(five_bar):
 
 def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
     """On the paper's 2-RRC/1-RRS, the generic map (task: the platform's x, z and rotation about X; a mode's knees
-    as its branch) has the closed form's classes cell for cell in all 8 working modes.
+    as its branch) has the closed form's classes cell for cell in all 8 working modes, over a grid that spans the
+    legs' whole vertical reach (z from 0.437 m below the base plane, where the closed form reaches nothing, to 0.463 m).
 
-    The grid starts above the base plane: there the closed form's IK of one mode puts leg 2's hip 3.6 rad away
-    between neighbouring cells (a leg nearly folded), a jump no continuation makes, so the flood cannot follow it.
+    Near the base plane a leg's wrist passes within 2 mm of its hip axis (equal links, nearly folded), so between
+    neighbouring cells its hip turns by up to 2.9 rad: the flood follows it only because a capped Gauss-Newton
+    step is never taken for a stall (STALL) and every solved neighbour may try a pose (one that jumps off the
+    branch does not use up the others' tries).
     """
     import logging
 
@@ -185,7 +188,7 @@ def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
     params = Parameters()
     mech = rrc_rrs_mechanism(params)
     task = Task("platform", ("x", "z", "rx"), length=params.b4)
-    axes = grid_axes([[-0.243, 0.257], [0.063, 0.463], [-0.61, 0.59]], [9, 8, 4])
+    axes = grid_axes([[-0.243, 0.257], [-0.437, 0.463], [-0.61, 0.59]], [9, 17, 4])
     tolerance = 1e-6  # below every grid pose's margin: the classes are reachability and the mode
     for mode in WorkingMode.all():
         home = inverse_kinematics(mech, np.array([0.0, 0.24, 0.0]), mode).q
@@ -194,4 +197,6 @@ def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
         closed, _, _ = classify(params, generic.points, mode, tolerance)
         expected = np.select([closed == REACHABLE, closed == CF_INVERSE, closed == CF_DIRECT], [REGULAR, INVERSE_SINGULAR, DIRECT_SINGULAR], UNREACHABLE)
         assert (expected == REGULAR).sum() > 150 and (expected == UNREACHABLE).sum() > 50
+        low = generic.points[:, 1] < 0.063  # the part of the grid the flood used to lose
+        assert (expected[low] == REGULAR).sum() > 100 and (expected[generic.points[:, 1] < -0.4] == UNREACHABLE).all()
         np.testing.assert_array_equal(generic.klass, expected, err_msg=f"mode {mode.name}")

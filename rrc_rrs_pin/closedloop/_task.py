@@ -56,9 +56,12 @@ MAX_TASK_STEP = 0.3
 """Largest change of any coordinate in one Gauss-Newton step [rad or m]: keeps a warm start on its branch."""
 
 STALL = 0.1
-"""A step that lowers the residual by less than this fraction has reached a least-squares minimum [-]:
-Gauss-Newton converges quadratically onto a reachable pose, and linearly with ratio 1/2 onto one at a
-stretched or folded leg (a square-root singularity), so only an unreachable pose crawls slower."""
+"""A Gauss-Newton step that lowers the residual by less than this fraction has reached a least-squares
+minimum [-]: Gauss-Newton converges quadratically onto a reachable pose, and linearly with ratio 1/2 onto
+one at a stretched or folded leg (a square-root singularity), so only an unreachable pose crawls slower.
+A step capped at MAX_TASK_STEP is not the Gauss-Newton step, and its gain says nothing of reachability
+(a leg whose wrist passes near its hip axis must turn its hip by ~pi over a short task step): it never
+counts as a stall."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,15 +277,16 @@ class TaskKinematics:
             weight = np.where(lam[active, None] > 1e-10, s / (s * s + mu2), plain)  # after a rejected step: Levenberg-Marquardt's
             projected = np.einsum("krs,kr->ks", U[active], -E[active])
             steps = np.einsum("ksv,ks->kv", Vt[active], weight * projected)
-            steps *= np.minimum(1.0, MAX_TASK_STEP / np.maximum(np.abs(steps).max(axis=1), 1e-300))[:, None]
-            for step, i in zip(steps, active):
+            shrink = np.minimum(1.0, MAX_TASK_STEP / np.maximum(np.abs(steps).max(axis=1), 1e-300))
+            steps *= shrink[:, None]
+            for step, i, capped in zip(steps, active, shrink < 1.0):
                 trial = pin.integrate(model, Q[i], step)
                 trial_residual, trial_A = self._system(X[i], trial)
                 trial_norm = float(np.linalg.norm(trial_residual))
                 if trial_norm < norm[i]:
-                    # an accepted step that lowers the residual by less than STALL: a least-squares
-                    # minimum off the closures, the pose is out of reach
-                    stopped[i] = trial_norm > (1.0 - STALL) * norm[i]
+                    # an accepted uncapped step that lowers the residual by less than STALL: a
+                    # least-squares minimum off the closures, the pose is out of reach
+                    stopped[i] = not capped and trial_norm > (1.0 - STALL) * norm[i]
                     Q[i], E[i], A[i], norm[i], moved[i] = trial, trial_residual, trial_A, trial_norm, True
                     lam[i] = lam[i] * 0.1 if lam[i] > 1e-9 else 0.0
                 else:

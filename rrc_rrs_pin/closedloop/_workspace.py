@@ -152,22 +152,26 @@ def classify_pose(indices: PoseIndices, tolerance: float, reference: PoseIndices
     return INVERSE_SINGULAR if indices.kind(reference) == "inverse" else DIRECT_SINGULAR
 
 
-def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int = 2) -> TaskMap:
+def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int | None = None) -> TaskMap:
     """Map a grid of poses by flooding it from the home pose, each pose warm-started from a solved neighbour.
 
     The first pose solved is the grid pose nearest the home configuration's;
     each solved pose hands its configuration to its grid neighbours (one step
     along one axis), which are solved in turn. A pose that fails from one
-    neighbour is tried again from another, up to ``max_attempts`` times. So the
-    map is the part of the grid that the mechanism reaches on its branch
-    without leaving it (its connected workspace in this mode); the poses it
-    cannot get to are unreachable.
+    neighbour is tried again from another, up to ``max_attempts`` times: by
+    default from every neighbour, as a neighbour's solve may jump off the
+    branch (a leg passing near a singular pose turns a joint by ~pi between
+    cells) where another's stays on it. So the map is the part of the grid
+    that the mechanism reaches on its branch without leaving it (its
+    connected workspace in this mode); the poses it cannot get to are
+    unreachable.
 
     Args:
         mapper: the mechanism, task and mode.
         axes: the grid's values along each task coordinate (see :func:`grid_axes`).
         tolerance: a reachable pose with an index below it is singular [-].
-        max_attempts: solves of one pose from different neighbours before it is unreachable.
+        max_attempts: solves of one pose from different neighbours before it is unreachable
+            (default 2 nx: every neighbour).
 
     Returns:
         The map, its poses in C order (:func:`grid_poses`).
@@ -175,6 +179,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     if not np.isfinite(tolerance) or tolerance < 0:
         raise ParameterError(f"the singular tolerance must be >= 0, got {tolerance!r}")
     shape = tuple(len(a) for a in axes)
+    max_attempts = 2 * len(shape) if max_attempts is None else max_attempts
     points = grid_poses(axes)
     n, na = len(points), len(mapper.mech.actuated)
     klass = np.full(n, UNREACHABLE)
