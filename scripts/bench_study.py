@@ -145,6 +145,8 @@ def _end_to_end() -> int:
 # --------------------------------------------------------------------------- template designs (issue 15)
 # PYTHONPATH=. python scripts/bench_study.py --templates
 # Rows, in CPU time of this process:
+# Each row is the best of 3 calls (the evaluation, the map) or of 3 means of 3 (the dynamics), in CPU time,
+# which other users' time slices do not count.
 # - one generic design evaluation of the shipped five-bar and delta studies (home continuation, the
 #   workspace map of the study's grid, the box, the trajectory's assembly and margin, its dynamics)
 #   / its trajectory's batched inverse dynamics alone (study._template_design.trajectory_dynamics: the
@@ -177,10 +179,10 @@ def template_rows() -> None:
         spec = study.trajectory
         t = np.linspace(0.0, spec.duration, spec.samples)
         motion = task_motion(design.kin, Cycloid(spec.start, spec.end, spec.duration), t, design.mapper.home)
-        t_eval = _cpu_seconds(lambda: problem.evaluate({}), number=1)
+        t_eval = min(_cpu_seconds(lambda: problem.evaluate({}), number=1) for _ in range(3))
         t_id = min(_cpu_seconds(lambda: trajectory_dynamics(design.mech, motion.q, motion.v, motion.a, design.workspace), number=3) for _ in range(3))
         t_sample = min(_cpu_seconds(lambda: closedloop.inverse_dynamics(design.mech, motion.q, motion.v, motion.a), number=3) for _ in range(3))
-        t_map = _cpu_seconds(lambda: problem.workspace_map(design), number=1)
+        t_map = min(_cpu_seconds(lambda: problem.workspace_map(design), number=1) for _ in range(3))
         cells = int(np.prod(study.workspace.points))
         print(f"{name}: one design evaluation / its trajectory's batched inverse dynamics ({spec.samples} samples): "
               f"{t_eval / t_id:.0f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3; the per-sample "
@@ -192,7 +194,7 @@ def template_rows() -> None:
     knees = {f"leg{i}_knee": float(home[mech.joint_index_q(f"leg{i}_knee")]) for i in (1, 2, 3)}
     mapper = TaskMapper(mech, closedloop.Task("platform", ("x", "z", "rx"), params.b4), home, Branch("RRR", knees))
     generic = task_map(mapper, axes, 0.05)
-    t_generic = _cpu_seconds(lambda: task_map(mapper, axes, 0.05), number=1)
+    t_generic = min(_cpu_seconds(lambda: task_map(mapper, axes, 0.05), number=1) for _ in range(3))
     t_closed = _cpu_seconds(lambda: classify(params, generic.points, PAPER_MODE, 0.05), number=20)
     n = len(generic.points)
     print(f"2-RRC/1-RRS map throughput, {n} poses: generic {n / t_generic:.0f} poses/s, closed form {n / t_closed:.0f} poses/s "

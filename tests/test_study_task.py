@@ -173,8 +173,8 @@ def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
 
     Near the base plane a leg's wrist passes within 2 mm of its hip axis (equal links, nearly folded), so between
     neighbouring cells its hip turns by up to 2.9 rad: the flood follows it only because a capped Gauss-Newton
-    step is never taken for a stall (STALL) and every solved neighbour may try a pose (one that jumps off the
-    branch does not use up the others' tries).
+    step is never taken for a stall (STALL) and a neighbour's solve that converges off the branch spends none
+    of the pose's tries, so that a neighbour whose solve stays on it still gets one.
     """
     import logging
 

@@ -109,9 +109,14 @@ class TaskMapper:
                 return pose
         return None
 
-    def solve_many(self, X: np.ndarray, warm: np.ndarray) -> list[TaskPose | None]:
-        """:meth:`solve_pose` at K poses from their own warm starts (no retry from home), solved together."""
-        return [p if p is not None and self.on_branch(p.q) else None for p in self.kin.solve_many(X, warm)]
+    def solve_many(self, X: np.ndarray, warm: np.ndarray) -> list[TaskPose | bool]:
+        """:meth:`solve_pose` at K poses from their own warm starts (no retry from home), solved together.
+
+        Returns:
+            For each pose its assembly on the branch; else True when the solve converged off the branch (the
+            pose is reachable, only not by this path), False when it did not converge.
+        """
+        return [p if p is not None and self.on_branch(p.q) else p is not None for p in self.kin.solve_many(X, warm)]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,16 +157,16 @@ def classify_pose(indices: PoseIndices, tolerance: float, reference: PoseIndices
     return INVERSE_SINGULAR if indices.kind(reference) == "inverse" else DIRECT_SINGULAR
 
 
-def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int | None = None) -> TaskMap:
+def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int = 2) -> TaskMap:
     """Map a grid of poses by flooding it from the home pose, each pose warm-started from a solved neighbour.
 
     The first pose solved is the grid pose nearest the home configuration's;
     each solved pose hands its configuration to its grid neighbours (one step
     along one axis), which are solved in turn. A pose that fails from one
-    neighbour is tried again from another, up to ``max_attempts`` times: by
-    default from every neighbour, as a neighbour's solve may jump off the
-    branch (a leg passing near a singular pose turns a joint by ~pi between
-    cells) where another's stays on it. So the map is the part of the grid
+    neighbour is tried again from another, until ``max_attempts`` solves have
+    not converged; a solve that converges off the branch spends no attempt,
+    as another neighbour's may stay on it (a leg passing near a singular pose
+    turns a joint by ~pi between cells). So the map is the part of the grid
     that the mechanism reaches on its branch without leaving it (its
     connected workspace in this mode); the poses it cannot get to are
     unreachable.
@@ -170,8 +175,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
         mapper: the mechanism, task and mode.
         axes: the grid's values along each task coordinate (see :func:`grid_axes`).
         tolerance: a reachable pose with an index below it is singular [-].
-        max_attempts: solves of one pose from different neighbours before it is unreachable
-            (default 2 nx: every neighbour).
+        max_attempts: solves of one pose from different neighbours that do not converge before it is unreachable.
 
     Returns:
         The map, its poses in C order (:func:`grid_poses`).
@@ -179,7 +183,6 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     if not np.isfinite(tolerance) or tolerance < 0:
         raise ParameterError(f"the singular tolerance must be >= 0, got {tolerance!r}")
     shape = tuple(len(a) for a in axes)
-    max_attempts = 2 * len(shape) if max_attempts is None else max_attempts
     points = grid_poses(axes)
     n, na = len(points), len(mapper.mech.actuated)
     klass = np.full(n, UNREACHABLE)
@@ -199,12 +202,12 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
             entries[k].append(e)
         found: dict[int, TaskPose] = {}
         while batch := [(k, es.pop(0)) for k, es in entries.items() if es and not solved[k] and attempts[k] < max_attempts]:
-            for k, _ in batch:
-                attempts[k] += 1
             poses = mapper.solve_many(points[[k for k, _ in batch]], np.array([queue[e][1] for _, e in batch]))
             for (k, e), pose in zip(batch, poses):
-                if pose is not None:
+                if isinstance(pose, TaskPose):
                     solved[k], found[e] = True, pose
+                elif not pose:  # a solve that jumps off the branch spends no attempt: another neighbour may stay on it
+                    attempts[k] += 1
         order = sorted(found)
         indices = mapper.kin.indices_many(np.array([found[e].jacobian for e in order]))
         following = []
