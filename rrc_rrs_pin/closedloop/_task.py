@@ -272,11 +272,14 @@ class TaskKinematics:
                 U[fresh], S[fresh], Vt[fresh] = np.linalg.svd(A[fresh], full_matrices=False)
                 moved[fresh] = False
             s = S[active]
-            mu2 = (lam[active] * np.maximum(np.abs(A[active]).max(axis=(1, 2)), 1e-12) ** 2)[:, None]
-            plain = np.where(s > cutoff * s[:, :1], 1.0 / np.where(s > 0, s, 1.0), 0.0)  # the Gauss-Newton step, minimum-norm
-            weight = np.where(lam[active, None] > 1e-10, s / (s * s + mu2), plain)  # after a rejected step: Levenberg-Marquardt's
-            projected = np.einsum("krs,kr->ks", U[active], -E[active])
-            steps = np.einsum("ksv,ks->kv", Vt[active], weight * projected)
+            weight = np.divide(1.0, s, out=np.zeros_like(s), where=s > cutoff * s[:, :1])  # the Gauss-Newton step, minimum-norm
+            damped = lam[active] > 1e-10
+            if damped.any():  # after a rejected step: Levenberg-Marquardt's
+                d, sd = active[damped], s[damped]
+                mu2 = lam[d] * np.maximum(np.abs(A[d]).max(axis=(1, 2)), 1e-12) ** 2
+                weight[damped] = sd / (sd * sd + mu2[:, None])
+            projected = np.matmul(-E[active][:, None, :], U[active])[:, 0]
+            steps = np.matmul((weight * projected)[:, None, :], Vt[active])[:, 0]
             shrink = np.minimum(1.0, MAX_TASK_STEP / np.maximum(np.abs(steps).max(axis=1), 1e-300))
             steps *= shrink[:, None]
             for step, i, capped in zip(steps, active, shrink < 1.0):
