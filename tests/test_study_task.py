@@ -200,3 +200,70 @@ def test_rrc_rrs_generic_map_equals_the_closed_form_in_all_8_modes():
         low = generic.points[:, 1] < 0.063  # the part of the grid the flood used to lose
         assert (expected[low] == REGULAR).sum() > 100 and (expected[generic.points[:, 1] < -0.4] == UNREACHABLE).all()
         np.testing.assert_array_equal(generic.klass, expected, err_msg=f"mode {mode.name}")
+
+
+def _one_by_one_flood(mapper, axes, tolerance, max_attempts=2):
+    """The map's flood as a plain FIFO queue, one pose solve at a time: the reference of task_map's generations."""
+    import collections
+
+    from rrc_rrs_pin.closedloop._workspace import _spacing, classify_pose, grid_poses
+
+    shape = tuple(len(a) for a in axes)
+    points = grid_poses(axes)
+    klass, conditioning = np.full(len(points), UNREACHABLE), np.full(len(points), np.nan)
+    attempts = np.zeros(len(points), dtype=int)
+    start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
+    queue = collections.deque([(start, mapper.home)])
+    while queue:
+        k, warm = queue.popleft()
+        if klass[k] != UNREACHABLE or attempts[k] >= max_attempts:
+            continue
+        try:
+            q = mapper.kin.solve(points[k], warm).q
+        except closedloop.ClosureError:
+            attempts[k] += 1
+            continue
+        if not mapper.on_branch(q):
+            continue
+        ind = mapper.kin.indices(q)
+        klass[k], conditioning[k] = classify_pose(ind, tolerance, mapper.reference), ind.conditioning
+        for axis in range(len(shape)):
+            for step in (-1, 1):
+                cell = list(np.unravel_index(k, shape))
+                cell[axis] += step
+                if 0 <= cell[axis] < shape[axis]:
+                    queue.append((int(np.ravel_multi_index(cell, shape)), q))
+    return klass, conditioning
+
+
+FLOOD_CONDITIONING = 1e-12
+"""kappa of one pose by the stacked and the one-by-one routes: the same solves, rounding only [-]."""
+
+
+def test_map_generations_equal_the_one_by_one_flood(five_bar):
+    """task_map solves each generation of the flood at once; its classes and kappa equal a one-by-one FIFO flood's
+    (per-pose solve and indices) on the five-bar in its mode and on the delta, and solve_many equals solve pose by pose."""
+    mech, task, kin, home, branch = five_bar
+    delta = load_template(EXAMPLES / "delta" / "delta.template.toml").load()
+    delta_kin = TaskKinematics(delta, Task("platform_centre", ("x", "y", "z"), length=0.2))
+    neutral = pin.neutral(delta.model)
+    delta_home = delta_kin.solve([0.0, 0.0, -0.3], neutral).q
+    cases = [
+        (TaskMapper(mech, task, home, branch), grid_axes([[-0.6, 0.6], [-0.2, 0.7]], [13, 10]), 0.2),
+        (TaskMapper(delta, delta_kin.task, delta_home), grid_axes([[-0.3, 0.3], [-0.3, 0.3], [-0.55, -0.1]], [7, 7, 6]), 0.2),
+    ]
+    for mapper, axes, tolerance in cases:
+        m = task_map(mapper, axes, tolerance)
+        klass, conditioning = _one_by_one_flood(mapper, axes, tolerance)
+        assert (klass == REGULAR).sum() > 10 and (klass == UNREACHABLE).sum() > 10
+        np.testing.assert_array_equal(m.klass, klass)
+        np.testing.assert_allclose(m.conditioning, conditioning, rtol=0, atol=FLOOD_CONDITIONING)
+    rng = np.random.default_rng(15)
+    x = kin.coordinates(home) + rng.uniform(-0.08, 0.08, size=(12, 2))
+    x[-1] = [2.0, 2.0]  # out of reach
+    many = kin.solve_many(x, np.repeat(home[None], len(x), axis=0))
+    assert many[-1] is None
+    for xk, pose in zip(x[:-1], many[:-1]):
+        one = kin.solve(xk, home)
+        np.testing.assert_array_equal(pose.q, one.q)
+        assert pose.iterations == one.iterations
