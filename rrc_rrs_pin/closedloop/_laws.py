@@ -108,6 +108,21 @@ class FeedForwardPD:
         """Torques (na,) at time t [s] and tree state (q, v): the ``TorqueLaw`` interface of one run."""
         return self.actuators(t, q[self._q_act], v[self._v_act])
 
+    def select(self, runs) -> FeedForwardPD:
+        """The law of the given runs only (indices into the batch); a shared table or gain stays shared."""
+        runs = np.asarray(runs, dtype=int)
+        law = object.__new__(FeedForwardPD)
+        law.__dict__.update(self.__dict__)
+
+        def pick(array):
+            return array[..., runs] if array.shape[-1] > 1 else array
+
+        law.kp, law.kd = pick(self.kp), pick(self.kd)
+        law.tables = tuple(pick(t) for t in self.tables)
+        law.combined, law.slopes = pick(self.combined), pick(self.slopes)
+        law.batch = len(runs) if self.batch > 1 else 1
+        return law
+
     @classmethod
     def tracking(cls, coordinates, t, x, x_dot, x_ddot, kp, kd) -> FeedForwardPD:
         """The law that tracks the reference x(t) in ``coordinates``: the reduced inverse dynamics plus PD.

@@ -31,6 +31,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from . import _compiled
 from ._batched import DynamicsWorkspace
 from ._closures import closure_residual
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
@@ -128,8 +129,31 @@ def single_terms(model: pin.Model, data: pin.Data, p, lower=None) -> tuple[np.nd
     return p.H.T @ M @ p.H, p.H.T @ pin.rnea(model, data, p.q, p.v, p.a0)
 
 
+def compiled_route(coordinates, law, compiled: bool | None) -> bool:
+    """Whether a run takes the compiled route (``_compiled``): when it applies, unless ``compiled=False``.
+
+    Raises:
+        ParameterError: with ``compiled=True`` when it does not apply (the message says why).
+    """
+    if compiled is False:
+        return False
+    reason = _compiled.applicable(coordinates, law)
+    if reason is not None and compiled:
+        raise ParameterError(f"compiled=True, but the compiled route cannot take this run: {reason}")
+    return reason is None
+
+
 def simulate_reduced(
-    coordinates, x0, x_dot0, law: TorqueLaw, *, dt: float, duration: float, integrator: str = "rk4", max_values: int = MAX_VALUES
+    coordinates,
+    x0,
+    x_dot0,
+    law: TorqueLaw,
+    *,
+    dt: float,
+    duration: float,
+    integrator: str = "rk4",
+    max_values: int = MAX_VALUES,
+    compiled: bool | None = None,
 ) -> ReducedSimulation:
     """Integrate the reduced dynamics (module docstring) from (x0, x_dot0) under ``law``.
 
@@ -142,6 +166,12 @@ def simulate_reduced(
         dt, duration: the step and the simulated time [s].
         integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
         max_values: the most floats the result may hold.
+        compiled: None (default) runs ``ActuatedCoordinates`` under a
+            ``FeedForwardPD`` by the compiled kernel (``_compiled``) and
+            anything else by Python; False always by Python; True refuses a
+            run the kernel cannot take. A compiled run that meets a state it
+            cannot take (see ``_compiled``) is rerun by Python, which recovers
+            or raises as below.
 
     Returns:
         A :class:`ReducedSimulation`; its drifts are the largest closure
@@ -159,6 +189,12 @@ def simulate_reduced(
     mech, n = coordinates.mech, coordinates.size
     model, na = mech.model, len(mech.actuated)
     check_work_size(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
+    if compiled_route(coordinates, law, compiled) and law.batch == 1:
+        runs = _compiled.run_batch(coordinates, law, x0[None], x_dot0[None], METHODS[integrator], dt, steps)
+        if runs.status[0] == _compiled.OK and runs.start_is_regular(0):
+            drift = float(runs.drift[0])
+            fields = (dt * np.arange(steps + 1), runs.q[0], runs.v[0], runs.tau[0], drift, drift)
+            return ReducedSimulation(*fields, x=runs.x[0], x_dot=runs.x_dot[0])
     data, pdata = coordinates.create_data(), mech.create_data()
     lower = np.tril_indices(model.nv, -1)
     lean = getattr(law, "actuators", None)
@@ -220,4 +256,4 @@ def simulate_reduced(
     return result(steps + 1)
 
 
-__all__ = ["INTEGRATORS", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "simulate_reduced"]
+__all__ = ["INTEGRATORS", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "check_simulation_options", "check_work_size", "compiled_route", "simulate_reduced"]

@@ -21,7 +21,8 @@ import numpy as np
 
 from ._errors import ClosedLoopError, ParameterError
 from ._integrators import rk_step
-from ._reduced import MAX_VALUES, METHODS, ReducedTerms, check_simulation_options, check_start, check_work_size
+from . import _compiled
+from ._reduced import MAX_VALUES, METHODS, ReducedTerms, check_simulation_options, check_start, check_work_size, compiled_route
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +69,7 @@ def rollout(
     integrator: str = "rk4",
     threads: int = 1,
     max_values: int = MAX_VALUES,
+    compiled: bool | None = None,
 ) -> ReducedRollout:
     """Simulate B reduced-coordinate runs at once (module docstring).
 
@@ -78,8 +80,12 @@ def rollout(
             (na, B) arrays, e.g. ``closedloop.FeedForwardPD`` with B gain pairs.
         dt, duration: the step and the simulated time [s].
         integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
-        threads: threads of the batched Pinocchio calls.
+        threads: threads of the batched Pinocchio calls (the Python route).
         max_values: the most floats the result may hold.
+        compiled: as in ``simulate_reduced``: None takes the compiled kernel
+            where it applies (run by run, on one thread), False never, True
+            always. Runs the kernel stops are rerun by the Python route, so
+            they fail, or recover, as there.
 
     Raises:
         ParameterError: on bad shapes, integrator, step, duration or work size.
@@ -102,6 +108,8 @@ def rollout(
     mech = coordinates.mech
     model, na = mech.model, len(mech.actuated)
     check_work_size(steps + 1, B, 2 * n + 3 * na, max_values)
+    if compiled_route(coordinates, law, compiled):
+        return _compiled_rollout(coordinates, x0, x_dot0, law, dt=dt, steps=steps, integrator=integrator, threads=threads)
     datas = [coordinates.create_data() for _ in range(B)]
     terms = ReducedTerms(mech, n, B, threads)
     Q, V, A0, H = np.zeros((B, model.nq)), np.zeros((B, model.nv)), np.zeros((B, model.nv)), np.zeros((B, model.nv, n))
@@ -159,6 +167,21 @@ def rollout(
             bad = alive & ~np.all(np.isfinite(y), axis=1)
             alive[bad], failed_at[bad] = False, t + dt
     fields = {name: np.ascontiguousarray(value.transpose(1, 0, 2)) for name, value in out.items()}
+    return ReducedRollout(t=dt * np.arange(steps + 1), failed_at=failed_at, **fields)
+
+
+def _compiled_rollout(coordinates, x0, x_dot0, law, *, dt, steps, integrator, threads) -> ReducedRollout:
+    """The B runs by the compiled kernel; the runs it stopped (or whose start it cannot vouch for) again by Python."""
+    runs = _compiled.run_batch(coordinates, law, x0, x_dot0, METHODS[integrator], dt, steps)
+    redo = [b for b in range(len(x0)) if runs.status[b] != _compiled.OK or not runs.start_is_regular(b)]
+    fields = {"x": runs.x, "x_dot": runs.x_dot, "theta": runs.x.copy(), "theta_dot": runs.x_dot.copy(), "tau": runs.tau}
+    failed_at = np.full(len(x0), np.nan)
+    if redo:
+        again = rollout(coordinates, x0[redo], x_dot0[redo], law.select(redo), dt=dt, duration=steps * dt,
+                        integrator=integrator, threads=threads, compiled=False)  # fmt: skip
+        for name in fields:
+            fields[name][redo] = getattr(again, name)
+        failed_at[redo] = again.failed_at
     return ReducedRollout(t=dt * np.arange(steps + 1), failed_at=failed_at, **fields)
 
 

@@ -1,0 +1,1067 @@
+"""The compiled route of the reduced dynamics: ActuatedCoordinates and FeedForwardPD in one numba kernel.
+
+``simulate_reduced`` and ``rollout`` on :class:`ActuatedCoordinates` spend
+their time in about forty Python calls into Pinocchio and numpy per stage.
+This module writes the same stage once more, compiled by numba, so that a
+whole run (every step, every stage, the law) is one call:
+
+1. assembly: the first-order prediction q_last (+) H_last (x - x_last),
+   then at most ``NEWTON_STEPS`` chord-Newton steps with the last J_p^+
+   (exactly ``ActuatedCoordinates._assemble``'s first stage);
+2. the velocity basis G = [I; -J_p^+ J_a] from a one-sided Jacobi SVD of
+   J_p, warm-started from the last point's right singular vectors (one
+   sweep usually suffices at a simulation's pace), and the zero-momentum
+   basis H = G - N (N^T M N)^-1 N^T M G when J_p has a null space N;
+3. a0 = -J_p^+ Jdot v on the passive joints;
+4. H^T M H and H^T rnea(q, v, a0) body by body, with the centre-of-mass
+   Newton-Euler form: each body's mass m, world inertia I_w = R I_c R^T,
+   centre c, and the world Jacobians of c and of its rotation, so that
+       H^T M H = sum m (J_c H)^T (J_c H) + (J_w H)^T I_w (J_w H)
+       H^T rnea = sum (J_c H)^T m (c_ddot - g) + (J_w H)^T (I_w alpha + w x I_w w),
+   with c_ddot, alpha the body's accelerations at a0 (plus the armature's share);
+5. the law tau = c(t) - kp theta - kd theta_dot of ``FeedForwardPD``'s
+   folded table, and x_ddot = (H^T M H)^-1 (tau - H^T rnea) by Cholesky.
+
+The tree is data (:class:`Tree`, read from the Pinocchio model): per joint
+its parent, placement, kind (revolute or prismatic about any axis, or
+spherical), index in q and v, and inertia; per closure (3d or 6d) its two
+frames. Everything is in world axes. The column of a dof d of joint j at a
+point x of a body below j is (w_d x (x - p_j); w_d) for a rotation about
+the world axis w_d through the joint origin p_j, and (u_d; 0) for a
+translation along u_d. Its rate, which the point's acceleration at a = 0
+needs, follows from w_d turning with body j: d w_d/dt = omega_j x w_d, so
+
+    xddot(a = 0) = sum_d v_d [(omega_j x w_d) x (x - p_j) + w_d x (xdot - pdot_j)]   (rotations)
+                 + sum_d v_d (omega_j x u_d)                                          (translations),
+
+and the closure rows and drift are ``_closures``'s formulas on these.
+
+Nothing here decides what is right: any state the kernel cannot take (the
+chord Newton does not converge, J_p changes rank, a state is not finite,
+H^T M H is not positive definite) ends the compiled run with a status, and
+the caller reruns that run by the Python route, which recovers (the damped
+assembly) or raises its own error. The two routes are the same maths;
+tests/test_closedloop_compiled.py checks each kernel term against
+Pinocchio's crba, rnea, frame Jacobians and closure drift, and the compiled
+runs against the Python ones.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from ._assembly import ASSEMBLY_TOLERANCE
+from ._closures import RANK_TOLERANCE
+from ._coordinates import NEWTON_STEPS
+
+REVOLUTE, PRISMATIC, SPHERICAL = 0, 1, 2
+
+_AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
+
+OK, NOT_ASSEMBLED, RANK_CHANGED, NOT_FINITE, NOT_POSITIVE = 0, 1, 2, 3, 4
+"""A compiled run's status: done, or why it stopped (the Python route then reruns it)."""
+
+JACOBI_SWEEPS = 40
+"""Sweeps of the one-sided Jacobi SVD before it gives up (a warm start needs one or two) [-]."""
+
+
+class Tree(NamedTuple):
+    """A kinematic tree and its closures as arrays (module docstring); joint 0 is the world."""
+
+    parent: np.ndarray  # (nj,) int
+    kind: np.ndarray  # (nj,) int: REVOLUTE, PRISMATIC, SPHERICAL
+    axis: np.ndarray  # (nj, 3): the joint's axis in its placement frame
+    place_R: np.ndarray  # (nj, 3, 3): the joint's placement in its parent
+    place_p: np.ndarray  # (nj, 3)
+    idx_q: np.ndarray  # (nj,) int
+    idx_v: np.ndarray  # (nj,) int
+    nv_j: np.ndarray  # (nj,) int
+    mass: np.ndarray  # (nj,)
+    com: np.ndarray  # (nj, 3): the centre of mass in the joint frame
+    inertia: np.ndarray  # (nj, 3, 3): the rotational inertia about it, joint frame
+    armature: np.ndarray  # (nv,)
+    gravity: np.ndarray  # (3,)
+    dof_joint: np.ndarray  # (nv,) int: the joint of each dof
+    chain: np.ndarray  # (nj, depth) int: the dofs that move joint j's body, -1 padded
+    closure_kind: np.ndarray  # (nc,) int: 3 or 6 rows
+    closure_joint: np.ndarray  # (nc, 2) int
+    closure_R: np.ndarray  # (nc, 2, 3, 3): the frames' placements on their joints
+    closure_p: np.ndarray  # (nc, 2, 3)
+    actuated_q: np.ndarray  # (na,) int
+    actuated_v: np.ndarray  # (na,) int
+    passive_v: np.ndarray  # (np,) int
+
+
+def unsupported_reason(mech) -> str | None:
+    """Why ``mech`` has no compiled route (None when it has one)."""
+    if mech.base_joint is not None:
+        return f"'{mech.base_joint}' is a floating base"
+    if not len(mech.passive_v) or not mech.closures:
+        return "it has no closure or no passive joint"
+    for closure in mech.closures:
+        if closure.partial:
+            return f"closure '{closure.name}' is a partial ({closure.kind}) closure"
+    model = mech.model
+    for j in range(1, model.njoints):
+        if _joint_kind(model.joints[j]) is None:
+            return f"joint '{model.names[j]}' is a {model.joints[j].shortname()}"
+    return None
+
+
+def _joint_kind(joint) -> tuple[int, tuple[float, float, float]] | None:
+    name = joint.shortname()
+    if name == "JointModelSpherical":
+        return SPHERICAL, (0.0, 0.0, 0.0)
+    for prefix, kind in (("JointModelR", REVOLUTE), ("JointModelP", PRISMATIC)):
+        if name in (prefix + "X", prefix + "Y", prefix + "Z"):
+            return kind, _AXES[name[-1]]
+    if name == "JointModelRevoluteUnaligned":
+        axis = np.asarray(joint.extract().axis, dtype=float)
+        return REVOLUTE, tuple(axis / np.linalg.norm(axis))
+    if name == "JointModelPrismaticUnaligned":
+        axis = np.asarray(joint.extract().axis, dtype=float)
+        return PRISMATIC, tuple(axis / np.linalg.norm(axis))
+    return None
+
+
+def tree_of(mech) -> Tree:
+    """The mechanism as arrays; call only when :func:`unsupported_reason` is None."""
+    model = mech.model
+    nj = model.njoints
+    kind, axis = np.zeros(nj, np.int64), np.zeros((nj, 3))
+    place_R, place_p = np.tile(np.eye(3), (nj, 1, 1)), np.zeros((nj, 3))
+    idx_q, idx_v, nv_j = np.zeros(nj, np.int64), np.zeros(nj, np.int64), np.zeros(nj, np.int64)
+    mass, com, inertia = np.zeros(nj), np.zeros((nj, 3)), np.zeros((nj, 3, 3))
+    dof_joint = np.zeros(model.nv, np.int64)
+    chains = [[] for _ in range(nj)]
+    for j in range(1, nj):
+        joint = model.joints[j]
+        kind[j], axis[j] = _joint_kind(joint)
+        placement = model.jointPlacements[j]
+        place_R[j], place_p[j] = placement.rotation, placement.translation
+        idx_q[j], idx_v[j], nv_j[j] = joint.idx_q, joint.idx_v, joint.nv
+        body = model.inertias[j]
+        mass[j], com[j], inertia[j] = body.mass, body.lever, body.inertia
+        dof_joint[joint.idx_v : joint.idx_v + joint.nv] = j
+        chains[j] = chains[model.parents[j]] + list(range(joint.idx_v, joint.idx_v + joint.nv))
+    depth = max(1, max(len(c) for c in chains))
+    chain = np.full((nj, depth), -1, np.int64)
+    for j, dofs in enumerate(chains):
+        chain[j, : len(dofs)] = dofs
+    nc = len(mech.closures)
+    closure_kind, closure_joint = np.zeros(nc, np.int64), np.zeros((nc, 2), np.int64)
+    closure_R, closure_p = np.zeros((nc, 2, 3, 3)), np.zeros((nc, 2, 3))
+    for c, (closure, cm) in enumerate(zip(mech.closures, mech.constraint_models)):
+        closure_kind[c] = closure.rows
+        for side, (jid, placement) in enumerate(((cm.joint1_id, cm.joint1_placement), (cm.joint2_id, cm.joint2_placement))):
+            closure_joint[c, side] = jid
+            closure_R[c, side], closure_p[c, side] = placement.rotation, placement.translation
+    return Tree(
+        np.asarray(model.parents, np.int64), kind, axis, place_R, place_p, idx_q, idx_v, nv_j, mass, com, inertia,
+        np.asarray(model.armature, float).copy(), np.asarray(model.gravity.linear, float).copy(), dof_joint, chain,
+        closure_kind, closure_joint, closure_R, closure_p,
+        np.asarray(mech.actuated_q, np.int64), np.asarray(mech.actuated_v, np.int64), np.asarray(mech.passive_v, np.int64),
+    )  # fmt: skip
+
+
+# --------------------------------------------------------------------------- small linear algebra
+
+
+def _mm(A, B):
+    """A B by loops (numba's @ on arrays calls SciPy's BLAS, which the run command does not install)."""
+    out = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(B.shape[1]):
+                    out[i, j] += a * B[k, j]
+    return out
+
+
+def _mv(A, x):
+    """A x by loops."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        s = 0.0
+        for k in range(A.shape[1]):
+            s += A[i, k] * x[k]
+        out[i] = s
+    return out
+
+
+def _dot(a, b):
+    s = 0.0
+    for i in range(len(a)):
+        s += a[i] * b[i]
+    return s
+
+
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+def _cross_new(a, b):
+    out = np.empty(3)
+    _cross(a, b, out)
+    return out
+
+
+def _skew(w):
+    S = np.zeros((3, 3))
+    S[0, 1], S[0, 2], S[1, 2] = -w[2], w[1], -w[0]
+    S[1, 0], S[2, 0], S[2, 1] = w[2], -w[1], w[0]
+    return S
+
+
+def _log3(E):
+    """log3 of a rotation, and False when it is too near a half turn for this formula (the caller gives up)."""
+    r = np.empty(3)
+    r[0], r[1], r[2] = 0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])
+    s = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    if c < -0.99:
+        return r, False
+    theta = math.atan2(s, c)
+    scale = 1.0 + theta * theta / 6.0 if s < 1e-8 else theta / s
+    return r * scale, True
+
+
+def _log3_coefficients(theta):
+    """(beta, beta'/theta) of Jlog3 (``_closures._log3_coefficients``)."""
+    if theta < 1e-2:
+        t2 = theta * theta
+        return 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0, 1.0 / 360.0 + t2 / 7560.0
+    half = 0.5 * theta
+    cot = math.cos(half) / math.sin(half)
+    beta = 1.0 / theta**2 - cot / (2.0 * theta)
+    beta_prime = -2.0 / theta**3 + cot / (2.0 * theta**2) + 1.0 / (4.0 * theta * math.sin(half) ** 2)
+    return beta, beta_prime / theta
+
+
+def _cholesky_solve(A, b):
+    """x with A x = b for a symmetric positive definite A (its lower triangle), and False when A is not."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return b * np.nan, False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    x = b.copy()
+    for i in range(n):
+        for k in range(i):
+            x[i] -= L[i, k] * x[k]
+        x[i] /= L[i, i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            x[i] -= L[k, i] * x[k]
+        x[i] /= L[i, i]
+    return x, True
+
+
+def _jacobi_svd(A, V, B, s, U, Vs):
+    """One-sided Jacobi SVD of A (m, n), warm-started by the orthogonal V (n, n), which it turns in place.
+
+    Writes B = A V (work), the singular values s in descending order, and U
+    (m, n), Vs (n, n) in the same order (U's columns for zero singular
+    values are zero). Returns whether the sweeps converged.
+    """
+    m, n = A.shape
+    for i in range(m):
+        for k in range(n):
+            acc = 0.0
+            for l in range(n):
+                acc += A[i, l] * V[l, k]
+            B[i, k] = acc
+    total = 0.0
+    for i in range(m):
+        for k in range(n):
+            total += A[i, k] * A[i, k]
+    floor = 1e-30 * max(total, 1e-300)  # a column this small is zero to rounding: turning it changes nothing
+    converged = False
+    for _ in range(JACOBI_SWEEPS):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha, beta, gamma = 0.0, 0.0, 0.0
+                for i in range(m):
+                    alpha += B[i, p] * B[i, p]
+                    beta += B[i, q] * B[i, q]
+                    gamma += B[i, p] * B[i, q]
+                if alpha < floor or beta < floor or abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for i in range(m):
+                    bp, bq = B[i, p], B[i, q]
+                    B[i, p], B[i, q] = c * bp - sn * bq, sn * bp + c * bq
+                for i in range(n):
+                    vp, vq = V[i, p], V[i, q]
+                    V[i, p], V[i, q] = c * vp - sn * vq, sn * vp + c * vq
+        if not rotated:
+            converged = True
+            break
+    for k in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += B[i, k] * B[i, k]
+        s[k] = math.sqrt(acc)
+    order = np.argsort(-s)
+    norms = s.copy()
+    for k in range(n):
+        o = order[k]
+        s[k] = norms[o]
+        for i in range(n):
+            Vs[i, k] = V[i, o]
+        for i in range(m):
+            U[i, k] = B[i, o] / s[k] if s[k] > 0.0 else 0.0
+    return converged
+
+
+# --------------------------------------------------------------------------- the tree
+
+
+def _row3(a):
+    """An array's first three entries as a tuple: 3-vectors travel as tuples, which numba keeps off the heap."""
+    return a[0], a[1], a[2]
+
+
+def _row3i(A, i):
+    """Row i of an (N, 3) array as a tuple, without making a view (numba counts references of views)."""
+    return A[i, 0], A[i, 1], A[i, 2]
+
+
+def _set3(A, i, a):
+    """Row i of an (N, 3) array <- the tuple a."""
+    A[i, 0], A[i, 1], A[i, 2] = a[0], a[1], a[2]
+
+
+def _rotate3i(R, j, a):
+    """R[j] a for an (N, 3, 3) array R."""
+    return (R[j, 0, 0] * a[0] + R[j, 0, 1] * a[1] + R[j, 0, 2] * a[2],
+            R[j, 1, 0] * a[0] + R[j, 1, 1] * a[1] + R[j, 1, 2] * a[2],
+            R[j, 2, 0] * a[0] + R[j, 2, 1] * a[1] + R[j, 2, 2] * a[2])  # fmt: skip
+
+
+def _cross3(a, b):
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+def _add3(a, b):
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+def _sub3(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+def _axpy3(k, a, b):
+    """k a + b."""
+    return k * a[0] + b[0], k * a[1] + b[1], k * a[2] + b[2]
+
+
+def _rotate3(R, a):
+    """R a for a 3x3 array R."""
+    return (R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2],
+            R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2],
+            R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2])  # fmt: skip
+
+
+def _matmul3_into(A, B, out, k):
+    """out[k] <- A B (3x3 each; out is (N, 3, 3))."""
+    for i in range(3):
+        for j in range(3):
+            out[k, i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+def _positions(T, q, R, P, AX, tmp, rot):
+    """World rotation R[j] and origin P[j] of every joint, and the world axis AX[d] of every dof (tmp, rot: 3x3 work)."""
+    for j in range(1, len(T.parent)):
+        par = T.parent[j]
+        for a in range(3):
+            for b in range(3):
+                tmp[a, b] = R[par, a, 0] * T.place_R[j, 0, b] + R[par, a, 1] * T.place_R[j, 1, b] + R[par, a, 2] * T.place_R[j, 2, b]
+        _set3(P, j, _add3(_row3i(P, par), _rotate3i(R, par, _row3i(T.place_p, j))))
+        iq, iv, kind = T.idx_q[j], T.idx_v[j], T.kind[j]
+        if kind == SPHERICAL:
+            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+            rot[0, 0], rot[0, 1], rot[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+            rot[1, 0], rot[1, 1], rot[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+            rot[2, 0], rot[2, 1], rot[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+            _matmul3_into(tmp, rot, R, j)
+            for k in range(3):
+                AX[iv + k, 0], AX[iv + k, 1], AX[iv + k, 2] = R[j, 0, k], R[j, 1, k], R[j, 2, k]
+            continue
+        u = _row3i(T.axis, j)
+        _set3(AX, iv, _rotate3(tmp, u))
+        if kind == PRISMATIC:
+            for a in range(3):
+                for b in range(3):
+                    R[j, a, b] = tmp[a, b]
+            _set3(P, j, _axpy3(q[iq], _row3i(AX, iv), _row3i(P, j)))
+            continue
+        c, s = math.cos(q[iq]), math.sin(q[iq])
+        C = 1.0 - c
+        rot[0, 0], rot[0, 1], rot[0, 2] = c + u[0] * u[0] * C, u[0] * u[1] * C - u[2] * s, u[0] * u[2] * C + u[1] * s
+        rot[1, 0], rot[1, 1], rot[1, 2] = u[1] * u[0] * C + u[2] * s, c + u[1] * u[1] * C, u[1] * u[2] * C - u[0] * s
+        rot[2, 0], rot[2, 1], rot[2, 2] = u[2] * u[0] * C - u[1] * s, u[2] * u[1] * C + u[0] * s, c + u[2] * u[2] * C
+        _matmul3_into(tmp, rot, R, j)
+
+
+def _velocities(T, v, P, AX, W, PD):
+    """World angular velocity W[j] of every body and velocity PD[j] of its joint origin."""
+    for j in range(1, len(T.parent)):
+        par = T.parent[j]
+        iv = T.idx_v[j]
+        w = _row3i(W, par)
+        pd = _add3(_row3i(PD, par), _cross3(w, _sub3(_row3i(P, j), _row3i(P, par))))
+        if T.kind[j] == PRISMATIC:
+            pd = _axpy3(v[iv], _row3i(AX, iv), pd)
+        else:
+            for k in range(T.nv_j[j]):
+                w = _axpy3(v[iv + k], _row3(AX[iv + k]), w)
+        _set3(W, j, w)
+        _set3(PD, j, pd)
+
+
+def _column(T, P, AX, d, x):
+    """(linear, angular) world column of dof d at the point x (module docstring)."""
+    j = T.dof_joint[d]
+    u = _row3i(AX, d)
+    if T.kind[j] == PRISMATIC:
+        return u, (0.0, 0.0, 0.0)
+    return _cross3(u, _sub3(x, _row3i(P, j))), u
+
+
+def _point_jacobian(T, P, AX, body, x, J):
+    """J (6, nv) <- the world Jacobian of the point x (a tuple) on ``body`` (linear rows, then angular)."""
+    J[:, :] = 0.0
+    for slot in range(T.chain.shape[1]):
+        d = T.chain[body, slot]
+        if d < 0:
+            break
+        lin, ang = _column(T, P, AX, d, x)
+        for i in range(3):
+            J[i, d], J[3 + i, d] = lin[i], ang[i]
+
+
+def _point_bias(T, v, P, AX, W, PD, body, x):
+    """(linear, angular) acceleration at a = 0 of the point x (a tuple) on ``body`` (module docstring)."""
+    xdot = _add3(_row3i(PD, body), _cross3(_row3i(W, body), _sub3(x, _row3i(P, body))))
+    lin, ang = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    for slot in range(T.chain.shape[1]):
+        d = T.chain[body, slot]
+        if d < 0:
+            break
+        j = T.dof_joint[d]
+        u = _row3i(AX, d)
+        rate = _cross3(_row3i(W, j), u)
+        if T.kind[j] == PRISMATIC:
+            lin = _axpy3(v[d], rate, lin)
+        else:
+            turn = _add3(_cross3(rate, _sub3(x, _row3i(P, j))), _cross3(u, _sub3(xdot, _row3i(PD, j))))
+            lin = _axpy3(v[d], turn, lin)
+            ang = _axpy3(v[d], rate, ang)
+    return lin, ang
+
+
+def _frame_points(T, R, P, c):
+    """The world origins (tuples) of closure c's two frames."""
+    j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
+    x1 = _add3(_row3i(P, j1), _rotate3i(R, j1, (T.closure_p[c, 0, 0], T.closure_p[c, 0, 1], T.closure_p[c, 0, 2])))
+    x2 = _add3(_row3i(P, j2), _rotate3i(R, j2, (T.closure_p[c, 1, 0], T.closure_p[c, 1, 1], T.closure_p[c, 1, 2])))
+    return x1, x2
+
+
+def _frame_error(T, R, c):
+    """E = R1 R2^T of closure c's two frames (a weld's rotation error)."""
+    j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
+    return _mm(_mm(R[j1], T.closure_R[c, 0]), _mm(R[j2], T.closure_R[c, 1]).T)
+
+
+def _closure_rows(T, R, P, AX, r, J, J1, J2):
+    """r (m,) and J (m, nv) <- the closures' residual and its exact derivative (``_closures``); False near a half turn."""
+    row = 0
+    nv = J.shape[1]
+    for c in range(len(T.closure_kind)):
+        x1, x2 = _frame_points(T, R, P, c)
+        _point_jacobian(T, P, AX, T.closure_joint[c, 0], x1, J1)
+        _point_jacobian(T, P, AX, T.closure_joint[c, 1], x2, J2)
+        for i in range(3):
+            r[row + i] = x1[i] - x2[i]
+            for k in range(nv):
+                J[row + i, k] = J1[i, k] - J2[i, k]
+        if T.closure_kind[c] == 6:  # a weld (rare): plain arrays
+            E = _frame_error(T, R, c)
+            rlog, fine = _log3(E)
+            if not fine:
+                return False
+            S = _skew(rlog)
+            Jlog = np.eye(3) + 0.5 * S + _log3_coefficients(math.sqrt(_dot(rlog, rlog)))[0] * _mm(S, S)
+            r[row + 3 : row + 6] = rlog
+            J[row + 3 : row + 6] = _mm(Jlog, _mm(E.T, J1[3:6]) - J2[3:6])
+        row += T.closure_kind[c]
+    return True
+
+
+def _closure_drift(T, v, R, P, AX, W, PD, out):
+    """out (m,) <- Jdot v: the residual's second derivative at a = 0 (``_closures.closure_drift``)."""
+    row = 0
+    for c in range(len(T.closure_kind)):
+        j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
+        x1, x2 = _frame_points(T, R, P, c)
+        lin1, ang1 = _point_bias(T, v, P, AX, W, PD, j1, x1)
+        lin2, ang2 = _point_bias(T, v, P, AX, W, PD, j2, x2)
+        out[row], out[row + 1], out[row + 2] = _sub3(lin1, lin2)
+        if T.closure_kind[c] == 6:
+            alpha1, alpha2 = np.array(ang1), np.array(ang2)
+            E = _frame_error(T, R, c)
+            rlog, _ = _log3(E)
+            theta = math.sqrt(_dot(rlog, rlog))
+            beta, beta_prime = _log3_coefficients(theta)
+            S = _skew(rlog)
+            Jlog = np.eye(3) + 0.5 * S + beta * _mm(S, S)
+            w1, w2 = W[j1], W[j2]
+            Ew1 = _mv(E.T, w1)
+            xi = Ew1 - w2
+            xi_dot = -_cross_new(xi, Ew1) + _mv(E.T, alpha1) - alpha2
+            r_dot = _mv(Jlog, xi)
+            S_dot = _skew(r_dot)
+            Jlog_rate = 0.5 * S_dot + beta_prime * _dot(rlog, r_dot) * _mm(S, S) + beta * (_mm(S_dot, S) + _mm(S, S_dot))
+            out[row + 3 : row + 6] = _mv(Jlog, xi_dot) + _mv(Jlog_rate, xi)
+        row += T.closure_kind[c]
+
+
+def _integrate(T, q, dv):
+    """q (+) dv on the tree's configuration space (Pinocchio's integrate, joint by joint)."""
+    out = q.copy()
+    for j in range(1, len(T.parent)):
+        iq, iv = T.idx_q[j], T.idx_v[j]
+        if T.kind[j] != SPHERICAL:
+            out[iq] = q[iq] + dv[iv]
+            continue
+        wx, wy, wz = dv[iv], dv[iv + 1], dv[iv + 2]
+        angle = math.sqrt(wx * wx + wy * wy + wz * wz)
+        half = 0.5 * angle
+        k = 0.5 - angle * angle / 48.0 if angle < 1e-6 else math.sin(half) / angle
+        bx, by, bz, bw = k * wx, k * wy, k * wz, math.cos(half)
+        ax, ay, az, aw = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        w = aw * bw - ax * bx - ay * by - az * bz
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
+        out[iq], out[iq + 1], out[iq + 2], out[iq + 3] = x / norm, y / norm, z / norm, w / norm
+    return out
+
+
+def _body(T, R, P, body, Iw):
+    """A body's centre of mass (a tuple) in world axes, and Iw <- its world rotational inertia R I_c R^T."""
+    for a in range(3):
+        for b in range(3):
+            s = 0.0
+            for k in range(3):
+                for l in range(3):
+                    s += R[body, a, k] * T.inertia[body, k, l] * R[body, b, l]
+            Iw[a, b] = s
+    return _add3(_row3i(P, body), _rotate3i(R, body, _row3i(T.com, body)))
+
+
+def _body_jacobian_times(T, P, AX, body, x, B, lin, ang):
+    """lin, ang (3, k) <- J_lin B, J_ang B: the world Jacobian of the point x on ``body`` times B (nv, k)."""
+    lin[:, :] = 0.0
+    ang[:, :] = 0.0
+    for slot in range(T.chain.shape[1]):
+        d = T.chain[body, slot]
+        if d < 0:
+            break
+        column, axis = _column(T, P, AX, d, x)
+        for i in range(B.shape[1]):
+            h = B[d, i]
+            for a in range(3):
+                lin[a, i] += column[a] * h
+                ang[a, i] += axis[a] * h
+
+
+def _add_inertia_products(m, Iw, lin_a, ang_a, lin_b, ang_b, out):
+    """out += m lin_a^T lin_b + ang_a^T Iw ang_b: one body's share of A^T M B."""
+    for i in range(lin_a.shape[1]):
+        for k in range(lin_b.shape[1]):
+            s = 0.0
+            for a in range(3):
+                s += m * lin_a[a, i] * lin_b[a, k]
+                t = Iw[a, 0] * ang_b[0, k] + Iw[a, 1] * ang_b[1, k] + Iw[a, 2] * ang_b[2, k]
+                s += ang_a[a, i] * t
+            out[i, k] += s
+
+
+def _has_inertia(T, body):
+    if T.mass[body] != 0.0:
+        return True
+    for a in range(3):
+        for b in range(3):
+            if T.inertia[body, a, b] != 0.0:
+                return True
+    return False
+
+
+def _mass_projection(T, R, P, AX, A, B):
+    """A^T M B, (ka, kb): the tree's mass matrix between two sets of velocities (module docstring)."""
+    out = np.zeros((A.shape[1], B.shape[1]))
+    Iw = np.empty((3, 3))
+    lin_a, ang_a = np.empty((3, A.shape[1])), np.empty((3, A.shape[1]))
+    lin_b, ang_b = np.empty((3, B.shape[1])), np.empty((3, B.shape[1]))
+    for body in range(1, len(T.parent)):
+        if not _has_inertia(T, body):
+            continue
+        c = _body(T, R, P, body, Iw)
+        _body_jacobian_times(T, P, AX, body, c, A, lin_a, ang_a)
+        _body_jacobian_times(T, P, AX, body, c, B, lin_b, ang_b)
+        _add_inertia_products(T.mass[body], Iw, lin_a, ang_a, lin_b, ang_b, out)
+    for d in range(len(T.armature)):
+        if T.armature[d] != 0.0:
+            out += T.armature[d] * np.outer(A[d], B[d])
+    return out
+
+
+def _reduced_terms(T, v, a0, H, S):
+    """S.Mx, S.b <- (H^T M H, H^T rnea(q, v, a0)), body by body (module docstring)."""
+    n = H.shape[1]
+    Mx, b, Iw, lin, ang = S.Mx, S.b, S.Iw, S.lin, S.ang
+    R, P, AX, W, PD = S.R, S.P, S.AX, S.W, S.PD
+    Mx[:, :] = 0.0
+    b[:] = 0.0
+    g = _row3(T.gravity)
+    for body in range(1, len(T.parent)):
+        if not _has_inertia(T, body):
+            continue
+        m = T.mass[body]
+        c = _body(T, R, P, body, Iw)
+        _body_jacobian_times(T, P, AX, body, c, H, lin, ang)
+        c_ddot, alpha = _point_bias(T, v, P, AX, W, PD, body, c)
+        for slot in range(T.chain.shape[1]):
+            d = T.chain[body, slot]
+            if d < 0:
+                break
+            column, axis = _column(T, P, AX, d, c)
+            c_ddot = _axpy3(a0[d], column, c_ddot)
+            alpha = _axpy3(a0[d], axis, alpha)
+        w = _row3i(W, body)
+        force = _sub3(c_ddot, g)
+        moment = _add3(_rotate3(Iw, alpha), _cross3(w, _rotate3(Iw, w)))
+        _add_inertia_products(m, Iw, lin, ang, lin, ang, Mx)
+        for i in range(n):
+            b[i] += m * (lin[0, i] * force[0] + lin[1, i] * force[1] + lin[2, i] * force[2])
+            b[i] += ang[0, i] * moment[0] + ang[1, i] * moment[1] + ang[2, i] * moment[2]
+    for d in range(len(T.armature)):
+        if T.armature[d] != 0.0:
+            for i in range(n):
+                b[i] += H[d, i] * T.armature[d] * a0[d]
+                for k in range(n):
+                    Mx[i, k] += T.armature[d] * H[d, i] * H[d, k]
+
+
+# --------------------------------------------------------------------------- one point, one run
+
+
+class _Scratch(NamedTuple):
+    """The per-run state of the kernel: the warm start (as ``ActuatedData``) and the work arrays."""
+
+    x: np.ndarray  # (n,) the last point
+    q: np.ndarray  # (nq,)
+    H: np.ndarray  # (nv, n)
+    pinv: np.ndarray  # (np, m)
+    V: np.ndarray  # (np, np) right singular vectors of the last J_p
+    flags: np.ndarray  # (2,) int: has H, has pinv
+    R: np.ndarray
+    P: np.ndarray
+    AX: np.ndarray
+    W: np.ndarray
+    PD: np.ndarray
+    r: np.ndarray  # (m,)
+    J: np.ndarray  # (m, nv)
+    J1: np.ndarray  # (6, nv)
+    J2: np.ndarray
+    out: np.ndarray  # (3,): residual max abs, conditioning, status
+    tmp: np.ndarray  # (3, 3) work
+    rot: np.ndarray  # (3, 3) work
+    Jp: np.ndarray  # (m, np) work: the passive columns
+    B: np.ndarray  # (m, np) work of the SVD
+    s: np.ndarray  # (np,) singular values
+    U: np.ndarray  # (m, np)
+    Vw: np.ndarray  # (np, np) the SVD's turning V
+    Vs: np.ndarray  # (np, np) its sorted copy
+    G: np.ndarray  # (nv, na) the velocity basis being built
+    v: np.ndarray  # (nv,)
+    a0: np.ndarray  # (nv,)
+    drift: np.ndarray  # (m,)
+    dv: np.ndarray  # (nv,)
+    theta: np.ndarray  # (na,)
+    tau: np.ndarray  # (na,)
+    Mx: np.ndarray  # (n, n)
+    b: np.ndarray  # (n,)
+    Iw: np.ndarray  # (3, 3)
+    lin: np.ndarray  # (3, n)
+    ang: np.ndarray  # (3, n)
+    y: np.ndarray  # (2 n,) the integrator's state
+    yi: np.ndarray  # (2 n,) a stage's state
+
+
+def _rank_of(s):
+    """The rank by ``_closures.rank_of_singular_values`` (s descending)."""
+    rank = 0
+    while rank < len(s) and s[rank] > RANK_TOLERANCE * max(s[0], 1.0):
+        rank += 1
+    return rank
+
+
+def _pinv_into(s, U, V, rank, out):
+    """out (n, m) <- V_r diag(1/s_r) U_r^T."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            acc = 0.0
+            for k in range(rank):
+                acc += V[i, k] * U[j, k] / s[k]
+            out[i, j] = acc
+
+
+def _svd_of_passive(T, S, V0):
+    """S.s, S.U, S.Vs <- the SVD of J's passive columns, warm-started by V0 (turned in place); returns converged."""
+    for i in range(S.J.shape[0]):
+        for k in range(len(T.passive_v)):
+            S.Jp[i, k] = S.J[i, T.passive_v[k]]
+    return _jacobi_svd(S.Jp, V0, S.B, S.s, S.U, S.Vs)
+
+
+def _point(T, S, x, x_dot, rank0, tol, newton_steps):
+    """q, v, H, a0 at (x, x_dot) into S (as ``ActuatedCoordinates.point``); returns (q, v, H, a0, status).
+
+    v, H and a0 are S's own arrays, valid until the next call.
+    """
+    nv = len(T.armature)
+    n_p, na, m = len(T.passive_v), len(T.actuated_v), len(S.r)
+    if S.flags[0]:
+        q = _integrate(T, S.q, _mv(S.H, x - S.x))
+    else:
+        q = S.q.copy()
+    for i in range(na):
+        q[T.actuated_q[i]] = x[i]
+    converged = False
+    for _ in range(newton_steps):
+        _positions(T, q, S.R, S.P, S.AX, S.tmp, S.rot)
+        if not _closure_rows(T, S.R, S.P, S.AX, S.r, S.J, S.J1, S.J2):
+            return q, S.v, S.G, S.a0, NOT_ASSEMBLED
+        if _dot(S.r, S.r) <= tol * tol:
+            converged = True
+            break
+        S.dv[:] = 0.0
+        if not S.flags[1]:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
+            S.Vw[:, :] = np.eye(n_p)
+            _svd_of_passive(T, S, S.Vw)
+            _pinv_into(S.s, S.U, S.Vs, _rank_of(S.s), S.pinv)
+        for i in range(n_p):
+            acc = 0.0
+            for k in range(m):
+                acc += S.pinv[i, k] * S.r[k]
+            S.dv[T.passive_v[i]] = -acc
+        if not S.flags[1]:
+            S.pinv[:, :] = 0.0
+        q = _integrate(T, q, S.dv)
+    if not converged:
+        return q, S.v, S.G, S.a0, NOT_ASSEMBLED
+    residual = 0.0
+    for i in range(m):
+        residual = max(residual, abs(S.r[i]))
+    S.Vw[:, :] = S.V
+    if not _svd_of_passive(T, S, S.Vw):
+        return q, S.v, S.G, S.a0, RANK_CHANGED
+    rank = _rank_of(S.s)
+    if rank != rank0:
+        return q, S.v, S.G, S.a0, RANK_CHANGED
+    _pinv_into(S.s, S.U, S.Vs, rank, S.pinv)
+    G = S.G
+    G[:, :] = 0.0
+    for i in range(na):
+        G[T.actuated_v[i], i] = 1.0
+    for i in range(n_p):
+        for col in range(na):
+            acc = 0.0
+            for k in range(m):
+                acc += S.pinv[i, k] * S.J[k, T.actuated_v[col]]
+            G[T.passive_v[i], col] = -acc
+    if rank < n_p:  # internal modes: the zero-momentum basis
+        N = np.zeros((nv, n_p - rank))
+        for i in range(n_p):
+            for k in range(n_p - rank):
+                N[T.passive_v[i], k] = S.Vs[i, rank + k]
+        NMN = _mass_projection(T, S.R, S.P, S.AX, N, N)
+        NMG = _mass_projection(T, S.R, S.P, S.AX, N, G)
+        for col in range(na):
+            y, positive = _cholesky_solve(NMN, NMG[:, col].copy())
+            if not positive:
+                return q, S.v, S.G, S.a0, NOT_POSITIVE
+            for i in range(nv):
+                acc = 0.0
+                for k in range(len(y)):
+                    acc += N[i, k] * y[k]
+                G[i, col] -= acc
+    for i in range(nv):
+        acc = 0.0
+        for col in range(na):
+            acc += G[i, col] * x_dot[col]
+        S.v[i] = acc
+    _velocities(T, S.v, S.P, S.AX, S.W, S.PD)
+    _closure_drift(T, S.v, S.R, S.P, S.AX, S.W, S.PD, S.drift)
+    S.a0[:] = 0.0
+    for i in range(n_p):
+        acc = 0.0
+        for k in range(m):
+            acc += S.pinv[i, k] * S.drift[k]
+        S.a0[T.passive_v[i]] = -acc
+    S.x[:] = x
+    S.q[:] = q
+    S.H[:, :] = G
+    S.V[:, :] = S.Vs
+    S.flags[0], S.flags[1] = 1, 1
+    S.out[0] = residual
+    S.out[1] = S.s[rank - 1] / S.s[0] if rank > 0 else 1.0
+    return q, S.v, G, S.a0, OK
+
+
+def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
+    """tau <- FeedForwardPD.actuators of one run (``_laws``): the folded table, linearly interpolated, minus the PD."""
+    last = combined.shape[0] - 1
+    s = (t - t0) * inv_step
+    if s <= 0.0:
+        k, f = 0, 0.0
+    elif s >= last:
+        k, f = last, 0.0
+    else:
+        k = int(s)
+        f = s - k
+    column = run if combined.shape[2] > 1 else 0
+    gain = run if len(kp) > 1 else 0
+    for i in range(len(theta)):
+        tau[i] = combined[k, i, column] + f * slopes[k, i, column] - kp[gain] * theta[i] - kd[gain] * theta_dot[i]
+
+
+def _evaluate(T, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
+    """(x_ddot, q, status) of one reduced state under the law; S.tau, S.v and S.Mx hold the rest."""
+    q, v, H, a0, status = _point(T, S, x, x_dot, rank0, tol, newton_steps)
+    n = len(x)
+    if status != OK:
+        return np.zeros(n), q, status
+    for i in range(n):
+        S.theta[i] = q[T.actuated_q[i]]
+    _law(t, S.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, S.tau)
+    _reduced_terms(T, v, a0, H, S)
+    x_ddot, positive = _cholesky_solve(S.Mx, S.tau - S.b)
+    if not positive:
+        return x_ddot, q, NOT_POSITIVE
+    for i in range(n):
+        if not math.isfinite(x_ddot[i]):
+            return x_ddot, q, NOT_FINITE
+    return x_ddot, q, OK
+
+
+def _run(T, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start):
+    """One reduced simulation into X, XD, Q, V, TAU (steps + 1 rows); returns (status, rows stored, drift).
+
+    Mx0 and start[0] get H^T M H and J_p's conditioning at the start, for the caller's start checks.
+    """
+    n = len(x0)
+    y, yi = S.y, S.yi
+    y[:n], y[n:] = x0, x_dot0
+    stages = len(bw)
+    K = np.empty((stages, 2 * n))
+    drift = 0.0
+    for k in range(steps + 1):
+        t = k * dt
+        x_ddot, q, status = _evaluate(T, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
+        if status != OK:
+            return status, k, drift
+        if k == 0:
+            Mx0[:, :] = S.Mx
+            start[0] = S.out[1]
+        X[k], XD[k], Q[k], V[k], TAU[k] = y[:n], y[n:], q, S.v, S.tau
+        drift = max(drift, S.out[0])
+        if k == steps:
+            break
+        if semi_implicit:
+            for i in range(n):
+                y[n + i] += dt * x_ddot[i]
+                y[i] += dt * y[n + i]
+        else:
+            K[0, :n], K[0, n:] = y[n:], x_ddot
+            for i in range(1, stages):
+                yi[:] = y
+                for j in range(i):
+                    if a[i, j] != 0.0:
+                        for l in range(2 * n):
+                            yi[l] += dt * a[i, j] * K[j, l]
+                stage_ddot, _, status = _evaluate(T, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
+                if status != OK:
+                    return status, k + 1, drift
+                K[i, :n], K[i, n:] = yi[n:], stage_ddot
+            for i in range(stages):
+                for l in range(2 * n):
+                    y[l] += dt * bw[i] * K[i, l]
+        for i in range(2 * n):
+            if not math.isfinite(y[i]):
+                return NOT_FINITE, k + 1, drift
+    return OK, steps + 1, drift
+
+
+def _one_run(batch, b):
+    """Run b's scratch: views into the batch's (B, ...) scratch arrays."""
+    return _Scratch(batch.x[b], batch.q[b], batch.H[b], batch.pinv[b], batch.V[b], batch.flags[b], batch.R[b], batch.P[b], batch.AX[b], batch.W[b], batch.PD[b], batch.r[b], batch.J[b], batch.J1[b], batch.J2[b], batch.out[b], batch.tmp[b], batch.rot[b], batch.Jp[b], batch.B[b], batch.s[b], batch.U[b], batch.Vw[b], batch.Vs[b], batch.G[b], batch.v[b], batch.a0[b], batch.drift[b], batch.dv[b], batch.theta[b], batch.tau[b], batch.Mx[b], batch.b[b], batch.Iw[b], batch.lin[b], batch.ang[b], batch.y[b], batch.yi[b])  # fmt: skip
+
+
+def _batch(T, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start, status, drift):
+    """B runs, each as :func:`_run` from its own start with its own scratch; status and drift per run."""
+    for b in range(x0.shape[0]):
+        result = _run(T, _one_run(scratch, b), x0[b], x_dot0[b], law, b, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps,
+                      X[b], XD[b], Q[b], V[b], TAU[b], Mx0[b], start[b : b + 1])  # fmt: skip
+        status[b], drift[b] = result[0], result[2]
+
+
+# --------------------------------------------------------------------------- compilation and the Python face
+
+_KERNEL_FUNCTIONS = (
+    "_mm", "_mv", "_dot", "_cross", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_solve",
+    "_jacobi_svd", "_row3", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3", "_matmul3_into", "_positions",
+    "_velocities", "_column", "_point_jacobian", "_point_bias", "_frame_points", "_frame_error", "_closure_rows",
+    "_closure_drift", "_integrate", "_body", "_body_jacobian_times", "_add_inertia_products", "_has_inertia",
+    "_mass_projection", "_reduced_terms",
+    "_rank_of", "_pinv_into", "_svd_of_passive", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
+)  # fmt: skip
+"""Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
+
+_compiled: dict[str, object] = {}
+
+
+def kernel(name: str):
+    """The numba-compiled kernel function ``name`` (every function of the kernel is compiled on first use)."""
+    if not _compiled:
+        import numba
+
+        jit = numba.njit(cache=True, error_model="numpy")
+        for function in _KERNEL_FUNCTIONS:
+            globals()[function] = jit(globals()[function])
+        _compiled.update({function: globals()[function] for function in _KERNEL_FUNCTIONS})
+    return _compiled[name]
+
+
+def numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def new_scratch(tree: Tree, coordinates, batch: int = 1) -> _Scratch:
+    """The scratch of ``batch`` runs, each field (B, ...), every warm start at the coordinates' reference
+    (as ``ActuatedCoordinates.create_data``); :func:`_one_run` takes one run's views."""
+    nv, nj = len(tree.armature), len(tree.parent)
+    n, n_p, m = len(tree.actuated_q), len(tree.passive_v), int(tree.closure_kind.sum())
+    q = coordinates.q_reference.copy()
+    R = np.zeros((nj, 3, 3))
+    R[0] = np.eye(3)
+    one = (
+        q[tree.actuated_q].copy(), q, np.zeros((nv, n)), np.zeros((n_p, m)), np.eye(n_p), np.zeros(2, np.int64),
+        R, np.zeros((nj, 3)), np.zeros((nv, 3)), np.zeros((nj, 3)), np.zeros((nj, 3)),
+        np.zeros(m), np.zeros((m, nv)), np.zeros((6, nv)), np.zeros((6, nv)), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)),
+        np.zeros((m, n_p)), np.zeros((m, n_p)), np.zeros(n_p), np.zeros((m, n_p)), np.zeros((n_p, n_p)), np.zeros((n_p, n_p)),
+        np.zeros((nv, n)), np.zeros(nv), np.zeros(nv), np.zeros(m), np.zeros(nv), np.zeros(n), np.zeros(n),
+        np.zeros((n, n)), np.zeros(n), np.zeros((3, 3)), np.zeros((3, n)), np.zeros((3, n)), np.zeros(2 * n), np.zeros(2 * n),
+    )  # fmt: skip
+    return _Scratch(*(np.repeat(field[None], batch, axis=0) for field in one))
+
+
+def law_arrays(law) -> tuple:
+    """FeedForwardPD's folded table as the kernel takes it."""
+    return (
+        np.ascontiguousarray(law.combined), np.ascontiguousarray(law.slopes), np.ascontiguousarray(law.kp, dtype=float),
+        np.ascontiguousarray(law.kd, dtype=float), np.array([law.t0, 1.0 / law.step]),
+    )
+
+
+def tableau_arrays(tableau) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """(a, b, c, semi_implicit) of a ``Tableau``, or of semi-implicit Euler for None."""
+    if tableau is None:
+        return np.zeros((1, 1)), np.ones(1), np.zeros(1), True
+    return np.ascontiguousarray(tableau.a), np.ascontiguousarray(tableau.b), np.ascontiguousarray(tableau.c), False
+
+
+def applicable(coordinates, law) -> str | None:
+    """Why the compiled route cannot take these coordinates and law (None when it can)."""
+    from ._coordinates import ActuatedCoordinates
+    from ._laws import FeedForwardPD
+
+    if type(coordinates) is not ActuatedCoordinates:
+        return f"the coordinates are {type(coordinates).__name__}, not ActuatedCoordinates"
+    if type(law) is not FeedForwardPD:
+        return f"the law is {type(law).__name__}, not FeedForwardPD"
+    if not numba_available():
+        return "numba is not installed"
+    return unsupported_reason(coordinates.mech)
+
+
+class CompiledRuns(NamedTuple):
+    """B compiled runs, run-major: x, x_dot (B, N, n), q (B, N, nq), v (B, N, nv), tau (B, N, na), all NaN past a stop.
+
+    Attributes beside: Mx0 (B, n, n) and conditioning0 (B,) at the starts, status (B,) (``OK`` or why the run
+    stopped) and drift (B,), each run's largest closure residual (max abs) of its stored configurations.
+    """
+
+    x: np.ndarray
+    x_dot: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    Mx0: np.ndarray
+    conditioning0: np.ndarray
+    status: np.ndarray
+    drift: np.ndarray
+
+    def start_is_regular(self, b: int) -> bool:
+        """Whether run b's start passes the Python route's start checks (else that route raises its own error)."""
+        from ._coordinates import DIRECT_SINGULARITY_TOLERANCE
+        from ._reduced import INERTIA_CONDITION_LIMIT
+
+        return bool(self.conditioning0[b] >= DIRECT_SINGULARITY_TOLERANCE and np.linalg.cond(self.Mx0[b]) <= INERTIA_CONDITION_LIMIT)
+
+
+def run_batch(coordinates, law, x0, x_dot0, tableau, dt: float, steps: int) -> CompiledRuns:
+    """B compiled runs from x0, x_dot0 (B, n) under the law (a ``FeedForwardPD`` of B or 1 runs), by ``tableau``
+    (None: semi-implicit Euler) at step dt for ``steps`` steps."""
+    tree = tree_of(coordinates.mech)
+    B, n = x0.shape
+    nq, nv = len(coordinates.q_reference), len(tree.armature)
+    scratch = new_scratch(tree, coordinates, B)
+    X, XD = np.full((B, steps + 1, n), np.nan), np.full((B, steps + 1, n), np.nan)
+    Q, V, TAU = np.full((B, steps + 1, nq), np.nan), np.full((B, steps + 1, nv), np.nan), np.full((B, steps + 1, n), np.nan)
+    Mx0, start, status, drift = np.zeros((B, n, n)), np.zeros(B), np.zeros(B, np.int64), np.zeros(B)
+    a, b, c, semi = tableau_arrays(tableau)
+    kernel("_batch")(tree, scratch, np.ascontiguousarray(x0), np.ascontiguousarray(x_dot0), law_arrays(law), a, b, c, semi, float(dt),
+                     int(steps), int(coordinates.rank), float(coordinates.tol), NEWTON_STEPS, X, XD, Q, V, TAU, Mx0, start, status, drift)  # fmt: skip
+    return CompiledRuns(X, XD, Q, V, TAU, Mx0, start, status, drift)
+
+__all__ = ["CompiledRuns", "Tree", "applicable", "kernel", "run_batch", "tree_of", "unsupported_reason"]

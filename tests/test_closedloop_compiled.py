@@ -1,0 +1,159 @@
+"""The compiled route of the reduced dynamics (closedloop._compiled) against Pinocchio and against the Python route.
+
+Independent routes: Pinocchio's own closure kinematics (``closure_residual``,
+``closure_jacobian``, ``closure_drift`` on pin.computeJointJacobians and
+frame accelerations), ``pin.crba`` and ``pin.rnea`` for the projected
+dynamics, and the Python route of ``simulate_reduced`` and ``rollout``
+(Pinocchio calls stage by stage) for whole runs.
+"""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rrc_rrs_pin import closedloop
+from rrc_rrs_pin.closedloop import _compiled
+
+from .models import partial
+from .test_closedloop_reduced import case, tracking_law  # noqa: F401  (the module-scoped fixture of the five mechanisms)
+
+TERMS_TOLERANCE = 1e-12  # relative: H^T M H and H^T rnea against crba and rnea; measured 1e-16 to 1e-15
+CLOSURE_TOLERANCE = 1e-12  # [m, rad]: the kernel's assembly, basis and bias on Pinocchio's closures; measured 1e-13
+ROUTE_TOLERANCE = 1e-10  # [rad, N m]: compiled against Python runs over 1 s; measured 1e-15 to 3e-12 (tau)
+
+
+def _one_point(coords, x, x_dot):
+    tree = _compiled.tree_of(coords.mech)
+    scratch = _compiled.kernel("_one_run")(_compiled.new_scratch(tree, coords), 0)
+    q, v, H, a0, status = _compiled.kernel("_point")(tree, scratch, x, x_dot, coords.rank, coords.tol, _compiled.NEWTON_STEPS)
+    return tree, scratch, q.copy(), v.copy(), H.copy(), a0.copy(), status
+
+
+def test_every_test_mechanism_has_the_compiled_route(case):
+    name, mech, _, coords = case
+    assert _compiled.unsupported_reason(mech) is None, name
+
+
+def test_kernel_point_meets_pinocchios_closures(case, rng):
+    """The kernel's q closes every loop, J H = 0 and S H = I, J a0 + Jdot v = 0, with Pinocchio's closure kinematics."""
+    name, mech, q_ref, coords = case
+    x = mech.actuator_angles(q_ref) + 0.01 * rng.normal(size=coords.size)
+    x_dot = rng.normal(size=coords.size)
+    *_, q, v, H, a0, status = _one_point(coords, x, x_dot)
+    assert status == _compiled.OK
+    data = mech.create_data()
+    assert np.abs(closedloop.closure_residual(mech, data, q)).max() <= CLOSURE_TOLERANCE
+    J = closedloop.closure_jacobian(mech, data, q)
+    assert np.abs(J @ H).max() <= CLOSURE_TOLERANCE * max(1.0, np.abs(H).max())
+    assert np.array_equal(H[mech.actuated_v], np.eye(coords.size))
+    assert np.abs(v - H @ x_dot).max() <= 1e-15 * max(1.0, np.abs(v).max())
+    assert np.abs(J @ a0 + closedloop.closure_drift(mech, data, q, v)).max() <= 1e-10
+
+
+def test_kernel_terms_are_crba_and_rnea_projected(case, rng):
+    """H^T M H and H^T rnea(q, v, a0) from the kernel's bodies equal pin.crba's and pin.rnea's, projected on its H."""
+    name, mech, q_ref, coords = case
+    x = mech.actuator_angles(q_ref) + 0.01 * rng.normal(size=coords.size)
+    tree, scratch, q, v, H, a0, status = _one_point(coords, x, rng.normal(size=coords.size))
+    assert status == _compiled.OK
+    _compiled.kernel("_reduced_terms")(tree, v, a0, H, scratch)
+    data = mech.create_data()
+    M = pin.crba(mech.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    Mx, b = H.T @ M @ H, H.T @ pin.rnea(mech.model, data, q, v, a0)
+    print(f"{name}: |dMx| {np.abs(scratch.Mx - Mx).max():.2g}, |db| {np.abs(scratch.b - b).max():.2g}")
+    assert np.abs(scratch.Mx - Mx).max() <= TERMS_TOLERANCE * np.abs(Mx).max()
+    assert np.abs(scratch.b - b).max() <= TERMS_TOLERANCE * max(1.0, np.abs(b).max())
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler", "dopri5"])
+def test_compiled_and_python_runs_agree(case, integrator):
+    """One second under a tracking law: the compiled run equals the Python route's (x, q, tau, drift)."""
+    name, mech, q_ref, coords = case
+    theta0 = mech.actuator_angles(q_ref)
+    law, _ = tracking_law(coords, theta0, 1.0)
+    options = dict(dt=1e-3, duration=1.0, integrator=integrator)
+    fast = closedloop.simulate_reduced(coords, theta0, np.zeros(coords.size), law, compiled=True, **options)
+    slow = closedloop.simulate_reduced(coords, theta0, np.zeros(coords.size), law, compiled=False, **options)
+    print(f"{name} {integrator}: |dx| {np.abs(fast.x - slow.x).max():.2g}, |dtau| {np.abs(fast.tau - slow.tau).max():.2g}")
+    for field in ("x", "x_dot", "q", "v", "tau"):
+        a, b = getattr(fast, field), getattr(slow, field)
+        assert a.shape == b.shape and np.abs(a - b).max() <= ROUTE_TOLERANCE * max(1.0, np.abs(b).max()), field
+    assert fast.closure_drift <= 1e-11 and abs(fast.closure_drift - slow.closure_drift) <= 1e-12
+
+
+def test_compiled_rollout_equals_python_rollout_and_single_runs(case, rng):
+    """B runs with their own gains and starts: compiled = Python route, and each run = its single compiled run."""
+    name, mech, q_ref, coords = case
+    theta0 = mech.actuator_angles(q_ref)
+    law, _ = tracking_law(coords, theta0, 0.2)
+    B, n = 4, coords.size
+    X0 = theta0 + 0.01 * rng.normal(size=(B, n))
+    kp, kd = float(law.kp[0]) * rng.uniform(0.5, 1.5, B), float(law.kd[0]) * rng.uniform(0.5, 1.5, B)
+    batch_law = closedloop.FeedForwardPD(mech, law.t0, law.step, *(t[..., 0] for t in law.tables), kp, kd)
+    options = dict(dt=1e-3, duration=0.2, integrator="rk4")
+    fast = closedloop.rollout(coords, X0, np.zeros((B, n)), batch_law, compiled=True, **options)
+    slow = closedloop.rollout(coords, X0, np.zeros((B, n)), batch_law, compiled=False, **options)
+    assert fast.completed.all() and slow.completed.all()
+    for field in ("x", "x_dot", "theta", "theta_dot", "tau"):
+        assert np.abs(getattr(fast, field) - getattr(slow, field)).max() <= ROUTE_TOLERANCE, field
+    for b in (0, B - 1):
+        single = closedloop.FeedForwardPD(mech, law.t0, law.step, *(t[..., 0] for t in law.tables), kp[b], kd[b])
+        run = closedloop.simulate_reduced(coords, X0[b], np.zeros(n), single, compiled=True, **options)
+        assert np.abs(run.x - fast.x[b]).max() <= 1e-12 and np.abs(run.tau - fast.tau[b]).max() <= 1e-12
+
+
+def test_a_run_the_kernel_stops_is_rerun_by_python(tmp_path):
+    """A passive swing into the five-bar's direct singularity: the kernel stops, Python raises its own SimulationError."""
+    from .test_closedloop_mechanisms import CASES
+
+    builder, yaml, theta, guess = CASES["five_bar"]
+    mech = closedloop.load_mechanism(*builder().write(tmp_path, yaml=yaml), visuals=False)
+    q_guess = pin.neutral(mech.model)
+    for joint, value in guess.items():
+        q_guess[mech.joint_index_q(joint)] = value
+    q = closedloop.assemble(mech, theta, q_guess).q
+    coords = closedloop.ActuatedCoordinates(mech, q)
+    n = coords.size
+    limp = closedloop.FeedForwardPD(mech, 0.0, 1.0, np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n)), 0.0, 0.0)
+    theta = np.array(theta)
+    runs = _compiled.run_batch(coords, limp, theta[None], np.zeros((1, n)), _compiled_tableau(), 1e-3, 3000)
+    assert runs.status[0] != _compiled.OK  # the chord Newton cannot follow the fold: the kernel stops
+    python = None
+    try:
+        closedloop.simulate_reduced(coords, theta, np.zeros(n), limp, dt=1e-3, duration=3.0, compiled=False)
+    except closedloop.SimulationError as error:
+        python = error
+    assert python is not None
+    with pytest.raises(closedloop.SimulationError) as auto:
+        closedloop.simulate_reduced(coords, theta, np.zeros(n), limp, dt=1e-3, duration=3.0)
+    assert str(auto.value) == str(python)
+    assert np.array_equal(auto.value.partial.x, python.partial.x)
+
+
+def _compiled_tableau():
+    from rrc_rrs_pin.closedloop._integrators import RK4
+
+    return RK4
+
+
+def test_compiled_true_refuses_what_the_kernel_cannot_take(case, tmp_path):
+    """compiled=True with a plain function law, or on a partial closure, is one ParameterError line naming why."""
+    name, mech, q_ref, coords = case
+    theta0 = mech.actuator_angles(q_ref)
+
+    def law(t, q, v):
+        return np.zeros(coords.size)
+
+    with pytest.raises(closedloop.ParameterError, match="the law is function, not FeedForwardPD"):
+        closedloop.simulate_reduced(coords, theta0, np.zeros(coords.size), law, dt=1e-3, duration=0.01, compiled=True)
+    # ... and without compiled=True it simply takes the Python route
+    run = closedloop.simulate_reduced(coords, theta0, np.zeros(coords.size), law, dt=1e-3, duration=0.01)
+    assert run.x.shape == (11, coords.size)
+
+
+def test_a_partial_closure_has_no_compiled_route(tmp_path):
+    """The distance-rod delta (partial closures) runs by Python under compiled=None, and compiled=True says why not."""
+    mech = closedloop.load_mechanism(*partial.distance_delta(tmp_path), visuals=False)
+    reason = _compiled.unsupported_reason(mech)
+    assert reason is not None and "partial" in reason
