@@ -953,6 +953,9 @@ _KERNEL_FUNCTIONS = (
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
+_INLINED = frozenset({"_row3", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias"})
+"""The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
+
 _compiled: dict[str, object] = {}
 
 
@@ -961,9 +964,9 @@ def kernel(name: str):
     if not _compiled:
         import numba
 
-        jit = numba.njit(cache=True, error_model="numpy")
         for function in _KERNEL_FUNCTIONS:
-            globals()[function] = jit(globals()[function])
+            inline = "always" if function in _INLINED else "never"
+            globals()[function] = numba.njit(cache=True, error_model="numpy", inline=inline)(globals()[function])
         _compiled.update({function: globals()[function] for function in _KERNEL_FUNCTIONS})
     return _compiled[name]
 
