@@ -56,14 +56,14 @@ def test_kernel_terms_are_crba_and_rnea_projected(case, rng):
     x = mech.actuator_angles(q_ref) + 0.01 * rng.normal(size=coords.size)
     tree, scratch, q, v, H, a0, status = _one_point(coords, x, rng.normal(size=coords.size))
     assert status == _compiled.OK
-    _compiled.kernel("_reduced_terms")(tree, v, a0, H, scratch)
+    _compiled.kernel("_reduced_terms")(tree.dofs, tree.bodies, scratch.kin, v, a0, H, scratch.step)
     data = mech.create_data()
     M = pin.crba(mech.model, data, q)
     M = np.triu(M) + np.triu(M, 1).T
     Mx, b = H.T @ M @ H, H.T @ pin.rnea(mech.model, data, q, v, a0)
-    print(f"{name}: |dMx| {np.abs(scratch.Mx - Mx).max():.2g}, |db| {np.abs(scratch.b - b).max():.2g}")
-    assert np.abs(scratch.Mx - Mx).max() <= TERMS_TOLERANCE * np.abs(Mx).max()
-    assert np.abs(scratch.b - b).max() <= TERMS_TOLERANCE * max(1.0, np.abs(b).max())
+    print(f"{name}: |dMx| {np.abs(scratch.step.Mx - Mx).max():.2g}, |db| {np.abs(scratch.step.b - b).max():.2g}")
+    assert np.abs(scratch.step.Mx - Mx).max() <= TERMS_TOLERANCE * np.abs(Mx).max()
+    assert np.abs(scratch.step.b - b).max() <= TERMS_TOLERANCE * max(1.0, np.abs(b).max())
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler", "dopri5"])

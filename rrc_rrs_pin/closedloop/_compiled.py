@@ -69,8 +69,8 @@ JACOBI_SWEEPS = 40
 """Sweeps of the one-sided Jacobi SVD before it gives up (a warm start needs one or two) [-]."""
 
 
-class Tree(NamedTuple):
-    """A kinematic tree and its closures as arrays (module docstring); joint 0 is the world."""
+class Joints(NamedTuple):
+    """The tree's joints as arrays; joint 0 is the world."""
 
     parent: np.ndarray  # (nj,) int
     kind: np.ndarray  # (nj,) int: REVOLUTE, PRISMATIC, SPHERICAL
@@ -79,21 +79,52 @@ class Tree(NamedTuple):
     place_p: np.ndarray  # (nj, 3)
     idx_q: np.ndarray  # (nj,) int
     idx_v: np.ndarray  # (nj,) int
-    nv_j: np.ndarray  # (nj,) int
+    nv: np.ndarray  # (nj,) int
+
+
+class Dofs(NamedTuple):
+    """What the per-body loops need of each velocity dof."""
+
+    chain: np.ndarray  # (nj, depth) int: the dofs that move joint j's body, -1 padded
+    kind: np.ndarray  # (nv,) int: the kind of the dof's joint
+    joint: np.ndarray  # (nv,) int: the dof's joint
+
+
+class Bodies(NamedTuple):
+    """The inertia of each joint's body, in the joint frame."""
+
     mass: np.ndarray  # (nj,)
-    com: np.ndarray  # (nj, 3): the centre of mass in the joint frame
-    inertia: np.ndarray  # (nj, 3, 3): the rotational inertia about it, joint frame
+    com: np.ndarray  # (nj, 3): the centre of mass
+    inertia: np.ndarray  # (nj, 3, 3): the rotational inertia about it
+    massive: np.ndarray  # (nj,) int: 1 when the body has mass or inertia
     armature: np.ndarray  # (nv,)
     gravity: np.ndarray  # (3,)
-    dof_joint: np.ndarray  # (nv,) int: the joint of each dof
-    chain: np.ndarray  # (nj, depth) int: the dofs that move joint j's body, -1 padded
-    closure_kind: np.ndarray  # (nc,) int: 3 or 6 rows
-    closure_joint: np.ndarray  # (nc, 2) int
-    closure_R: np.ndarray  # (nc, 2, 3, 3): the frames' placements on their joints
-    closure_p: np.ndarray  # (nc, 2, 3)
-    actuated_q: np.ndarray  # (na,) int
-    actuated_v: np.ndarray  # (na,) int
-    passive_v: np.ndarray  # (np,) int
+
+
+class Closures(NamedTuple):
+    """Each closure's rows (3 or 6) and its two frames on their joints."""
+
+    rows: np.ndarray  # (nc,) int
+    joint: np.ndarray  # (nc, 2) int
+    R: np.ndarray  # (nc, 2, 3, 3)
+    p: np.ndarray  # (nc, 2, 3)
+
+
+class Actuation(NamedTuple):
+    q: np.ndarray  # (na,) int: the actuated joints' indices in q
+    v: np.ndarray  # (na,) int: ... in v
+    passive: np.ndarray  # (np,) int: the passive indices in v
+
+
+class Tree(NamedTuple):
+    """A kinematic tree and its closures as arrays (module docstring), in small groups: numba copies and
+    reference-counts every array of a tuple it passes, so each function takes only the groups it reads."""
+
+    joints: Joints
+    dofs: Dofs
+    bodies: Bodies
+    closures: Closures
+    actuation: Actuation
 
 
 def unsupported_reason(mech) -> str | None:
@@ -136,7 +167,7 @@ def tree_of(mech) -> Tree:
     place_R, place_p = np.tile(np.eye(3), (nj, 1, 1)), np.zeros((nj, 3))
     idx_q, idx_v, nv_j = np.zeros(nj, np.int64), np.zeros(nj, np.int64), np.zeros(nj, np.int64)
     mass, com, inertia = np.zeros(nj), np.zeros((nj, 3)), np.zeros((nj, 3, 3))
-    dof_joint = np.zeros(model.nv, np.int64)
+    dof_joint, dof_kind = np.zeros(model.nv, np.int64), np.zeros(model.nv, np.int64)
     chains = [[] for _ in range(nj)]
     for j in range(1, nj):
         joint = model.joints[j]
@@ -147,25 +178,28 @@ def tree_of(mech) -> Tree:
         body = model.inertias[j]
         mass[j], com[j], inertia[j] = body.mass, body.lever, body.inertia
         dof_joint[joint.idx_v : joint.idx_v + joint.nv] = j
+        dof_kind[joint.idx_v : joint.idx_v + joint.nv] = kind[j]
         chains[j] = chains[model.parents[j]] + list(range(joint.idx_v, joint.idx_v + joint.nv))
-    depth = max(1, max(len(c) for c in chains))
-    chain = np.full((nj, depth), -1, np.int64)
+    chain = np.full((nj, max(1, max(len(c) for c in chains))), -1, np.int64)
     for j, dofs in enumerate(chains):
         chain[j, : len(dofs)] = dofs
+    massive = ((mass != 0.0) | np.any(inertia != 0.0, axis=(1, 2))).astype(np.int64)
+    massive[0] = 0
     nc = len(mech.closures)
-    closure_kind, closure_joint = np.zeros(nc, np.int64), np.zeros((nc, 2), np.int64)
+    rows, closure_joint = np.zeros(nc, np.int64), np.zeros((nc, 2), np.int64)
     closure_R, closure_p = np.zeros((nc, 2, 3, 3)), np.zeros((nc, 2, 3))
     for c, (closure, cm) in enumerate(zip(mech.closures, mech.constraint_models)):
-        closure_kind[c] = closure.rows
+        rows[c] = closure.rows
         for side, (jid, placement) in enumerate(((cm.joint1_id, cm.joint1_placement), (cm.joint2_id, cm.joint2_placement))):
             closure_joint[c, side] = jid
             closure_R[c, side], closure_p[c, side] = placement.rotation, placement.translation
     return Tree(
-        np.asarray(model.parents, np.int64), kind, axis, place_R, place_p, idx_q, idx_v, nv_j, mass, com, inertia,
-        np.asarray(model.armature, float).copy(), np.asarray(model.gravity.linear, float).copy(), dof_joint, chain,
-        closure_kind, closure_joint, closure_R, closure_p,
-        np.asarray(mech.actuated_q, np.int64), np.asarray(mech.actuated_v, np.int64), np.asarray(mech.passive_v, np.int64),
-    )  # fmt: skip
+        Joints(np.asarray(model.parents, np.int64), kind, axis, place_R, place_p, idx_q, idx_v, nv_j),
+        Dofs(chain, dof_kind, dof_joint),
+        Bodies(mass, com, inertia, massive, np.asarray(model.armature, float).copy(), np.asarray(model.gravity.linear, float).copy()),
+        Closures(rows, closure_joint, closure_R, closure_p),
+        Actuation(np.asarray(mech.actuated_q, np.int64), np.asarray(mech.actuated_v, np.int64), np.asarray(mech.passive_v, np.int64)),
+    )
 
 
 # --------------------------------------------------------------------------- small linear algebra
@@ -390,15 +424,17 @@ def _matmul3_into(A, B, out, k):
             out[k, i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
 
 
-def _positions(T, q, R, P, AX, tmp, rot):
-    """World rotation R[j] and origin P[j] of every joint, and the world axis AX[d] of every dof (tmp, rot: 3x3 work)."""
-    for j in range(1, len(T.parent)):
-        par = T.parent[j]
+def _positions(joints, q, kin):
+    """World rotation R[j] and origin P[j] of every joint, and the world axis AX[d] of every dof."""
+    R, P, AX, tmp, rot = kin.R, kin.P, kin.AX, kin.tmp, kin.rot
+    parent, kinds, axes, place_R, place_p = joints.parent, joints.kind, joints.axis, joints.place_R, joints.place_p
+    for j in range(1, len(parent)):
+        par = parent[j]
         for a in range(3):
             for b in range(3):
-                tmp[a, b] = R[par, a, 0] * T.place_R[j, 0, b] + R[par, a, 1] * T.place_R[j, 1, b] + R[par, a, 2] * T.place_R[j, 2, b]
-        _set3(P, j, _add3(_row3i(P, par), _rotate3i(R, par, _row3i(T.place_p, j))))
-        iq, iv, kind = T.idx_q[j], T.idx_v[j], T.kind[j]
+                tmp[a, b] = R[par, a, 0] * place_R[j, 0, b] + R[par, a, 1] * place_R[j, 1, b] + R[par, a, 2] * place_R[j, 2, b]
+        _set3(P, j, _add3(_row3i(P, par), _rotate3i(R, par, _row3i(place_p, j))))
+        iq, iv, kind = joints.idx_q[j], joints.idx_v[j], kinds[j]
         if kind == SPHERICAL:
             x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
             rot[0, 0], rot[0, 1], rot[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
@@ -408,7 +444,7 @@ def _positions(T, q, R, P, AX, tmp, rot):
             for k in range(3):
                 AX[iv + k, 0], AX[iv + k, 1], AX[iv + k, 2] = R[j, 0, k], R[j, 1, k], R[j, 2, k]
             continue
-        u = _row3i(T.axis, j)
+        u = _row3i(axes, j)
         _set3(AX, iv, _rotate3(tmp, u))
         if kind == PRISMATIC:
             for a in range(3):
@@ -424,55 +460,55 @@ def _positions(T, q, R, P, AX, tmp, rot):
         _matmul3_into(tmp, rot, R, j)
 
 
-def _velocities(T, v, P, AX, W, PD):
+def _velocities(joints, v, kin):
     """World angular velocity W[j] of every body and velocity PD[j] of its joint origin."""
-    for j in range(1, len(T.parent)):
-        par = T.parent[j]
-        iv = T.idx_v[j]
+    P, AX, W, PD = kin.P, kin.AX, kin.W, kin.PD
+    for j in range(1, len(joints.parent)):
+        par = joints.parent[j]
+        iv = joints.idx_v[j]
         w = _row3i(W, par)
         pd = _add3(_row3i(PD, par), _cross3(w, _sub3(_row3i(P, j), _row3i(P, par))))
-        if T.kind[j] == PRISMATIC:
+        if joints.kind[j] == PRISMATIC:
             pd = _axpy3(v[iv], _row3i(AX, iv), pd)
         else:
-            for k in range(T.nv_j[j]):
-                w = _axpy3(v[iv + k], _row3(AX[iv + k]), w)
+            for k in range(joints.nv[j]):
+                w = _axpy3(v[iv + k], _row3i(AX, iv + k), w)
         _set3(W, j, w)
         _set3(PD, j, pd)
 
 
-def _column(T, P, AX, d, x):
+def _column(dof_kind, dof_joint, P, AX, d, x):
     """(linear, angular) world column of dof d at the point x (module docstring)."""
-    j = T.dof_joint[d]
     u = _row3i(AX, d)
-    if T.kind[j] == PRISMATIC:
+    if dof_kind[d] == PRISMATIC:
         return u, (0.0, 0.0, 0.0)
-    return _cross3(u, _sub3(x, _row3i(P, j))), u
+    return _cross3(u, _sub3(x, _row3i(P, dof_joint[d]))), u
 
 
-def _point_jacobian(T, P, AX, body, x, J):
+def _point_jacobian(chain, dof_kind, dof_joint, P, AX, body, x, J):
     """J (6, nv) <- the world Jacobian of the point x (a tuple) on ``body`` (linear rows, then angular)."""
     J[:, :] = 0.0
-    for slot in range(T.chain.shape[1]):
-        d = T.chain[body, slot]
+    for slot in range(chain.shape[1]):
+        d = chain[body, slot]
         if d < 0:
             break
-        lin, ang = _column(T, P, AX, d, x)
+        lin, ang = _column(dof_kind, dof_joint, P, AX, d, x)
         for i in range(3):
             J[i, d], J[3 + i, d] = lin[i], ang[i]
 
 
-def _point_bias(T, v, P, AX, W, PD, body, x):
+def _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, body, x):
     """(linear, angular) acceleration at a = 0 of the point x (a tuple) on ``body`` (module docstring)."""
     xdot = _add3(_row3i(PD, body), _cross3(_row3i(W, body), _sub3(x, _row3i(P, body))))
     lin, ang = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    for slot in range(T.chain.shape[1]):
-        d = T.chain[body, slot]
+    for slot in range(chain.shape[1]):
+        d = chain[body, slot]
         if d < 0:
             break
-        j = T.dof_joint[d]
+        j = dof_joint[d]
         u = _row3i(AX, d)
         rate = _cross3(_row3i(W, j), u)
-        if T.kind[j] == PRISMATIC:
+        if dof_kind[d] == PRISMATIC:
             lin = _axpy3(v[d], rate, lin)
         else:
             turn = _add3(_cross3(rate, _sub3(x, _row3i(P, j))), _cross3(u, _sub3(xdot, _row3i(PD, j))))
@@ -481,34 +517,37 @@ def _point_bias(T, v, P, AX, W, PD, body, x):
     return lin, ang
 
 
-def _frame_points(T, R, P, c):
+def _frame_points(closures, R, P, c):
     """The world origins (tuples) of closure c's two frames."""
-    j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
-    x1 = _add3(_row3i(P, j1), _rotate3i(R, j1, (T.closure_p[c, 0, 0], T.closure_p[c, 0, 1], T.closure_p[c, 0, 2])))
-    x2 = _add3(_row3i(P, j2), _rotate3i(R, j2, (T.closure_p[c, 1, 0], T.closure_p[c, 1, 1], T.closure_p[c, 1, 2])))
+    j1, j2 = closures.joint[c, 0], closures.joint[c, 1]
+    p = closures.p
+    x1 = _add3(_row3i(P, j1), _rotate3i(R, j1, (p[c, 0, 0], p[c, 0, 1], p[c, 0, 2])))
+    x2 = _add3(_row3i(P, j2), _rotate3i(R, j2, (p[c, 1, 0], p[c, 1, 1], p[c, 1, 2])))
     return x1, x2
 
 
-def _frame_error(T, R, c):
+def _frame_error(closures, R, c):
     """E = R1 R2^T of closure c's two frames (a weld's rotation error)."""
-    j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
-    return _mm(_mm(R[j1], T.closure_R[c, 0]), _mm(R[j2], T.closure_R[c, 1]).T)
+    j1, j2 = closures.joint[c, 0], closures.joint[c, 1]
+    return _mm(_mm(R[j1], closures.R[c, 0]), _mm(R[j2], closures.R[c, 1]).T)
 
 
-def _closure_rows(T, R, P, AX, r, J, J1, J2):
-    """r (m,) and J (m, nv) <- the closures' residual and its exact derivative (``_closures``); False near a half turn."""
+def _closure_rows(dofs, closures, kin, work):
+    """work.r (m,), work.J (m, nv) <- the closures' residual and its exact derivative (``_closures``); False near a half turn."""
+    R, P, AX, r, J, J1, J2 = kin.R, kin.P, kin.AX, work.r, work.J, work.J1, work.J2
+    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
     row = 0
     nv = J.shape[1]
-    for c in range(len(T.closure_kind)):
-        x1, x2 = _frame_points(T, R, P, c)
-        _point_jacobian(T, P, AX, T.closure_joint[c, 0], x1, J1)
-        _point_jacobian(T, P, AX, T.closure_joint[c, 1], x2, J2)
+    for c in range(len(closures.rows)):
+        x1, x2 = _frame_points(closures, R, P, c)
+        _point_jacobian(chain, dof_kind, dof_joint, P, AX, closures.joint[c, 0], x1, J1)
+        _point_jacobian(chain, dof_kind, dof_joint, P, AX, closures.joint[c, 1], x2, J2)
         for i in range(3):
             r[row + i] = x1[i] - x2[i]
             for k in range(nv):
                 J[row + i, k] = J1[i, k] - J2[i, k]
-        if T.closure_kind[c] == 6:  # a weld (rare): plain arrays
-            E = _frame_error(T, R, c)
+        if closures.rows[c] == 6:  # a weld (rare): plain arrays
+            E = _frame_error(closures, R, c)
             rlog, fine = _log3(E)
             if not fine:
                 return False
@@ -516,22 +555,24 @@ def _closure_rows(T, R, P, AX, r, J, J1, J2):
             Jlog = np.eye(3) + 0.5 * S + _log3_coefficients(math.sqrt(_dot(rlog, rlog)))[0] * _mm(S, S)
             r[row + 3 : row + 6] = rlog
             J[row + 3 : row + 6] = _mm(Jlog, _mm(E.T, J1[3:6]) - J2[3:6])
-        row += T.closure_kind[c]
+        row += closures.rows[c]
     return True
 
 
-def _closure_drift(T, v, R, P, AX, W, PD, out):
+def _closure_drift(dofs, closures, v, kin, out):
     """out (m,) <- Jdot v: the residual's second derivative at a = 0 (``_closures.closure_drift``)."""
+    R, P, AX, W, PD = kin.R, kin.P, kin.AX, kin.W, kin.PD
+    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
     row = 0
-    for c in range(len(T.closure_kind)):
-        j1, j2 = T.closure_joint[c, 0], T.closure_joint[c, 1]
-        x1, x2 = _frame_points(T, R, P, c)
-        lin1, ang1 = _point_bias(T, v, P, AX, W, PD, j1, x1)
-        lin2, ang2 = _point_bias(T, v, P, AX, W, PD, j2, x2)
+    for c in range(len(closures.rows)):
+        j1, j2 = closures.joint[c, 0], closures.joint[c, 1]
+        x1, x2 = _frame_points(closures, R, P, c)
+        lin1, ang1 = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, j1, x1)
+        lin2, ang2 = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, j2, x2)
         out[row], out[row + 1], out[row + 2] = _sub3(lin1, lin2)
-        if T.closure_kind[c] == 6:
+        if closures.rows[c] == 6:
             alpha1, alpha2 = np.array(ang1), np.array(ang2)
-            E = _frame_error(T, R, c)
+            E = _frame_error(closures, R, c)
             rlog, _ = _log3(E)
             theta = math.sqrt(_dot(rlog, rlog))
             beta, beta_prime = _log3_coefficients(theta)
@@ -545,15 +586,15 @@ def _closure_drift(T, v, R, P, AX, W, PD, out):
             S_dot = _skew(r_dot)
             Jlog_rate = 0.5 * S_dot + beta_prime * _dot(rlog, r_dot) * _mm(S, S) + beta * (_mm(S_dot, S) + _mm(S, S_dot))
             out[row + 3 : row + 6] = _mv(Jlog, xi_dot) + _mv(Jlog_rate, xi)
-        row += T.closure_kind[c]
+        row += closures.rows[c]
 
 
-def _integrate(T, q, dv):
+def _integrate(joints, q, dv):
     """q (+) dv on the tree's configuration space (Pinocchio's integrate, joint by joint)."""
     out = q.copy()
-    for j in range(1, len(T.parent)):
-        iq, iv = T.idx_q[j], T.idx_v[j]
-        if T.kind[j] != SPHERICAL:
+    for j in range(1, len(joints.parent)):
+        iq, iv = joints.idx_q[j], joints.idx_v[j]
+        if joints.kind[j] != SPHERICAL:
             out[iq] = q[iq] + dv[iv]
             continue
         wx, wy, wz = dv[iv], dv[iv + 1], dv[iv + 2]
@@ -571,27 +612,27 @@ def _integrate(T, q, dv):
     return out
 
 
-def _body(T, R, P, body, Iw):
+def _body(inertia, com, R, P, body, Iw):
     """A body's centre of mass (a tuple) in world axes, and Iw <- its world rotational inertia R I_c R^T."""
     for a in range(3):
         for b in range(3):
             s = 0.0
             for k in range(3):
                 for l in range(3):
-                    s += R[body, a, k] * T.inertia[body, k, l] * R[body, b, l]
+                    s += R[body, a, k] * inertia[body, k, l] * R[body, b, l]
             Iw[a, b] = s
-    return _add3(_row3i(P, body), _rotate3i(R, body, _row3i(T.com, body)))
+    return _add3(_row3i(P, body), _rotate3i(R, body, _row3i(com, body)))
 
 
-def _body_jacobian_times(T, P, AX, body, x, B, lin, ang):
+def _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, x, B, lin, ang):
     """lin, ang (3, k) <- J_lin B, J_ang B: the world Jacobian of the point x on ``body`` times B (nv, k)."""
     lin[:, :] = 0.0
     ang[:, :] = 0.0
-    for slot in range(T.chain.shape[1]):
-        d = T.chain[body, slot]
+    for slot in range(chain.shape[1]):
+        d = chain[body, slot]
         if d < 0:
             break
-        column, axis = _column(T, P, AX, d, x)
+        column, axis = _column(dof_kind, dof_joint, P, AX, d, x)
         for i in range(B.shape[1]):
             h = B[d, i]
             for a in range(3):
@@ -611,55 +652,49 @@ def _add_inertia_products(m, Iw, lin_a, ang_a, lin_b, ang_b, out):
             out[i, k] += s
 
 
-def _has_inertia(T, body):
-    if T.mass[body] != 0.0:
-        return True
-    for a in range(3):
-        for b in range(3):
-            if T.inertia[body, a, b] != 0.0:
-                return True
-    return False
-
-
-def _mass_projection(T, R, P, AX, A, B):
+def _mass_projection(dofs, bodies, kin, A, B):
     """A^T M B, (ka, kb): the tree's mass matrix between two sets of velocities (module docstring)."""
+    R, P, AX = kin.R, kin.P, kin.AX
+    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
     out = np.zeros((A.shape[1], B.shape[1]))
     Iw = np.empty((3, 3))
     lin_a, ang_a = np.empty((3, A.shape[1])), np.empty((3, A.shape[1]))
     lin_b, ang_b = np.empty((3, B.shape[1])), np.empty((3, B.shape[1]))
-    for body in range(1, len(T.parent)):
-        if not _has_inertia(T, body):
+    for body in range(1, len(bodies.mass)):
+        if not bodies.massive[body]:
             continue
-        c = _body(T, R, P, body, Iw)
-        _body_jacobian_times(T, P, AX, body, c, A, lin_a, ang_a)
-        _body_jacobian_times(T, P, AX, body, c, B, lin_b, ang_b)
-        _add_inertia_products(T.mass[body], Iw, lin_a, ang_a, lin_b, ang_b, out)
-    for d in range(len(T.armature)):
-        if T.armature[d] != 0.0:
-            out += T.armature[d] * np.outer(A[d], B[d])
+        c = _body(bodies.inertia, bodies.com, R, P, body, Iw)
+        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, A, lin_a, ang_a)
+        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, B, lin_b, ang_b)
+        _add_inertia_products(bodies.mass[body], Iw, lin_a, ang_a, lin_b, ang_b, out)
+    for d in range(len(bodies.armature)):
+        if bodies.armature[d] != 0.0:
+            out += bodies.armature[d] * np.outer(A[d], B[d])
     return out
 
 
-def _reduced_terms(T, v, a0, H, S):
-    """S.Mx, S.b <- (H^T M H, H^T rnea(q, v, a0)), body by body (module docstring)."""
+def _reduced_terms(dofs, bodies, kin, v, a0, H, step):
+    """step.Mx, step.b <- (H^T M H, H^T rnea(q, v, a0)), body by body (module docstring)."""
     n = H.shape[1]
-    Mx, b, Iw, lin, ang = S.Mx, S.b, S.Iw, S.lin, S.ang
-    R, P, AX, W, PD = S.R, S.P, S.AX, S.W, S.PD
+    Mx, b, Iw, lin, ang = step.Mx, step.b, step.Iw, step.lin, step.ang
+    R, P, AX, W, PD = kin.R, kin.P, kin.AX, kin.W, kin.PD
+    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
+    mass, com, inertia, massive, armature = bodies.mass, bodies.com, bodies.inertia, bodies.massive, bodies.armature
     Mx[:, :] = 0.0
     b[:] = 0.0
-    g = _row3(T.gravity)
-    for body in range(1, len(T.parent)):
-        if not _has_inertia(T, body):
+    g = (bodies.gravity[0], bodies.gravity[1], bodies.gravity[2])
+    for body in range(1, len(mass)):
+        if not massive[body]:
             continue
-        m = T.mass[body]
-        c = _body(T, R, P, body, Iw)
-        _body_jacobian_times(T, P, AX, body, c, H, lin, ang)
-        c_ddot, alpha = _point_bias(T, v, P, AX, W, PD, body, c)
-        for slot in range(T.chain.shape[1]):
-            d = T.chain[body, slot]
+        m = mass[body]
+        c = _body(inertia, com, R, P, body, Iw)
+        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, H, lin, ang)
+        c_ddot, alpha = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, body, c)
+        for slot in range(chain.shape[1]):
+            d = chain[body, slot]
             if d < 0:
                 break
-            column, axis = _column(T, P, AX, d, c)
+            column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
             c_ddot = _axpy3(a0[d], column, c_ddot)
             alpha = _axpy3(a0[d], axis, alpha)
         w = _row3i(W, body)
@@ -669,49 +704,66 @@ def _reduced_terms(T, v, a0, H, S):
         for i in range(n):
             b[i] += m * (lin[0, i] * force[0] + lin[1, i] * force[1] + lin[2, i] * force[2])
             b[i] += ang[0, i] * moment[0] + ang[1, i] * moment[1] + ang[2, i] * moment[2]
-    for d in range(len(T.armature)):
-        if T.armature[d] != 0.0:
+    for d in range(len(armature)):
+        if armature[d] != 0.0:
             for i in range(n):
-                b[i] += H[d, i] * T.armature[d] * a0[d]
+                b[i] += H[d, i] * armature[d] * a0[d]
                 for k in range(n):
-                    Mx[i, k] += T.armature[d] * H[d, i] * H[d, k]
+                    Mx[i, k] += armature[d] * H[d, i] * H[d, k]
 
 
 # --------------------------------------------------------------------------- one point, one run
 
 
-class _Scratch(NamedTuple):
-    """The per-run state of the kernel: the warm start (as ``ActuatedData``) and the work arrays."""
+class Kinematics(NamedTuple):
+    """World placements and velocities of every joint, and the world axis of every dof."""
 
-    x: np.ndarray  # (n,) the last point
+    R: np.ndarray  # (nj, 3, 3)
+    P: np.ndarray  # (nj, 3)
+    AX: np.ndarray  # (nv, 3)
+    W: np.ndarray  # (nj, 3)
+    PD: np.ndarray  # (nj, 3)
+    tmp: np.ndarray  # (3, 3) work
+    rot: np.ndarray  # (3, 3) work
+
+
+class WarmStart(NamedTuple):
+    """The last point (as ``ActuatedData``), from which the next assembly starts."""
+
+    x: np.ndarray  # (n,)
     q: np.ndarray  # (nq,)
     H: np.ndarray  # (nv, n)
     pinv: np.ndarray  # (np, m)
     V: np.ndarray  # (np, np) right singular vectors of the last J_p
-    flags: np.ndarray  # (2,) int: has H, has pinv
-    R: np.ndarray
-    P: np.ndarray
-    AX: np.ndarray
-    W: np.ndarray
-    PD: np.ndarray
+    flags: np.ndarray  # (2,) int: has a last point, has its J_p^+
+    out: np.ndarray  # (2,): its residual (max abs) and conditioning
+
+
+class ClosureWork(NamedTuple):
     r: np.ndarray  # (m,)
     J: np.ndarray  # (m, nv)
     J1: np.ndarray  # (6, nv)
-    J2: np.ndarray
-    out: np.ndarray  # (3,): residual max abs, conditioning, status
-    tmp: np.ndarray  # (3, 3) work
-    rot: np.ndarray  # (3, 3) work
-    Jp: np.ndarray  # (m, np) work: the passive columns
-    B: np.ndarray  # (m, np) work of the SVD
+    J2: np.ndarray  # (6, nv)
+    drift: np.ndarray  # (m,)
+
+
+class SvdWork(NamedTuple):
+    Jp: np.ndarray  # (m, np): the passive columns
+    B: np.ndarray  # (m, np)
     s: np.ndarray  # (np,) singular values
     U: np.ndarray  # (m, np)
-    Vw: np.ndarray  # (np, np) the SVD's turning V
+    Vw: np.ndarray  # (np, np) the turning V
     Vs: np.ndarray  # (np, np) its sorted copy
-    G: np.ndarray  # (nv, na) the velocity basis being built
+
+
+class PointWork(NamedTuple):
+    G: np.ndarray  # (nv, na) the basis being built
     v: np.ndarray  # (nv,)
     a0: np.ndarray  # (nv,)
-    drift: np.ndarray  # (m,)
     dv: np.ndarray  # (nv,)
+
+
+class StepWork(NamedTuple):
     theta: np.ndarray  # (na,)
     tau: np.ndarray  # (na,)
     Mx: np.ndarray  # (n, n)
@@ -721,6 +773,17 @@ class _Scratch(NamedTuple):
     ang: np.ndarray  # (3, n)
     y: np.ndarray  # (2 n,) the integrator's state
     yi: np.ndarray  # (2 n,) a stage's state
+
+
+class Scratch(NamedTuple):
+    """A run's state and work arrays, in the groups the kernel's functions take."""
+
+    kin: Kinematics
+    warm: WarmStart
+    closure: ClosureWork
+    svd: SvdWork
+    point: PointWork
+    step: StepWork
 
 
 def _rank_of(s):
@@ -741,81 +804,86 @@ def _pinv_into(s, U, V, rank, out):
             out[i, j] = acc
 
 
-def _svd_of_passive(T, S, V0):
-    """S.s, S.U, S.Vs <- the SVD of J's passive columns, warm-started by V0 (turned in place); returns converged."""
-    for i in range(S.J.shape[0]):
-        for k in range(len(T.passive_v)):
-            S.Jp[i, k] = S.J[i, T.passive_v[k]]
-    return _jacobi_svd(S.Jp, V0, S.B, S.s, S.U, S.Vs)
+def _svd_of_passive(passive, J, svd, V0):
+    """svd.s, svd.U, svd.Vs <- the SVD of J's passive columns, warm-started by V0 (turned in place); returns converged."""
+    for i in range(J.shape[0]):
+        for k in range(len(passive)):
+            svd.Jp[i, k] = J[i, passive[k]]
+    return _jacobi_svd(svd.Jp, V0, svd.B, svd.s, svd.U, svd.Vs)
 
 
-def _point(T, S, x, x_dot, rank0, tol, newton_steps):
+def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, dv, x, tol, newton_steps):
+    """(q, status): the chord-Newton assembly at x from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
+    passive, m = actuation.passive, len(work.r)
+    if warm.flags[0]:
+        q = _integrate(joints, warm.q, _mv(warm.H, x - warm.x))
+    else:
+        q = warm.q.copy()
+    for i in range(len(actuation.q)):
+        q[actuation.q[i]] = x[i]
+    for _ in range(newton_steps):
+        _positions(joints, q, kin)
+        if not _closure_rows(dofs, closures, kin, work):
+            return q, NOT_ASSEMBLED
+        if _dot(work.r, work.r) <= tol * tol:
+            return q, OK
+        if not warm.flags[1]:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
+            svd.Vw[:, :] = np.eye(len(passive))
+            _svd_of_passive(passive, work.J, svd, svd.Vw)
+            _pinv_into(svd.s, svd.U, svd.Vs, _rank_of(svd.s), warm.pinv)
+        dv[:] = 0.0
+        for i in range(len(passive)):
+            acc = 0.0
+            for k in range(m):
+                acc += warm.pinv[i, k] * work.r[k]
+            dv[passive[i]] = -acc
+        q = _integrate(joints, q, dv)
+    return q, NOT_ASSEMBLED
+
+
+def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     """q, v, H, a0 at (x, x_dot) into S (as ``ActuatedCoordinates.point``); returns (q, v, H, a0, status).
 
     v, H and a0 are S's own arrays, valid until the next call.
     """
-    nv = len(T.armature)
-    n_p, na, m = len(T.passive_v), len(T.actuated_v), len(S.r)
-    if S.flags[0]:
-        q = _integrate(T, S.q, _mv(S.H, x - S.x))
-    else:
-        q = S.q.copy()
-    for i in range(na):
-        q[T.actuated_q[i]] = x[i]
-    converged = False
-    for _ in range(newton_steps):
-        _positions(T, q, S.R, S.P, S.AX, S.tmp, S.rot)
-        if not _closure_rows(T, S.R, S.P, S.AX, S.r, S.J, S.J1, S.J2):
-            return q, S.v, S.G, S.a0, NOT_ASSEMBLED
-        if _dot(S.r, S.r) <= tol * tol:
-            converged = True
-            break
-        S.dv[:] = 0.0
-        if not S.flags[1]:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
-            S.Vw[:, :] = np.eye(n_p)
-            _svd_of_passive(T, S, S.Vw)
-            _pinv_into(S.s, S.U, S.Vs, _rank_of(S.s), S.pinv)
-        for i in range(n_p):
-            acc = 0.0
-            for k in range(m):
-                acc += S.pinv[i, k] * S.r[k]
-            S.dv[T.passive_v[i]] = -acc
-        if not S.flags[1]:
-            S.pinv[:, :] = 0.0
-        q = _integrate(T, q, S.dv)
-    if not converged:
-        return q, S.v, S.G, S.a0, NOT_ASSEMBLED
+    joints, dofs, bodies, closures, actuation = tree
+    kin, warm, work, svd, pw = S.kin, S.warm, S.closure, S.svd, S.point
+    G, v, a0 = pw.G, pw.v, pw.a0
+    passive = actuation.passive
+    nv, n_p, na, m = len(bodies.armature), len(passive), len(actuation.v), len(work.r)
+    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw.dv, x, tol, newton_steps)
+    if status != OK:
+        return q, v, G, a0, status
     residual = 0.0
     for i in range(m):
-        residual = max(residual, abs(S.r[i]))
-    S.Vw[:, :] = S.V
-    if not _svd_of_passive(T, S, S.Vw):
-        return q, S.v, S.G, S.a0, RANK_CHANGED
-    rank = _rank_of(S.s)
+        residual = max(residual, abs(work.r[i]))
+    svd.Vw[:, :] = warm.V
+    if not _svd_of_passive(passive, work.J, svd, svd.Vw):
+        return q, v, G, a0, RANK_CHANGED
+    rank = _rank_of(svd.s)
     if rank != rank0:
-        return q, S.v, S.G, S.a0, RANK_CHANGED
-    _pinv_into(S.s, S.U, S.Vs, rank, S.pinv)
-    G = S.G
+        return q, v, G, a0, RANK_CHANGED
+    _pinv_into(svd.s, svd.U, svd.Vs, rank, warm.pinv)
     G[:, :] = 0.0
     for i in range(na):
-        G[T.actuated_v[i], i] = 1.0
+        G[actuation.v[i], i] = 1.0
     for i in range(n_p):
         for col in range(na):
             acc = 0.0
             for k in range(m):
-                acc += S.pinv[i, k] * S.J[k, T.actuated_v[col]]
-            G[T.passive_v[i], col] = -acc
+                acc += warm.pinv[i, k] * work.J[k, actuation.v[col]]
+            G[passive[i], col] = -acc
     if rank < n_p:  # internal modes: the zero-momentum basis
         N = np.zeros((nv, n_p - rank))
         for i in range(n_p):
             for k in range(n_p - rank):
-                N[T.passive_v[i], k] = S.Vs[i, rank + k]
-        NMN = _mass_projection(T, S.R, S.P, S.AX, N, N)
-        NMG = _mass_projection(T, S.R, S.P, S.AX, N, G)
+                N[passive[i], k] = svd.Vs[i, rank + k]
+        NMN = _mass_projection(dofs, bodies, kin, N, N)
+        NMG = _mass_projection(dofs, bodies, kin, N, G)
         for col in range(na):
             y, positive = _cholesky_solve(NMN, NMG[:, col].copy())
             if not positive:
-                return q, S.v, S.G, S.a0, NOT_POSITIVE
+                return q, v, G, a0, NOT_POSITIVE
             for i in range(nv):
                 acc = 0.0
                 for k in range(len(y)):
@@ -825,23 +893,23 @@ def _point(T, S, x, x_dot, rank0, tol, newton_steps):
         acc = 0.0
         for col in range(na):
             acc += G[i, col] * x_dot[col]
-        S.v[i] = acc
-    _velocities(T, S.v, S.P, S.AX, S.W, S.PD)
-    _closure_drift(T, S.v, S.R, S.P, S.AX, S.W, S.PD, S.drift)
-    S.a0[:] = 0.0
+        v[i] = acc
+    _velocities(joints, v, kin)
+    _closure_drift(dofs, closures, v, kin, work.drift)
+    a0[:] = 0.0
     for i in range(n_p):
         acc = 0.0
         for k in range(m):
-            acc += S.pinv[i, k] * S.drift[k]
-        S.a0[T.passive_v[i]] = -acc
-    S.x[:] = x
-    S.q[:] = q
-    S.H[:, :] = G
-    S.V[:, :] = S.Vs
-    S.flags[0], S.flags[1] = 1, 1
-    S.out[0] = residual
-    S.out[1] = S.s[rank - 1] / S.s[0] if rank > 0 else 1.0
-    return q, S.v, G, S.a0, OK
+            acc += warm.pinv[i, k] * work.drift[k]
+        a0[passive[i]] = -acc
+    warm.x[:] = x
+    warm.q[:] = q
+    warm.H[:, :] = G
+    warm.V[:, :] = svd.Vs
+    warm.flags[0], warm.flags[1] = 1, 1
+    warm.out[0] = residual
+    warm.out[1] = svd.s[rank - 1] / svd.s[0] if rank > 0 else 1.0
+    return q, v, G, a0, OK
 
 
 def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
@@ -861,17 +929,18 @@ def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
         tau[i] = combined[k, i, column] + f * slopes[k, i, column] - kp[gain] * theta[i] - kd[gain] * theta_dot[i]
 
 
-def _evaluate(T, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
-    """(x_ddot, q, status) of one reduced state under the law; S.tau, S.v and S.Mx hold the rest."""
-    q, v, H, a0, status = _point(T, S, x, x_dot, rank0, tol, newton_steps)
+def _evaluate(tree, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
+    """(x_ddot, q, status) of one reduced state under the law; S.step.tau, S.point.v and S.step.Mx hold the rest."""
+    q, v, H, a0, status = _point(tree, S, x, x_dot, rank0, tol, newton_steps)
     n = len(x)
     if status != OK:
         return np.zeros(n), q, status
+    step, actuated_q = S.step, tree.actuation.q
     for i in range(n):
-        S.theta[i] = q[T.actuated_q[i]]
-    _law(t, S.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, S.tau)
-    _reduced_terms(T, v, a0, H, S)
-    x_ddot, positive = _cholesky_solve(S.Mx, S.tau - S.b)
+        step.theta[i] = q[actuated_q[i]]
+    _law(t, step.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, step.tau)
+    _reduced_terms(tree.dofs, tree.bodies, S.kin, v, a0, H, step)
+    x_ddot, positive = _cholesky_solve(step.Mx, step.tau - step.b)
     if not positive:
         return x_ddot, q, NOT_POSITIVE
     for i in range(n):
@@ -880,27 +949,27 @@ def _evaluate(T, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
     return x_ddot, q, OK
 
 
-def _run(T, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start):
+def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start):
     """One reduced simulation into X, XD, Q, V, TAU (steps + 1 rows); returns (status, rows stored, drift).
 
     Mx0 and start[0] get H^T M H and J_p's conditioning at the start, for the caller's start checks.
     """
     n = len(x0)
-    y, yi = S.y, S.yi
+    y, yi = S.step.y, S.step.yi
     y[:n], y[n:] = x0, x_dot0
     stages = len(bw)
     K = np.empty((stages, 2 * n))
     drift = 0.0
     for k in range(steps + 1):
         t = k * dt
-        x_ddot, q, status = _evaluate(T, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
+        x_ddot, q, status = _evaluate(tree, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
         if status != OK:
             return status, k, drift
         if k == 0:
-            Mx0[:, :] = S.Mx
-            start[0] = S.out[1]
-        X[k], XD[k], Q[k], V[k], TAU[k] = y[:n], y[n:], q, S.v, S.tau
-        drift = max(drift, S.out[0])
+            Mx0[:, :] = S.step.Mx
+            start[0] = S.warm.out[1]
+        X[k], XD[k], Q[k], V[k], TAU[k] = y[:n], y[n:], q, S.point.v, S.step.tau
+        drift = max(drift, S.warm.out[0])
         if k == steps:
             break
         if semi_implicit:
@@ -915,7 +984,7 @@ def _run(T, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, 
                     if a[i, j] != 0.0:
                         for l in range(2 * n):
                             yi[l] += dt * a[i, j] * K[j, l]
-                stage_ddot, _, status = _evaluate(T, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
+                stage_ddot, _, status = _evaluate(tree, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
                 if status != OK:
                     return status, k + 1, drift
                 K[i, :n], K[i, n:] = yi[n:], stage_ddot
@@ -930,14 +999,22 @@ def _run(T, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, 
 
 def _one_run(batch, b):
     """Run b's scratch: views into the batch's (B, ...) scratch arrays."""
-    return _Scratch(batch.x[b], batch.q[b], batch.H[b], batch.pinv[b], batch.V[b], batch.flags[b], batch.R[b], batch.P[b], batch.AX[b], batch.W[b], batch.PD[b], batch.r[b], batch.J[b], batch.J1[b], batch.J2[b], batch.out[b], batch.tmp[b], batch.rot[b], batch.Jp[b], batch.B[b], batch.s[b], batch.U[b], batch.Vw[b], batch.Vs[b], batch.G[b], batch.v[b], batch.a0[b], batch.drift[b], batch.dv[b], batch.theta[b], batch.tau[b], batch.Mx[b], batch.b[b], batch.Iw[b], batch.lin[b], batch.ang[b], batch.y[b], batch.yi[b])  # fmt: skip
+    kin, warm, work, svd, pw, step = batch
+    return Scratch(
+        Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.tmp[b], kin.rot[b]),
+        WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.flags[b], warm.out[b]),
+        ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
+        SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
+        PointWork(pw.G[b], pw.v[b], pw.a0[b], pw.dv[b]),
+        StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.Iw[b], step.lin[b], step.ang[b], step.y[b], step.yi[b]),
+    )
 
 
-def _batch(T, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start, status, drift):
+def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start, status, drift):
     """B runs, each as :func:`_run` from its own start with its own scratch; status and drift per run."""
     for b in range(x0.shape[0]):
-        result = _run(T, _one_run(scratch, b), x0[b], x_dot0[b], law, b, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps,
-                      X[b], XD[b], Q[b], V[b], TAU[b], Mx0[b], start[b : b + 1])  # fmt: skip
+        result = _run(tree, _one_run(scratch, b), x0[b], x_dot0[b], law, b, a, bw, c, semi_implicit, dt, steps, rank0, tol,
+                      newton_steps, X[b], XD[b], Q[b], V[b], TAU[b], Mx0[b], start[b : b + 1])  # fmt: skip
         status[b], drift[b] = result[0], result[2]
 
 
@@ -945,15 +1022,15 @@ def _batch(T, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, rank
 
 _KERNEL_FUNCTIONS = (
     "_mm", "_mv", "_dot", "_cross", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_solve",
-    "_jacobi_svd", "_row3", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3", "_matmul3_into", "_positions",
-    "_velocities", "_column", "_point_jacobian", "_point_bias", "_frame_points", "_frame_error", "_closure_rows",
-    "_closure_drift", "_integrate", "_body", "_body_jacobian_times", "_add_inertia_products", "_has_inertia",
-    "_mass_projection", "_reduced_terms",
-    "_rank_of", "_pinv_into", "_svd_of_passive", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
+    "_jacobi_svd", "_row3", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3",
+    "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias", "_frame_points",
+    "_frame_error", "_closure_rows", "_closure_drift", "_integrate", "_body", "_body_jacobian_times",
+    "_add_inertia_products", "_mass_projection", "_reduced_terms", "_rank_of", "_pinv_into", "_svd_of_passive",
+    "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias"})
+_INLINED = frozenset({"_row3", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot"})
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
 
 _compiled: dict[str, object] = {}
@@ -979,23 +1056,27 @@ def numba_available() -> bool:
     return True
 
 
-def new_scratch(tree: Tree, coordinates, batch: int = 1) -> _Scratch:
-    """The scratch of ``batch`` runs, each field (B, ...), every warm start at the coordinates' reference
+def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
+    """The scratch of ``batch`` runs, each array (B, ...), every warm start at the coordinates' reference
     (as ``ActuatedCoordinates.create_data``); :func:`_one_run` takes one run's views."""
-    nv, nj = len(tree.armature), len(tree.parent)
-    n, n_p, m = len(tree.actuated_q), len(tree.passive_v), int(tree.closure_kind.sum())
+    nv, nj = len(tree.bodies.armature), len(tree.joints.parent)
+    n, n_p, m = len(tree.actuation.q), len(tree.actuation.passive), int(tree.closures.rows.sum())
     q = coordinates.q_reference.copy()
     R = np.zeros((nj, 3, 3))
     R[0] = np.eye(3)
-    one = (
-        q[tree.actuated_q].copy(), q, np.zeros((nv, n)), np.zeros((n_p, m)), np.eye(n_p), np.zeros(2, np.int64),
-        R, np.zeros((nj, 3)), np.zeros((nv, 3)), np.zeros((nj, 3)), np.zeros((nj, 3)),
-        np.zeros(m), np.zeros((m, nv)), np.zeros((6, nv)), np.zeros((6, nv)), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)),
-        np.zeros((m, n_p)), np.zeros((m, n_p)), np.zeros(n_p), np.zeros((m, n_p)), np.zeros((n_p, n_p)), np.zeros((n_p, n_p)),
-        np.zeros((nv, n)), np.zeros(nv), np.zeros(nv), np.zeros(m), np.zeros(nv), np.zeros(n), np.zeros(n),
-        np.zeros((n, n)), np.zeros(n), np.zeros((3, 3)), np.zeros((3, n)), np.zeros((3, n)), np.zeros(2 * n), np.zeros(2 * n),
-    )  # fmt: skip
-    return _Scratch(*(np.repeat(field[None], batch, axis=0) for field in one))
+
+    def many(*arrays):
+        return tuple(np.repeat(np.asarray(a)[None], batch, axis=0) for a in arrays)
+
+    z = np.zeros
+    return Scratch(
+        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((3, 3)), z((3, 3)))),
+        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), z(2, np.int64), z(2))),
+        ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
+        SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
+        PointWork(*many(z((nv, n)), z(nv), z(nv), z(nv))),
+        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((3, 3)), z((3, n)), z((3, n)), z(2 * n), z(2 * n))),
+    )
 
 
 def law_arrays(law) -> tuple:
@@ -1057,7 +1138,7 @@ def run_batch(coordinates, law, x0, x_dot0, tableau, dt: float, steps: int) -> C
     (None: semi-implicit Euler) at step dt for ``steps`` steps."""
     tree = tree_of(coordinates.mech)
     B, n = x0.shape
-    nq, nv = len(coordinates.q_reference), len(tree.armature)
+    nq, nv = len(coordinates.q_reference), len(tree.bodies.armature)
     scratch = new_scratch(tree, coordinates, B)
     X, XD = np.full((B, steps + 1, n), np.nan), np.full((B, steps + 1, n), np.nan)
     Q, V, TAU = np.full((B, steps + 1, nq), np.nan), np.full((B, steps + 1, nv), np.nan), np.full((B, steps + 1, n), np.nan)
@@ -1067,4 +1148,4 @@ def run_batch(coordinates, law, x0, x_dot0, tableau, dt: float, steps: int) -> C
                      int(steps), int(coordinates.rank), float(coordinates.tol), NEWTON_STEPS, X, XD, Q, V, TAU, Mx0, start, status, drift)  # fmt: skip
     return CompiledRuns(X, XD, Q, V, TAU, Mx0, start, status, drift)
 
-__all__ = ["CompiledRuns", "Tree", "applicable", "kernel", "run_batch", "tree_of", "unsupported_reason"]
+__all__ = ["CompiledRuns", "Scratch", "Tree", "applicable", "kernel", "new_scratch", "run_batch", "tree_of", "unsupported_reason"]
