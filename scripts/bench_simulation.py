@@ -16,7 +16,10 @@ Rows (the issue's acceptance in brackets):
    leg, RSSR): the generic reduced simulation (closedloop.simulate_reduced on
    ActuatedCoordinates) per step over a Python mj_step loop of its MuJoCo twin
    under the same FeedForwardPD law [<= 2], and the generic batched rollout,
-   B = 256, per run-step over mujoco.rollout on one thread [<= 1].
+   B = 256, per run-step over mujoco.rollout on one thread [<= 1]. Both take
+   the compiled route of closedloop._compiled (their default); the first
+   generic simulation of a fresh install compiles it (about a minute), so
+   the rows take the best of their rounds (--repeats, at least 2).
 
 The head-to-head timings of each row group are interleaved round by round
 (``interleaved``), so that both sides of a ratio meet the same machine load;

@@ -55,7 +55,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._assembly import ASSEMBLY_TOLERANCE
-from ._closures import RANK_TOLERANCE
+from ._closures import RANK_TOLERANCE, _log3_coefficients  # compiled here too: the one Jlog3 series
 from ._coordinates import NEWTON_STEPS
 
 REVOLUTE, PRISMATIC, SPHERICAL = 0, 1, 2
@@ -265,18 +265,6 @@ def _log3(E):
     theta = math.atan2(s, c)
     scale = 1.0 + theta * theta / 6.0 if s < 1e-8 else theta / s
     return r * scale, True
-
-
-def _log3_coefficients(theta):
-    """(beta, beta'/theta) of Jlog3 (``_closures._log3_coefficients``)."""
-    if theta < 1e-2:
-        t2 = theta * theta
-        return 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0, 1.0 / 360.0 + t2 / 7560.0
-    half = 0.5 * theta
-    cot = math.cos(half) / math.sin(half)
-    beta = 1.0 / theta**2 - cot / (2.0 * theta)
-    beta_prime = -2.0 / theta**3 + cot / (2.0 * theta**2) + 1.0 / (4.0 * theta * math.sin(half) ** 2)
-    return beta, beta_prime / theta
 
 
 def _cholesky_solve(A, b):
