@@ -290,3 +290,22 @@ def test_host_exposes_the_page_deliberately(tmp_path):
         process.send_signal(signal.SIGINT)
         finish(process, EXIT_TIMEOUT)
     assert not listening(port)
+
+
+def test_a_second_ctrl_c_while_stopping_is_no_traceback(tmp_path):
+    """Ctrl-C held while serving (the later ones land while the server stops): "stopped", exit 0, no traceback."""
+    process, port, server, line = serving_cli(tmp_path)
+    try:
+        for pause in (0.01, 0.02, 0.04, 0.08, 0.0):  # a held key: the later ones land during the stop and the exit
+            process.send_signal(signal.SIGINT)
+            time.sleep(pause)
+        returncode, stdout, stderr = finish(process, EXIT_TIMEOUT)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert returncode == 0 and "stopped" in stdout, (returncode, stderr)
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    deadline = time.monotonic() + SOCKET_TIMEOUT
+    while (alive(server) or listening(port)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not alive(server) and listening(port) == set()

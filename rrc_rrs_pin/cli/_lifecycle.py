@@ -102,6 +102,12 @@ def stdout_exit(prog: str, error: OSError) -> int:
     return EXIT_ERROR
 
 
+def ignore_further_interrupts() -> None:
+    """From now on, ignore Ctrl-C: the command is stopping, and a second Ctrl-C (or the terminal's repeat) must
+    not cut its cleanup short (the server's shutdown) or kill it at the interpreter's exit, which loses its output."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def quiet_interrupts() -> Iterator[None]:
     """Ignore Ctrl-C for the duration, e.g. while worker processes are spawned.
@@ -141,6 +147,7 @@ def run_command(prog: str, body: Callable[[], int], interrupted: str = "nothing 
     except StdoutError as error:
         return stdout_exit(prog, error)
     except KeyboardInterrupt:
+        ignore_further_interrupts()
         print(f"{prog}: interrupted; {interrupted}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Terminated as terminated:

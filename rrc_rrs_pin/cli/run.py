@@ -194,7 +194,7 @@ def _animation_frames(result):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ._lifecycle import StdoutError, Terminated, guard_stdout, install_signal_handlers, stdout_exit, terminated_exit
+    from ._lifecycle import StdoutError, Terminated, guard_stdout, ignore_further_interrupts, install_signal_handlers, quiet_interrupts, stdout_exit, terminated_exit
 
     args = build_parser().parse_args(argv)
     install_signal_handlers()
@@ -250,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
             stage = "serving"
             print(f"meshcat: {viewer.url}  (animating at {args.speed:g}x, Ctrl-C to stop){exposure_note(args.host)}", flush=True)
             frames, frame_dt = _animation_frames(result)
-            viewer.play(frames, frame_dt, speed=args.speed, loop=True)
+            viewer.play(frames, frame_dt, speed=args.speed, loop=True)  # returns on Ctrl-C, the normal stop
+            ignore_further_interrupts()
             print("stopped", flush=True)
             return 0
         except ViewerError as error:
@@ -263,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROG}: error: {error}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:
+        ignore_further_interrupts()
         if stage == "serving":
             print("stopped")
             return 0
@@ -275,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         return stdout_exit(PROG, error)
     finally:
         if viewer is not None:
-            viewer.close()
+            with quiet_interrupts():  # a second Ctrl-C while the server stops must not end in a traceback
+                viewer.close()
 
 
 if __name__ == "__main__":

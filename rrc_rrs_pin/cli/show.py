@@ -277,6 +277,7 @@ def _show(args) -> int:
     from .. import closedloop
     from ..errors import ParameterError, ViewerError
     from ..outputs import CsvStream, OutputSet, write_json
+    from ._lifecycle import ignore_further_interrupts, quiet_interrupts
 
     _check_arguments(args)
     mech = closedloop.load_mechanism(args.file, args.closures, root=args.root, visuals=not args.skeleton)
@@ -309,11 +310,13 @@ def _show(args) -> int:
             return 0
         print(f"meshcat: {viewer.url}  (Ctrl-C to stop){exposure_note(args.host)}", flush=True)
         viewer.play(frames, frame_dt, loop=True)  # returns on Ctrl-C, the normal stop
+        ignore_further_interrupts()
         print("stopped", flush=True)
         return 0
     finally:
         if viewer is not None:
-            viewer.close()
+            with quiet_interrupts():  # a second Ctrl-C while the server stops must not end in a traceback
+                viewer.close()
 
 
 def main(argv: list[str] | None = None) -> int:
