@@ -128,6 +128,7 @@ def test_a_run_the_kernel_stops_is_rerun_by_python(tmp_path):
     with pytest.raises(closedloop.SimulationError) as auto:
         closedloop.simulate_reduced(coords, theta, np.zeros(n), limp, dt=1e-3, duration=3.0)
     assert str(auto.value) == str(python)
+    assert "reaches a direct singularity" in str(python) and isinstance(python.cause, closedloop.SingularConfigurationError)
     assert np.array_equal(auto.value.partial.x, python.partial.x)
 
 

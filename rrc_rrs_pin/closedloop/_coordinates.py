@@ -54,13 +54,18 @@ from ._closures import (
     rank_of_singular_values,
     residual_and_jacobian,
 )
-from ._errors import ParameterError, SingularConfigurationError
+from ._errors import ClosureError, ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 
 DIRECT_SINGULARITY_TOLERANCE = 1e-4
 """Smallest singular value of the passive closure Jacobian, relative to its largest, a start may have [-]:
 below it the passive joints move 1e4 times faster than the actuators, and a damped assembly
 stops about sqrt(its tolerance) = 1e-6 short of the singularity itself."""
+
+NEAR_DIRECT_SINGULARITY = 1e-2
+"""J_p's smallest singular value over its largest at the last good point below which a failed assembly is
+reported as the direct singularity it almost surely is (the passive joints then move 100 times faster than
+the actuators) [-]."""
 
 NEWTON_STEPS = 6
 """Plain Newton steps tried from the predicted configuration before the damped assembly takes over."""
@@ -212,7 +217,17 @@ class ActuatedCoordinates(Coordinates):
 
     def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
         mech = self.mech
-        q, J = self._assemble(data, x)
+        try:
+            q, J = self._assemble(data, x)
+        except ClosureError as error:
+            if data.H is None or data.conditioning >= NEAR_DIRECT_SINGULARITY:
+                raise
+            values = ", ".join(f"{n} = {v:.6g}" for n, v in zip(self.names, x))
+            raise SingularConfigurationError(
+                f"at ({values}) the mechanism cannot be assembled: the motion reaches a direct singularity (the passive "
+                f"joints' closure Jacobian was down to {data.conditioning:.3g} of its largest singular value at the last "
+                f"assembled point, where the actuators stop determining the motion); {error}"
+            ) from error
         passive = mech.passive_v
         J_p = J[:, passive]
         U, s, Vt = np.linalg.svd(J_p)
