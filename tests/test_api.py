@@ -89,7 +89,7 @@ def test_the_readme_documents_every_export():
 
 
 SAME_MEANING = {
-    "load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_mechanism.py"},
+    "load_mechanism": {"rrc_rrs_pin/rrc_rrs/model.py", "rrc_rrs_pin/closedloop/_loading.py"},
     "generalized_inertia": {"rrc_rrs_pin/rrc_rrs/dynamics.py", "rrc_rrs_pin/closedloop/_batched.py"},
     "simulate_reduced": {"rrc_rrs_pin/rrc_rrs/reduced.py", "rrc_rrs_pin/closedloop/_reduced.py"},
     "rollout": {"rrc_rrs_pin/rrc_rrs/rollout.py", "rrc_rrs_pin/closedloop/_rollout.py"},

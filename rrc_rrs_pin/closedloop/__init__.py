@@ -38,10 +38,8 @@ _EXPORTS = {
         "TrajectoryInverseDynamics",
     ),
     "_laws": ("FeedForwardPD", "grid_position"),
-    "_mechanism": (
-        "build_mechanism", "frame_id", "joint_id", "load_mechanism", "Mechanism", "mechanism_from_model", "MechanismData",
-        "ROOTS",
-    ),
+    "_loading": ("load_mechanism",),
+    "_mechanism": ("build_mechanism", "frame_id", "joint_id", "Mechanism", "mechanism_from_model", "MechanismData", "ROOTS"),
     "_mjcf_export": ("mjcf_twin", "MjcfTwin"),
     "_mjcf_import": ("load_mjcf", "MjcfMechanism", "MujocoCoordinates"),
     "_motion": ("actuated_motion", "Motion"),
@@ -95,16 +93,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
         trajectory_inverse_dynamics,
     )
     from ._laws import FeedForwardPD, grid_position
-    from ._mechanism import (
-        ROOTS,
-        Mechanism,
-        MechanismData,
-        build_mechanism,
-        frame_id,
-        joint_id,
-        load_mechanism,
-        mechanism_from_model,
-    )
+    from ._loading import load_mechanism
+    from ._mechanism import ROOTS, Mechanism, MechanismData, build_mechanism, frame_id, joint_id, mechanism_from_model
     from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
     from ._motion import Motion, actuated_motion

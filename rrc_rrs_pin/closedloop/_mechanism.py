@@ -16,9 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._errors import ParameterError, unknown_name_message
-from ._files import MAX_MODEL_BYTES, read_text_file
 from ._spec import Closure, ClosureSpec
-from ._template import render_template
 
 
 class MechanismData(pin.Data):
@@ -394,63 +392,3 @@ def mechanism_from_model(
         base_joint=model.names[free[0]] if floating else None,
         **extra,
     )
-
-
-MJCF_SUFFIXES = (".xml", ".mjcf")
-"""Files read as MuJoCo's MJCF by load_mechanism."""
-
-
-def load_mechanism(
-    description: str | Path,
-    closures: str | Path | None = None,
-    *,
-    package_dirs: list[str] | None = None,
-    visuals: bool = True,
-    root: str | None = None,
-    merge_ball_joints: bool = False,
-    parameters: dict[str, float] | None = None,
-) -> Mechanism:
-    """Load a mechanism from a URDF and a closures file (TOML or Gepetto's robot.yaml), or from one MJCF file.
-
-    Args:
-        description: path to the URDF of the spanning tree, or to an MJCF
-            (``.xml``/``.mjcf``: see :func:`load_mjcf`).
-        closures: path to the closures TOML, or to a ``robot.yaml``; None
-            for an MJCF, whose ``<equality>`` and ``<actuator>`` say it.
-        package_dirs: folders to resolve ``package://`` meshes in (default:
-            the URDF's folder and its parent).
-        visuals: load the visuals; False needs no meshes.
-        root: the URDF's root: None/"fixed", or "free_flyer" (see
-            :func:`build_mechanism`); an MJCF's ``free`` joint is its own.
-        merge_ball_joints: merge three concurrent revolutes through massless links into one spherical joint (see _simplify).
-        parameters: the URDF is a template: the value of each ``${name}`` placeholder
-            (see ``_template``; a Template's ``placeholders()`` gives them).
-
-    Raises:
-        ParameterError: a file is missing or malformed, or a name is unknown.
-    """
-    if not isinstance(description, (str, os.PathLike)):
-        raise ParameterError(f"the robot description must be a path (URDF or MJCF), got {description!r} ({type(description).__name__})")
-    path = Path(description)
-    if path.suffix.lower() in MJCF_SUFFIXES:
-        from ._mjcf_import import load_mjcf  # MJCF needs MuJoCo, which a URDF user need not have
-
-        if parameters is not None:
-            raise ParameterError(f"{path} is an MJCF: parameters= fills a URDF template's ${{name}} placeholders, not an MJCF")
-        if closures is not None:
-            raise ParameterError(f"{path} is an MJCF: its <equality> and <actuator> give the closures and actuation; pass closures=None")
-        if root not in (None, "fixed"):
-            raise ParameterError(f"root={root!r} is for a URDF; an MJCF's floating base is a <freejoint> in the file")
-        mech = load_mjcf(path, visuals=visuals)
-    else:
-        text = read_text_file(path, "URDF", MAX_MODEL_BYTES)
-        if parameters is not None:
-            text = render_template(text, parameters, source=str(path))
-        if closures is None:
-            raise ParameterError(f"{path} is a URDF: it needs a closures file (TOML or robot.yaml) beside it")
-        if package_dirs is None:
-            package_dirs = [str(path.resolve().parent), str(path.resolve().parent.parent)]
-        mech = build_mechanism(text, ClosureSpec.from_file(closures), package_dirs=package_dirs, visuals=visuals, root=root)
-    from ._simplify import merge_revolute_balls  # here: _simplify builds on this module
-
-    return merge_revolute_balls(mech) if merge_ball_joints else mech

@@ -279,7 +279,7 @@ class Template:
 
     def load(self, overrides: Mapping[str, float] | None = None, *, visuals: bool = False):
         """The Mechanism of the design with these parameter values (see ``load_mechanism``)."""
-        from ._mechanism import load_mechanism
+        from ._loading import load_mechanism  # the one upward edge: a template loads its own design
 
         return load_mechanism(self.urdf, self.closures, parameters=self.placeholders(overrides), visuals=visuals)
 
