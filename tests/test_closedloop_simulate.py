@@ -115,9 +115,9 @@ def test_a_start_off_the_closures_is_refused(five_bar):
     _, mech, q0 = five_bar
     off = q0.copy()
     off[mech.joint_index_q("left_elbow")] += 1e-6
-    with pytest.raises(ParameterError, match=r"q0 is off the closures: residual .* > 1e-09.*assemble"):
+    with pytest.raises(ParameterError, match=r"simulate: q0 is off the closures: residual .* above the tolerance 1e-09; build q0 with closedloop.assemble"):
         closedloop.simulate(mech, off, np.zeros(4), _zero(mech), dt=1e-3, duration=0.01)
-    with pytest.raises(ParameterError, match=r"v0 breaks the closures.*consistent_velocity"):
+    with pytest.raises(ParameterError, match=r"simulate: v0 breaks the closures: .* above the tolerance .*consistent_velocity"):
         closedloop.simulate(mech, q0, np.array([1.0, 0.0, 0.0, 0.0]), _zero(mech), dt=1e-3, duration=0.01)
 
 

@@ -61,7 +61,7 @@ def check_work(product, limit, what: str, how_to_raise: str) -> int:
     return int(math.ceil(size)) if size > 0 else 0
 
 
-def require_consistent_state(mech, q, v=None, *, tol: float = STATE_TOLERANCE, what: str = "") -> None:
+def require_consistent_state(mech, q, v=None, *, tol: float = STATE_TOLERANCE, what: str = "", names: tuple[str, str] = ("q", "v")) -> None:
     """Refuse a configuration off the closures, or a velocity that breaks them.
 
     Args:
@@ -70,6 +70,7 @@ def require_consistent_state(mech, q, v=None, *, tol: float = STATE_TOLERANCE, w
         v: velocity (velocities), shape (nv,) or (N, nv), or None to check q only.
         tol: the tolerance, see :data:`STATE_TOLERANCE` [m, rad; relative for v].
         what: the calling function's name, for the message (e.g. "inverse_dynamics").
+        names: what the message calls q and v (e.g. ("q0", "v0") for a start).
 
     Raises:
         ParameterError: |r(q)|_inf > tol (names the residual and ``assemble`` /
@@ -87,8 +88,8 @@ def require_consistent_state(mech, q, v=None, *, tol: float = STATE_TOLERANCE, w
         residual = float(np.abs(closure_residual(mech, data, q[k])).max(initial=0.0))
         if not residual <= tol:
             raise ParameterError(
-                f"{caller}q{where} is off the closures: residual |r(q)| = {residual:.3g} m/rad, above the tolerance "
-                f"{tol:.3g}; build q with closedloop.assemble(mech, theta) or project_configuration(mech, q)"
+                f"{caller}{names[0]}{where} is off the closures: residual |r(q)| = {residual:.3g} m/rad, above the tolerance "
+                f"{tol:.3g}; build {names[0]} with closedloop.assemble(mech, theta) or project_configuration(mech, q)"
             )
         if vs is None:
             continue
@@ -97,6 +98,6 @@ def require_consistent_state(mech, q, v=None, *, tol: float = STATE_TOLERANCE, w
         scale = max(1.0, float((np.abs(J) @ np.abs(vs[k])).max(initial=0.0)))
         if not broken <= tol * scale:
             raise ParameterError(
-                f"{caller}v{where} breaks the closures: |J v| = {broken:.3g}, above the tolerance {tol * scale:.3g}; "
-                "build v with closedloop.consistent_velocity(mech, data, q, theta_dot)"
+                f"{caller}{names[1]}{where} breaks the closures: |J v| = {broken:.3g}, above the tolerance {tol * scale:.3g}; "
+                f"build {names[1]} with closedloop.consistent_velocity(mech, data, q, theta_dot)"
             )

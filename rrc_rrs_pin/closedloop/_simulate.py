@@ -66,6 +66,7 @@ from ._assembly import project_configuration
 from ._closures import closure_jacobian, closure_residual, velocity_owners
 from ._errors import ClosedLoopError, ParameterError, SimulationError
 from ._events import SINGULARITY_POLICIES, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch, locate
+from ._guards import require_consistent_state
 from ._forward import DynamicsSolver, _dense_inertia
 from ._integrators import TABLEAUS, dense_increment, error_ratio, next_step, rk_step
 from ._mechanism import Mechanism
@@ -329,25 +330,10 @@ def simulate(
         # The visible calibration step: lcaba's damping is measured at the start state (zero torques).
         solver.calibrate(q, v, np.zeros(len(mech.actuated)))
     run = _Run(mech, law, solver, forward, baumgarte if use_baumgarte else None, stabilisation in ("projection", "both"), projection_tolerance)
-    _check_start(run, q, v)
+    require_consistent_state(run.mech, q, v, tol=START_TOLERANCE, what="simulate", names=("q0", "v0"))
     watch = singularity_watch if singularity_watch is not None else SingularityWatch(mech, q)
     watch.anchor(q)
     return _integrate(run, watch, q, v, dt, steps, method, rtol, atol, law_timing == "sampled", period, on_singularity, singularity_tolerance)
-
-
-def _check_start(run: _Run, q: np.ndarray, v: np.ndarray) -> None:
-    residual = run.residual(q)
-    if not residual <= START_TOLERANCE:
-        raise ParameterError(
-            f"q0 is off the closures: residual {residual:.3g} > {START_TOLERANCE:g} [m, rad]; "
-            "closedloop.assemble(mech, theta, q0) puts it on them"
-        )
-    Jv = float(np.abs(closure_jacobian(run.mech, run.kdata, q) @ v).max(initial=0.0))
-    if not Jv <= START_TOLERANCE * max(1.0, float(np.abs(v).max())):
-        raise ParameterError(
-            f"v0 breaks the closures: |J v0| = {Jv:.3g} > {START_TOLERANCE:g} max(1, |v0|) [m/s, rad/s]; "
-            "closedloop.consistent_velocity(mech, data, q0, theta_dot) gives one that keeps them"
-        )
 
 
 def _integrate(run: _Run, watch, q, v, dt, steps, method, rtol, atol, sampled, period, on_singularity, tolerance) -> Simulation:
