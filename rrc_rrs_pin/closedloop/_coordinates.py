@@ -55,6 +55,7 @@ from ._closures import (
     residual_and_jacobian,
 )
 from ._errors import ClosureError, ParameterError, SingularConfigurationError
+from ._forward import dense_inertia
 from ._mechanism import Mechanism
 
 DIRECT_SINGULARITY_TOLERANCE = 1e-4
@@ -188,7 +189,6 @@ class ActuatedCoordinates(Coordinates):
         self.mech, self.tol = mech, tol
         self.size, self.names = len(mech.actuated), tuple(mech.actuated)
         self.q_reference = q_reference
-        self._lower = np.tril_indices(mech.model.nv, -1)
         J = closure_jacobian(mech, mech.create_data(), q_reference)
         J_p = J[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
@@ -245,8 +245,7 @@ class ActuatedCoordinates(Coordinates):
         if rank < len(passive):  # internal modes: the zero-momentum basis (module docstring)
             N = np.zeros((mech.model.nv, len(passive) - rank))
             N[passive] = Vt[rank:].T
-            M = pin.crba(mech.model, data.data, q)
-            M[self._lower] = M.T[self._lower]  # crba fills the upper triangle only
+            M = dense_inertia(mech.model, data.data, q)
             MN = M @ N
             G = G - N @ np.linalg.solve(N.T @ MN, MN.T @ G)
         v = G @ x_dot

@@ -57,7 +57,8 @@ KKT_BALANCE_TOLERANCE = 1e-8
 """Relative equation-of-motion residual beyond which even the exact solve is refused [-]."""
 
 
-def _dense_inertia(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+def dense_inertia(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+    """The whole mass matrix M(q): ``pin.crba`` fills only its upper triangle, this mirrors it (the one place that does)."""
     M = pin.crba(model, data, q)
     return np.triu(M) + np.triu(M, 1).T
 
@@ -86,7 +87,7 @@ def kkt_acceleration(
     if baumgarte is not None:
         kp, kd = baumgarte
         gamma = gamma + kd * (J @ v) + kp * _residual_of_placements(_items(mech, data))  # closure_drift left the placements of q
-    M = _dense_inertia(model, data, q)
+    M = dense_inertia(model, data, q)
     h = pin.nonLinearEffects(model, data, q, v).copy()
     U, s, Vt = np.linalg.svd(J)
     rank = rank_of_singular_values(s)

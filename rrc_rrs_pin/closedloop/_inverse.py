@@ -38,6 +38,7 @@ from ._guards import require_consistent_state
 from ._batched import DynamicsWorkspace, _mode_inertia, _workspace_for
 from ._closures import actuation_bases, closure_drift, closure_jacobian
 from ._errors import ParameterError, SingularConfigurationError
+from ._forward import dense_inertia
 from ._mechanism import Mechanism
 from ._motion import Motion, actuated_motion, mode_solve, passive_normal_matrix
 
@@ -142,8 +143,7 @@ def inverse_dynamics(mech: Mechanism, q, v, a) -> InverseDynamics:
     if N.shape[2]:
         M = np.empty((n, nv, nv))
         for k in range(n):
-            upper = pin.crba(model, data, q[k])
-            M[k] = np.triu(upper) + np.triu(upper, 1).T
+            M[k] = dense_inertia(model, data, q[k])
         MN = M @ N
         N_T = np.swapaxes(N, 1, 2)
         delta = -np.linalg.pinv(N_T @ MN, rcond=1e-12) @ (N_T @ generalized[..., None])

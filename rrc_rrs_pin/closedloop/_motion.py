@@ -43,6 +43,7 @@ import pinocchio as pin
 from ._assembly import assemble, project_configuration
 from ._closures import actuation_bases, closure_drift, closure_jacobian
 from ._errors import ClosureError, ParameterError, SingularConfigurationError
+from ._forward import dense_inertia
 from ._mechanism import Mechanism
 
 
@@ -220,8 +221,7 @@ def _resolve_modes(mech: Mechanism, data: pin.Data, Q: np.ndarray, V: np.ndarray
     model = mech.model
     for q, v, a, N in zip(Q, V, A, modes):
         generalized = pin.rnea(model, data, q, v, a)
-        upper = pin.crba(model, data, q)  # crba fills the upper triangle only
-        MN = np.triu(upper) @ N + np.triu(upper, 1).T @ N
+        MN = dense_inertia(model, data, q) @ N
         a += N @ mode_solve(N.T @ MN, -N.T @ generalized)
 
 

@@ -34,6 +34,7 @@ import pinocchio as pin
 from . import _compiled
 from ._batched import DynamicsWorkspace
 from ._closures import closure_residual
+from ._forward import dense_inertia
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
 from ._integrators import DOPRI5, EULER, RK4, rk_step
 from ._mechanism import Mechanism
@@ -118,15 +119,9 @@ class ReducedTerms:
         return Mx, b
 
 
-def single_terms(model: pin.Model, data: pin.Data, p, lower=None) -> tuple[np.ndarray, np.ndarray]:
-    """(H^T M H, H^T rnea(q, v, a0)) of one sample by crba and rnea: ``ReducedTerms``' maths, unbatched.
-
-    ``lower``: ``np.tril_indices(nv, -1)``, to pass when calling often (crba fills the upper triangle only).
-    """
-    M = pin.crba(model, data, p.q)
-    lower = np.tril_indices(model.nv, -1) if lower is None else lower
-    M[lower] = M.T[lower]
-    return p.H.T @ M @ p.H, p.H.T @ pin.rnea(model, data, p.q, p.v, p.a0)
+def single_terms(model: pin.Model, data: pin.Data, p) -> tuple[np.ndarray, np.ndarray]:
+    """(H^T M H, H^T rnea(q, v, a0)) of one sample by crba and rnea: ``ReducedTerms``' maths, unbatched."""
+    return p.H.T @ dense_inertia(model, data, p.q) @ p.H, p.H.T @ pin.rnea(model, data, p.q, p.v, p.a0)
 
 
 def compiled_route(coordinates, law, compiled: bool | None) -> bool:
@@ -196,7 +191,6 @@ def simulate_reduced(
             fields = (dt * np.arange(steps + 1), runs.q[0], runs.v[0], runs.tau[0], drift, drift)
             return ReducedSimulation(*fields, x=runs.x[0], x_dot=runs.x_dot[0])
     data, pdata = coordinates.create_data(), mech.create_data()
-    lower = np.tril_indices(model.nv, -1)
     lean = getattr(law, "actuators", None)
 
     def evaluate(t, x, x_dot):
@@ -208,7 +202,7 @@ def simulate_reduced(
             tau = np.asarray(law(t, p.q, p.v), dtype=float)
         if tau.shape != (na,) or not np.all(np.isfinite(tau)):
             raise ParameterError(f"the torque law returned {tau!r} at t = {t:.6g} s; it must return {na} finite values")
-        Mx, b = single_terms(model, pdata, p, lower)
+        Mx, b = single_terms(model, pdata, p)
         x_ddot = np.linalg.solve(Mx, SH.T @ tau - b)
         return x_ddot, tau, p, Mx
 

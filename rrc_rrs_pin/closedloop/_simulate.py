@@ -67,7 +67,7 @@ from ._closures import closure_jacobian, closure_residual, velocity_owners
 from ._errors import ClosedLoopError, ParameterError, SimulationError
 from ._events import SINGULARITY_POLICIES, SINGULARITY_TOLERANCE, SingularityError, SingularityEvent, SingularityWatch, locate
 from ._guards import require_consistent_state
-from ._forward import DynamicsSolver, _dense_inertia
+from ._forward import DynamicsSolver, dense_inertia
 from ._integrators import TABLEAUS, dense_increment, error_ratio, next_step, rk_step
 from ._mechanism import Mechanism
 
@@ -224,7 +224,7 @@ class _Run:
         J = closure_jacobian(self.mech, self.kdata, q)
         Jv = J @ v
         if float(np.abs(Jv).max(initial=0.0)) > tolerance:
-            M = _dense_inertia(self.model, self.kdata, q)
+            M = dense_inertia(self.model, self.kdata, q)
             m = len(Jv)
             K = np.block([[M, J.T], [J, np.zeros((m, m))]])
             v = v + np.linalg.lstsq(K, np.concatenate([np.zeros(self.nv), -Jv]), rcond=None)[0][: self.nv]
