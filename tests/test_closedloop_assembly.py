@@ -107,3 +107,29 @@ def test_closure_jacobian_is_the_derivative_of_the_residual(tmp_path, rng):
                   - closedloop.closure_residual(mech, data, pin.integrate(mech.model, q, -dq))) / (2 * h)  # fmt: skip
             # Off the closure the 6D Jacobian is the residual's only to first order in the residual itself.
             assert np.abs(fd - J[:, i]).max() < 1e-6 + 0.5 * np.linalg.norm(closedloop.closure_residual(mech, data, q)), (builder.__name__, i)
+
+
+def test_assemble_reports_how_near_a_direct_singularity_it_is():
+    """Assembly.conditioning is s_min/s_max of the passive columns of Pinocchio's own constraint Jacobian (LOCAL
+    frames: the same singular values on the closures): 7.5e-8 at the paper mechanism's theta = 0, an assembly at
+    a direct singularity, and 1.5e-2 at the paper's start."""
+    from rrc_rrs_pin.rrc_rrs import kinematics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
+
+    mech = rrc_rrs_mechanism()
+    start, _ = kinematics.trajectory_state(mech, CycloidTrajectory(), 0.0)
+    for theta, guess in ((np.zeros(3), pin.neutral(mech.model)), (mech.actuator_angles(start), start)):
+        assembly = closedloop.assemble(mech, theta, guess)
+        data = mech.create_data()
+        pin.computeJointJacobians(mech.model, data, assembly.q)
+        cdatas = mech.create_constraint_datas()
+        for cm, cd in zip(mech.constraint_models, cdatas):
+            cm.calc(mech.model, data, cd)
+        J = pin.getConstraintsJacobian(mech.model, data, mech.constraint_models, cdatas)[:, mech.passive_v]
+        s = np.linalg.svd(J, compute_uv=False)
+        rank = int(np.sum(s > 1e-9 * s[0]))
+        print(theta, assembly.conditioning, s[rank - 1] / s[0])
+        assert assembly.conditioning == pytest.approx(s[rank - 1] / s[0], rel=1e-6)
+    assert closedloop.assemble(mech, np.zeros(3)).conditioning < 1e-6
+    assert assembly.conditioning > 1e-2

@@ -14,11 +14,12 @@ At the end each revolute angle is wrapped to within pi of its value in q_guess.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
 
-from ._closures import closure_drift, closure_jacobian, closure_residual, residual_and_jacobian, velocity_basis
+from ._closures import closure_drift, closure_jacobian, closure_residual, rank_of_singular_values, residual_and_jacobian, velocity_basis
 from ._errors import ClosureError, ParameterError
 from ._mechanism import Mechanism
 
@@ -43,11 +44,17 @@ class Assembly:
         q: the tree configuration, shape (nq,).
         residual: the closure residual norm reached [m, rad].
         iterations: Newton steps taken.
+        conditioning: from :func:`assemble` only (NaN otherwise): the passive
+            joints' closure Jacobian's smallest kept singular value over its
+            largest at q [-]; near 0 at a direct singularity, where the
+            actuators no longer fix the passive joints (and the velocity
+            basis, the dynamics and the simulators refuse the state).
     """
 
     q: np.ndarray
     residual: float
     iterations: int
+    conditioning: float = math.nan
 
 
 def _worst_closure(mech: Mechanism, r: np.ndarray) -> str:
@@ -156,7 +163,8 @@ def assemble(mech: Mechanism, theta, q_guess=None, *, tol: float = ASSEMBLY_TOLE
         max_iter: Newton step cap.
 
     Returns:
-        The assembly nearest q_guess: .q (nq,), .residual, .iterations.
+        The assembly nearest q_guess: .q (nq,), .residual, .iterations and
+        .conditioning (near 0 at a direct singularity: see :class:`Assembly`).
 
     Raises:
         ParameterError: on a theta or q_guess of the wrong shape or not finite,
@@ -185,7 +193,10 @@ def assemble(mech: Mechanism, theta, q_guess=None, *, tol: float = ASSEMBLY_TOLE
         raise ParameterError(f"q_guess must be {model.nq} finite values, got shape {q0.shape}")
     q0 = pin.normalize(model, q0)
     q0[mech.actuated_q] = theta
-    return project_configuration(mech, q0, fixed_v=mech.actuated_v, tol=tol, max_iter=max_iter)
+    assembly = project_configuration(mech, q0, fixed_v=mech.actuated_v, tol=tol, max_iter=max_iter)
+    s = np.linalg.svd(closure_jacobian(mech, mech.create_data(), assembly.q)[:, mech.passive_v], compute_uv=False)
+    rank = rank_of_singular_values(s)
+    return dataclasses.replace(assembly, conditioning=float(s[rank - 1] / s[0]) if rank else 1.0)
 
 
 def consistent_velocity(mech: Mechanism, data: pin.Data, q: np.ndarray, theta_dot) -> np.ndarray:
