@@ -158,3 +158,32 @@ def test_a_partial_closure_has_no_compiled_route(tmp_path):
     mech = closedloop.load_mechanism(*partial.distance_delta(tmp_path), visuals=False)
     reason = _compiled.unsupported_reason(mech)
     assert reason is not None and "partial" in reason
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "semi_implicit_euler"])
+def test_the_paper_mechanism_prismatic_joints_and_weld_run_compiled_as_in_python(integrator):
+    """The 2-RRC/1-RRS on ActuatedCoordinates: prismatic (cylinder) joints, a 3d and a 6d closure, which the five
+    test mechanisms do not all have. Its compiled run equals the Python route's over 0.3 s."""
+    from rrc_rrs_pin.rrc_rrs import kinematics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory
+
+    mech = rrc_rrs_mechanism()
+    assert _compiled.unsupported_reason(mech) is None
+    assert {mech.model.joints[j].shortname() for j in range(1, mech.model.njoints)} >= {"JointModelPX"}
+    assert {c.rows for c in mech.closures} == {3, 6}
+    q, _ = kinematics.trajectory_state(mech, CycloidTrajectory(), 3.0)
+    coords = closedloop.ActuatedCoordinates(mech, q)
+    theta0 = mech.actuator_angles(q)
+    t = np.linspace(0.0, 0.3, 601)
+    phase = np.outer(t, np.pi * np.arange(1, 4))
+    w = np.pi * np.arange(1, 4)
+    x, x_dot, x_ddot = theta0 + 0.01 * (1 - np.cos(phase)), 0.01 * w * np.sin(phase), 0.01 * w**2 * np.cos(phase)
+    law = closedloop.FeedForwardPD.tracking(coords, t, x, x_dot, x_ddot, 200.0, 20.0)
+    options = dict(dt=1e-3, duration=0.3, integrator=integrator)
+    fast = closedloop.simulate_reduced(coords, theta0, np.zeros(3), law, compiled=True, **options)
+    slow = closedloop.simulate_reduced(coords, theta0, np.zeros(3), law, compiled=False, **options)
+    for field in ("x", "q", "v", "tau"):
+        a, b = getattr(fast, field), getattr(slow, field)
+        assert np.abs(a - b).max() <= ROUTE_TOLERANCE * max(1.0, np.abs(b).max()), field
+    assert np.abs(fast.x - x[::2]).max() < 1e-3  # and it tracks the reference
