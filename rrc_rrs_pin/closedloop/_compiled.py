@@ -9,8 +9,8 @@ whole run (every step, every stage, the law) is one call:
    then at most ``NEWTON_STEPS`` chord-Newton steps with the last J_p^+
    (exactly ``ActuatedCoordinates._assemble``'s first stage);
 2. the velocity basis G = [I; -J_p^+ J_a] from a one-sided Jacobi SVD of
-   J_p, warm-started from the last point's right singular vectors (one
-   sweep usually suffices at a simulation's pace), and the zero-momentum
+   J_p, warm-started from the last point's right singular vectors (a few
+   sweeps at a simulation's pace, instead of a dozen from scratch), and the zero-momentum
    basis H = G - N (N^T M N)^-1 N^T M G when J_p has a null space N;
 3. a0 = -J_p^+ Jdot v on the passive joints;
 4. H^T M H and H^T rnea(q, v, a0) body by body, with the centre-of-mass
@@ -36,7 +36,7 @@ needs, follows from w_d turning with body j: d w_d/dt = omega_j x w_d, so
 
 and the closure rows and drift are ``_closures``'s formulas on these.
 
-Nothing here decides what is right: any state the kernel cannot take (the
+The kernel raises nothing and decides no error itself: any state it cannot take (the
 chord Newton does not converge, J_p changes rank, a state is not finite,
 H^T M H is not positive definite) ends the compiled run with a status, and
 the caller reruns that run by the Python route, which recovers (the damped
@@ -52,9 +52,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import pinocchio as pin
 
-from ._assembly import ASSEMBLY_TOLERANCE
 from ._closures import RANK_TOLERANCE, _log3_coefficients  # compiled here too: the one Jlog3 series
 from ._coordinates import NEWTON_STEPS
 
