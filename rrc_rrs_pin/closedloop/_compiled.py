@@ -54,7 +54,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ._closures import RANK_TOLERANCE, _log3_coefficients  # compiled here too: the one Jlog3 series
-from ._coordinates import NEWTON_STEPS
+from ._coordinates import DIRECT_SINGULARITY_TOLERANCE, NEWTON_STEPS, ActuatedCoordinates
+from ._laws import FeedForwardPD
 
 REVOLUTE, PRISMATIC, SPHERICAL = 0, 1, 2
 
@@ -233,16 +234,9 @@ def _dot(a, b):
     return s
 
 
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-
-
 def _cross_new(a, b):
-    out = np.empty(3)
-    _cross(a, b, out)
-    return out
+    """a x b as a new array (the weld's array code; the per-body loops use tuples, _cross3)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
 
 def _skew(w):
@@ -355,11 +349,6 @@ def _jacobi_svd(A, V, B, s, U, Vs):
 
 
 # --------------------------------------------------------------------------- the tree
-
-
-def _row3(a):
-    """An array's first three entries as a tuple: 3-vectors travel as tuples, which numba keeps off the heap."""
-    return a[0], a[1], a[2]
 
 
 def _row3i(A, i):
@@ -1007,8 +996,8 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 # --------------------------------------------------------------------------- compilation and the Python face
 
 _KERNEL_FUNCTIONS = (
-    "_mm", "_mv", "_dot", "_cross", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_solve",
-    "_jacobi_svd", "_row3", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3",
+    "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_solve",
+    "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3",
     "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias", "_frame_points",
     "_frame_error", "_closure_rows", "_closure_drift", "_integrate", "_body", "_body_jacobian_times",
     "_add_inertia_products", "_mass_projection", "_reduced_terms", "_rank_of", "_pinv_into", "_svd_of_passive",
@@ -1016,7 +1005,7 @@ _KERNEL_FUNCTIONS = (
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot"})
+_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot"})
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
 
 _compiled: dict[str, object] = {}
@@ -1082,9 +1071,6 @@ def tableau_arrays(tableau) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
 
 def applicable(coordinates, law) -> str | None:
     """Why the compiled route cannot take these coordinates and law (None when it can)."""
-    from ._coordinates import ActuatedCoordinates
-    from ._laws import FeedForwardPD
-
     if type(coordinates) is not ActuatedCoordinates:
         return f"the coordinates are {type(coordinates).__name__}, not ActuatedCoordinates"
     if type(law) is not FeedForwardPD:
@@ -1113,8 +1099,7 @@ class CompiledRuns(NamedTuple):
 
     def start_is_regular(self, b: int) -> bool:
         """Whether run b's start passes the Python route's start checks (else that route raises its own error)."""
-        from ._coordinates import DIRECT_SINGULARITY_TOLERANCE
-        from ._reduced import INERTIA_CONDITION_LIMIT
+        from ._reduced import INERTIA_CONDITION_LIMIT  # _reduced imports this module
 
         return bool(self.conditioning0[b] >= DIRECT_SINGULARITY_TOLERANCE and np.linalg.cond(self.Mx0[b]) <= INERTIA_CONDITION_LIMIT)
 

@@ -15,6 +15,8 @@ inverse dynamics (S H)^T tau_ff = H^T rnea(q, v, H x_ddot + a0).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pinocchio as pin
 
@@ -111,8 +113,7 @@ class FeedForwardPD:
     def select(self, runs) -> FeedForwardPD:
         """The law of the given runs only (indices into the batch); a shared table or gain stays shared."""
         runs = np.asarray(runs, dtype=int)
-        law = object.__new__(FeedForwardPD)
-        law.__dict__.update(self.__dict__)
+        law = copy.copy(self)
 
         def pick(array):
             return array[..., runs] if array.shape[-1] > 1 else array
