@@ -43,6 +43,7 @@ _EXPORTS = {
     "_mjcf_export": ("mjcf_twin", "MjcfTwin"),
     "_mjcf_import": ("load_mjcf", "MjcfMechanism", "MujocoCoordinates"),
     "_motion": ("actuated_motion", "Motion"),
+    "_placeholders": ("render_template",),
     "_reduced": (
         "check_simulation_options", "check_work_size", "MAX_VALUES", "ReducedSimulation", "ReducedTerms", "simulate_reduced",
     ),
@@ -51,7 +52,7 @@ _EXPORTS = {
     "_simulate": ("BAUMGARTE_GAINS", "mechanical_energy", "METHODS", "simulate", "Simulation", "STABILISATIONS", "TorqueLaw"),
     "_spec": ("Closure", "CLOSURE_KINDS", "ClosureSpec"),
     "_task": ("COORDINATES", "PoseIndices", "Task", "TaskKinematics", "TaskPose"),
-    "_template": ("load_template", "MassRule", "render_template", "Template", "TemplateParameter"),
+    "_template": ("load_template", "MassRule", "Template", "TemplateParameter"),
     "_trajectory": ("Cycloid", "task_motion", "task_rates", "TaskMotion"),
     "_workspace": ("Branch", "grid_axes", "grid_poses", "motion_margin", "MotionMargin", "task_map", "TaskMap", "TaskMapper"),
 }  # fmt: skip
@@ -98,13 +99,14 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._mjcf_export import MjcfTwin, mjcf_twin
     from ._mjcf_import import MjcfMechanism, MujocoCoordinates, load_mjcf
     from ._motion import Motion, actuated_motion
+    from ._placeholders import render_template
     from ._reduced import MAX_VALUES, ReducedSimulation, ReducedTerms, check_simulation_options, check_work_size, simulate_reduced
     from ._rollout import ReducedRollout, rollout
     from ._simplify import RevoluteBall, merge_revolute_balls, revolute_balls
     from ._simulate import BAUMGARTE_GAINS, METHODS, STABILISATIONS, Simulation, TorqueLaw, mechanical_energy, simulate
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
     from ._task import COORDINATES, PoseIndices, Task, TaskKinematics, TaskPose
-    from ._template import MassRule, Template, TemplateParameter, load_template, render_template
+    from ._template import MassRule, Template, TemplateParameter, load_template
     from ._trajectory import Cycloid, TaskMotion, task_motion, task_rates
     from ._workspace import Branch, MotionMargin, TaskMap, TaskMapper, grid_axes, grid_poses, motion_margin, task_map
 

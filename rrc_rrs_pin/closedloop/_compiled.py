@@ -54,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._closures import RANK_TOLERANCE, _log3_coefficients  # compiled here too: the one Jlog3 series
-from ._coordinates import DIRECT_SINGULARITY_TOLERANCE, NEWTON_STEPS, ActuatedCoordinates
+from ._coordinates import NEWTON_STEPS, ActuatedCoordinates
 from ._laws import FeedForwardPD
 
 REVOLUTE, PRISMATIC, SPHERICAL = 0, 1, 2
@@ -1096,12 +1096,6 @@ class CompiledRuns(NamedTuple):
     conditioning0: np.ndarray
     status: np.ndarray
     drift: np.ndarray
-
-    def start_is_regular(self, b: int) -> bool:
-        """Whether run b's start passes the Python route's start checks (else that route raises its own error)."""
-        from ._reduced import INERTIA_CONDITION_LIMIT  # _reduced imports this module
-
-        return bool(self.conditioning0[b] >= DIRECT_SINGULARITY_TOLERANCE and np.linalg.cond(self.Mx0[b]) <= INERTIA_CONDITION_LIMIT)
 
 
 def run_batch(coordinates, law, x0, x_dot0, tableau, dt: float, steps: int) -> CompiledRuns:

@@ -1,8 +1,8 @@
 """Loading a mechanism from its files: the one entry point over the formats (URDF + closures, URDF template, MJCF).
 
-It sits above the modules it dispatches to (``_mechanism``'s builder, ``_mjcf_import``, ``_template``,
-``_simplify``), which all build on ``_mechanism``; so none of them imports this one, except
-``Template.load``, a convenience that loads its own design (lazily).
+It sits above the modules it dispatches to (``_mechanism``'s builder, ``_mjcf_import``, ``_placeholders``,
+``_simplify``), which all build on ``_mechanism`` or on nothing; none of them imports this one.
+``_template``'s ``Template.load`` loads its design through it.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from ._mechanism import Mechanism, build_mechanism
 from ._mjcf_import import load_mjcf  # imports MuJoCo only when an MJCF is read
 from ._simplify import merge_revolute_balls
 from ._spec import ClosureSpec
-from ._template import render_template
+from ._placeholders import render_template
 
 MJCF_SUFFIXES = (".xml", ".mjcf")
 """Files read as MuJoCo's MJCF by load_mechanism."""

@@ -34,6 +34,7 @@ import pinocchio as pin
 from . import _compiled
 from ._batched import DynamicsWorkspace
 from ._closures import closure_residual
+from ._coordinates import DIRECT_SINGULARITY_TOLERANCE
 from ._forward import dense_inertia
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
 from ._integrators import DOPRI5, EULER, RK4, rk_step
@@ -138,6 +139,11 @@ def compiled_route(coordinates, law, compiled: bool | None) -> bool:
     return reason is None
 
 
+def compiled_start_is_regular(runs: _compiled.CompiledRuns, b: int) -> bool:
+    """Whether compiled run b's start passes this module's start checks (else the Python route raises its own error)."""
+    return bool(runs.conditioning0[b] >= DIRECT_SINGULARITY_TOLERANCE and np.linalg.cond(runs.Mx0[b]) <= INERTIA_CONDITION_LIMIT)
+
+
 def simulate_reduced(
     coordinates,
     x0,
@@ -186,7 +192,7 @@ def simulate_reduced(
     check_work_size(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
     if compiled_route(coordinates, law, compiled) and law.batch == 1:
         runs = _compiled.run_batch(coordinates, law, x0[None], x_dot0[None], METHODS[integrator], dt, steps)
-        if runs.status[0] == _compiled.OK and runs.start_is_regular(0):
+        if runs.status[0] == _compiled.OK and compiled_start_is_regular(runs, 0):
             drift = float(runs.drift[0])
             fields = (dt * np.arange(steps + 1), runs.q[0], runs.v[0], runs.tau[0], drift, drift)
             return ReducedSimulation(*fields, x=runs.x[0], x_dot=runs.x_dot[0])
