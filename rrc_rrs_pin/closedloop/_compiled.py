@@ -67,6 +67,10 @@ OK, NOT_ASSEMBLED, RANK_CHANGED, NOT_FINITE, NOT_POSITIVE = 0, 1, 2, 3, 4
 JACOBI_SWEEPS = 40
 """Sweeps of the one-sided Jacobi SVD before it gives up (a warm start needs one or two) [-]."""
 
+PARTITION_REFRESH = 1e-3
+"""The partition's conditioning bound 1 / (|A^-1|_F |J_p|_F) below which a point takes the SVD and a new partition
+(the block stays exact to about 1e-16 / this; far above ``RANK_TOLERANCE``, so a rank change always meets the SVD) [-]."""
+
 
 class Joints(NamedTuple):
     """The tree's joints as arrays; joint 0 is the world."""
@@ -259,31 +263,35 @@ def _log3(E):
     return r * scale, True
 
 
-def _cholesky_solve(A, b):
-    """x with A x = b for a symmetric positive definite A (its lower triangle), and False when A is not."""
-    n = A.shape[0]
-    L = np.zeros((n, n))
+def _cholesky_into(A, offset, n, L):
+    """L[:n, :n] <- the Cholesky factor of A's n x n block at (offset, offset) (its lower triangle); False when
+    the block is not positive definite."""
     for i in range(n):
         for j in range(i + 1):
-            s = A[i, j]
+            s = A[offset + i, offset + j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             if i == j:
                 if not s > 0.0:
-                    return b * np.nan, False
+                    return False
                 L[i, i] = math.sqrt(s)
             else:
                 L[i, j] = s / L[j, j]
-    x = b.copy()
+    return True
+
+
+def _cholesky_substitute(L, n, X, j):
+    """Column j of X <- (L L^T)^-1 times it, for the factor L[:n, :n] of :func:`_cholesky_into`."""
     for i in range(n):
+        s = X[i, j]
         for k in range(i):
-            x[i] -= L[i, k] * x[k]
-        x[i] /= L[i, i]
+            s -= L[i, k] * X[k, j]
+        X[i, j] = s / L[i, i]
     for i in range(n - 1, -1, -1):
+        s = X[i, j]
         for k in range(i + 1, n):
-            x[i] -= L[k, i] * x[k]
-        x[i] /= L[i, i]
-    return x, True
+            s -= L[k, i] * X[k, j]
+        X[i, j] = s / L[i, i]
 
 
 def _jacobi_svd(A, V, B, s, U, Vs):
@@ -564,9 +572,8 @@ def _closure_drift(dofs, closures, v, kin, out):
         row += closures.rows[c]
 
 
-def _integrate(joints, q, dv):
-    """q (+) dv on the tree's configuration space (Pinocchio's integrate, joint by joint)."""
-    out = q.copy()
+def _integrate_into(joints, q, dv, out):
+    """out <- q (+) dv on the tree's configuration space (Pinocchio's integrate, joint by joint)."""
     for j in range(1, len(joints.parent)):
         iq, iv = joints.idx_q[j], joints.idx_v[j]
         if joints.kind[j] != SPHERICAL:
@@ -584,107 +591,151 @@ def _integrate(joints, q, dv):
         w = aw * bw - ax * bx - ay * by - az * bz
         norm = math.sqrt(x * x + y * y + z * z + w * w)
         out[iq], out[iq + 1], out[iq + 2], out[iq + 3] = x / norm, y / norm, z / norm, w / norm
-    return out
 
 
-def _body(inertia, com, R, P, body, Iw):
-    """A body's centre of mass (a tuple) in world axes, and Iw <- its world rotational inertia R I_c R^T."""
+def _body_into(bodies, kin, body, bw):
+    """bw.Iw[body] <- the body's world rotational inertia R I_c R^T and bw.c[body] <- its world centre of mass."""
+    R, P, inertia, com = kin.R, kin.P, bodies.inertia, bodies.com
+    tmp = bw.ia  # (3, >= 3) work: R I_c
+    for a in range(3):
+        for l in range(3):
+            tmp[a, l] = R[body, a, 0] * inertia[body, 0, l] + R[body, a, 1] * inertia[body, 1, l] + R[body, a, 2] * inertia[body, 2, l]
     for a in range(3):
         for b in range(3):
-            s = 0.0
-            for k in range(3):
-                for l in range(3):
-                    s += R[body, a, k] * inertia[body, k, l] * R[body, b, l]
-            Iw[a, b] = s
-    return _add3(_row3i(P, body), _rotate3i(R, body, _row3i(com, body)))
+            bw.Iw[body, a, b] = tmp[a, 0] * R[body, b, 0] + tmp[a, 1] * R[body, b, 1] + tmp[a, 2] * R[body, b, 2]
+    _set3(bw.c, body, _add3(_row3i(P, body), _rotate3i(R, body, _row3i(com, body))))
 
 
-def _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, x, B, lin, ang):
-    """lin, ang (3, k) <- J_lin B, J_ang B: the world Jacobian of the point x on ``body`` times B (nv, k)."""
-    lin[:, :] = 0.0
-    ang[:, :] = 0.0
-    for slot in range(chain.shape[1]):
-        d = chain[body, slot]
-        if d < 0:
-            break
-        column, axis = _column(dof_kind, dof_joint, P, AX, d, x)
-        for i in range(B.shape[1]):
-            h = B[d, i]
-            for a in range(3):
-                lin[a, i] += column[a] * h
-                ang[a, i] += axis[a] * h
-
-
-def _add_inertia_products(m, Iw, lin_a, ang_a, lin_b, ang_b, out):
-    """out += m lin_a^T lin_b + ang_a^T Iw ang_b: one body's share of A^T M B."""
-    for i in range(lin_a.shape[1]):
-        for k in range(lin_b.shape[1]):
-            s = 0.0
-            for a in range(3):
-                s += m * lin_a[a, i] * lin_b[a, k]
-                t = Iw[a, 0] * ang_b[0, k] + Iw[a, 1] * ang_b[1, k] + Iw[a, 2] * ang_b[2, k]
-                s += ang_a[a, i] * t
-            out[i, k] += s
-
-
-def _mass_projection(dofs, bodies, kin, A, B):
-    """A^T M B, (ka, kb): the tree's mass matrix between two sets of velocities (module docstring)."""
+def _inertia_pass(dofs, bodies, kin, GN, bw):
+    """bw.K <- GN^T M GN body by body (module docstring), keeping each massive body's centre bw.c, world
+    inertia bw.Iw and the world Jacobians of its centre and rotation times GN (bw.lin, bw.ang) for the bias pass."""
     R, P, AX = kin.R, kin.P, kin.AX
     chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
-    out = np.zeros((A.shape[1], B.shape[1]))
-    Iw = np.empty((3, 3))
-    lin_a, ang_a = np.empty((3, A.shape[1])), np.empty((3, A.shape[1]))
-    lin_b, ang_b = np.empty((3, B.shape[1])), np.empty((3, B.shape[1]))
+    mass, massive, armature = bodies.mass, bodies.massive, bodies.armature
+    K, lin, ang, Iw, ia = bw.K, bw.lin, bw.ang, bw.Iw, bw.ia
+    cols = GN.shape[1]
+    K[:, :] = 0.0
+    for body in range(1, len(mass)):
+        if not massive[body]:
+            continue
+        m = mass[body]
+        _body_into(bodies, kin, body, bw)
+        c = _row3i(bw.c, body)
+        for a in range(3):
+            for i in range(cols):
+                lin[body, a, i] = 0.0
+                ang[body, a, i] = 0.0
+        for slot in range(chain.shape[1]):
+            d = chain[body, slot]
+            if d < 0:
+                break
+            column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
+            for i in range(cols):
+                h = GN[d, i]
+                if h != 0.0:
+                    for a in range(3):
+                        lin[body, a, i] += column[a] * h
+                        ang[body, a, i] += axis[a] * h
+        for a in range(3):  # ia <- I_w (J_w GN)
+            for i in range(cols):
+                ia[a, i] = Iw[body, a, 0] * ang[body, 0, i] + Iw[body, a, 1] * ang[body, 1, i] + Iw[body, a, 2] * ang[body, 2, i]
+        for i in range(cols):
+            for k in range(i, cols):
+                K[i, k] += m * (lin[body, 0, i] * lin[body, 0, k] + lin[body, 1, i] * lin[body, 1, k] + lin[body, 2, i] * lin[body, 2, k]) + (
+                    ang[body, 0, i] * ia[0, k] + ang[body, 1, i] * ia[1, k] + ang[body, 2, i] * ia[2, k])  # fmt: skip
+    for d in range(len(armature)):
+        if armature[d] != 0.0:
+            for i in range(cols):
+                for k in range(i, cols):
+                    K[i, k] += armature[d] * GN[d, i] * GN[d, k]
+    for i in range(cols):
+        for k in range(i):
+            K[i, k] = K[k, i]
+
+
+def _zero_momentum(bodies, n, GN, bw, H, Mx):
+    """H <- G - N (N^T M N)^-1 N^T M G and Mx <- H^T M H = G^T M G - (N^T M G)^T (N^T M N)^-1 N^T M G, from
+    bw.K = [G N]^T M [G N], and each body's Jacobians times G turned into times H; False when N^T M N is not
+    positive definite. With no internal mode (N empty), H = G and Mx = G^T M G."""
+    K, L, Y, lin, ang = bw.K, bw.L, bw.Y, bw.lin, bw.ang
+    k = GN.shape[1] - n
+    if k == 0:
+        for i in range(n):
+            for j in range(n):
+                Mx[i, j] = K[i, j]
+            for d in range(GN.shape[0]):
+                H[d, i] = GN[d, i]
+        return True
+    if not _cholesky_into(K, n, k, L):
+        return False
+    for l in range(k):
+        for j in range(n):
+            Y[l, j] = K[n + l, j]
+    for j in range(n):
+        _cholesky_substitute(L, k, Y, j)
+    for i in range(n):
+        for j in range(n):
+            s = K[i, j]
+            for l in range(k):
+                s -= K[n + l, i] * Y[l, j]
+            Mx[i, j] = s
+    for d in range(GN.shape[0]):
+        for i in range(n):
+            s = GN[d, i]
+            for l in range(k):
+                s -= GN[d, n + l] * Y[l, i]
+            H[d, i] = s
     for body in range(1, len(bodies.mass)):
         if not bodies.massive[body]:
             continue
-        c = _body(bodies.inertia, bodies.com, R, P, body, Iw)
-        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, A, lin_a, ang_a)
-        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, B, lin_b, ang_b)
-        _add_inertia_products(bodies.mass[body], Iw, lin_a, ang_a, lin_b, ang_b, out)
-    for d in range(len(bodies.armature)):
-        if bodies.armature[d] != 0.0:
-            out += bodies.armature[d] * np.outer(A[d], B[d])
-    return out
+        for a in range(3):
+            for i in range(n):
+                s_lin, s_ang = lin[body, a, i], ang[body, a, i]
+                for l in range(k):
+                    s_lin -= lin[body, a, n + l] * Y[l, i]
+                    s_ang -= ang[body, a, n + l] * Y[l, i]
+                lin[body, a, i], ang[body, a, i] = s_lin, s_ang
+    return True
 
 
-def _reduced_terms(dofs, bodies, kin, v, a0, H, step):
-    """step.Mx, step.b <- (H^T M H, H^T rnea(q, v, a0)), body by body (module docstring)."""
-    n = H.shape[1]
-    Mx, b, Iw, lin, ang = step.Mx, step.b, step.Iw, step.lin, step.ang
+def _bias_pass(dofs, bodies, kin, v, a0, H, bw, b):
+    """b (n,) <- H^T rnea(q, v, a0), body by body from the inertia pass's bodies (module docstring)."""
     R, P, AX, W, PD = kin.R, kin.P, kin.AX, kin.W, kin.PD
     chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
-    mass, com, inertia, massive, armature = bodies.mass, bodies.com, bodies.inertia, bodies.massive, bodies.armature
-    Mx[:, :] = 0.0
+    mass, massive, armature, Iw, lin, ang = bodies.mass, bodies.massive, bodies.armature, bw.Iw, bw.lin, bw.ang
+    n = H.shape[1]
     b[:] = 0.0
     g = (bodies.gravity[0], bodies.gravity[1], bodies.gravity[2])
     for body in range(1, len(mass)):
         if not massive[body]:
             continue
         m = mass[body]
-        c = _body(inertia, com, R, P, body, Iw)
-        _body_jacobian_times(chain, dof_kind, dof_joint, P, AX, body, c, H, lin, ang)
+        c = _row3i(bw.c, body)
         c_ddot, alpha = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, body, c)
         for slot in range(chain.shape[1]):
             d = chain[body, slot]
             if d < 0:
                 break
-            column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
-            c_ddot = _axpy3(a0[d], column, c_ddot)
-            alpha = _axpy3(a0[d], axis, alpha)
+            if a0[d] != 0.0:
+                column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
+                c_ddot = _axpy3(a0[d], column, c_ddot)
+                alpha = _axpy3(a0[d], axis, alpha)
         w = _row3i(W, body)
+        Iw_w = (Iw[body, 0, 0] * w[0] + Iw[body, 0, 1] * w[1] + Iw[body, 0, 2] * w[2],
+                Iw[body, 1, 0] * w[0] + Iw[body, 1, 1] * w[1] + Iw[body, 1, 2] * w[2],
+                Iw[body, 2, 0] * w[0] + Iw[body, 2, 1] * w[1] + Iw[body, 2, 2] * w[2])  # fmt: skip
+        Iw_alpha = (Iw[body, 0, 0] * alpha[0] + Iw[body, 0, 1] * alpha[1] + Iw[body, 0, 2] * alpha[2],
+                    Iw[body, 1, 0] * alpha[0] + Iw[body, 1, 1] * alpha[1] + Iw[body, 1, 2] * alpha[2],
+                    Iw[body, 2, 0] * alpha[0] + Iw[body, 2, 1] * alpha[1] + Iw[body, 2, 2] * alpha[2])  # fmt: skip
         force = _sub3(c_ddot, g)
-        moment = _add3(_rotate3(Iw, alpha), _cross3(w, _rotate3(Iw, w)))
-        _add_inertia_products(m, Iw, lin, ang, lin, ang, Mx)
+        moment = _add3(Iw_alpha, _cross3(w, Iw_w))
         for i in range(n):
-            b[i] += m * (lin[0, i] * force[0] + lin[1, i] * force[1] + lin[2, i] * force[2])
-            b[i] += ang[0, i] * moment[0] + ang[1, i] * moment[1] + ang[2, i] * moment[2]
+            b[i] += m * (lin[body, 0, i] * force[0] + lin[body, 1, i] * force[1] + lin[body, 2, i] * force[2])
+            b[i] += ang[body, 0, i] * moment[0] + ang[body, 1, i] * moment[1] + ang[body, 2, i] * moment[2]
     for d in range(len(armature)):
         if armature[d] != 0.0:
             for i in range(n):
                 b[i] += H[d, i] * armature[d] * a0[d]
-                for k in range(n):
-                    Mx[i, k] += armature[d] * H[d, i] * H[d, k]
 
 
 # --------------------------------------------------------------------------- one point, one run
@@ -703,14 +754,16 @@ class Kinematics(NamedTuple):
 
 
 class WarmStart(NamedTuple):
-    """The last point (as ``ActuatedData``), from which the next assembly starts."""
+    """The last point (as ``ActuatedData``), from which the next assembly starts, and the partition of J_p."""
 
     x: np.ndarray  # (n,)
     q: np.ndarray  # (nq,)
     H: np.ndarray  # (nv, n)
     pinv: np.ndarray  # (np, m)
-    V: np.ndarray  # (np, np) right singular vectors of the last J_p
-    flags: np.ndarray  # (2,) int: has a last point, has its J_p^+
+    V: np.ndarray  # (np, np) right singular vectors of the last SVD of J_p
+    rows: np.ndarray  # (m,) int: J_p's rows, the partition's r first
+    cols: np.ndarray  # (np,) int: J_p's columns, the partition's r first
+    flags: np.ndarray  # (3,) int: has a last point, has its J_p^+, has a partition
     out: np.ndarray  # (2,): its residual (max abs) and conditioning
 
 
@@ -731,11 +784,40 @@ class SvdWork(NamedTuple):
     Vs: np.ndarray  # (np, np) its sorted copy
 
 
+class PartitionWork(NamedTuple):
+    """The partitioned route's work (r = the rank, k = np - r internal modes)."""
+
+    E: np.ndarray  # (m, np) elimination work
+    A: np.ndarray  # (r, r)
+    Ainv: np.ndarray  # (r, r)
+    F: np.ndarray  # (r, k) A^-1 B
+    N: np.ndarray  # (np, k) the null-space basis
+    NtN: np.ndarray  # (k, k)
+    L: np.ndarray  # (k, k)
+    Z: np.ndarray  # (k, m)
+
+
 class PointWork(NamedTuple):
-    G: np.ndarray  # (nv, na) the basis being built
+    GN: np.ndarray  # (nv, n + k) [G N]: the velocity basis being built and the internal modes
+    H: np.ndarray  # (nv, n) the zero-momentum basis
     v: np.ndarray  # (nv,)
     a0: np.ndarray  # (nv,)
     dv: np.ndarray  # (nv,)
+    q: np.ndarray  # (nq,) the configuration being assembled
+    q_next: np.ndarray  # (nq,)
+
+
+class BodyWork(NamedTuple):
+    """Per massive body, what the bias pass takes from the inertia pass."""
+
+    c: np.ndarray  # (nj, 3) centre of mass, world
+    Iw: np.ndarray  # (nj, 3, 3) rotational inertia, world axes
+    lin: np.ndarray  # (nj, 3, n + k) Jacobian of the centre times [G N] (then times H in the first n)
+    ang: np.ndarray  # (nj, 3, n + k) Jacobian of the rotation, the same
+    ia: np.ndarray  # (3, max(n + k, 3)) work
+    K: np.ndarray  # (n + k, n + k) [G N]^T M [G N]
+    L: np.ndarray  # (n + k, n + k) a Cholesky factor
+    Y: np.ndarray  # (k, n) (N^T M N)^-1 N^T M G
 
 
 class StepWork(NamedTuple):
@@ -743,9 +825,8 @@ class StepWork(NamedTuple):
     tau: np.ndarray  # (na,)
     Mx: np.ndarray  # (n, n)
     b: np.ndarray  # (n,)
-    Iw: np.ndarray  # (3, 3)
-    lin: np.ndarray  # (3, n)
-    ang: np.ndarray  # (3, n)
+    rhs: np.ndarray  # (n, 1)
+    x_ddot: np.ndarray  # (n,)
     y: np.ndarray  # (2 n,) the integrator's state
     yi: np.ndarray  # (2 n,) a stage's state
 
@@ -757,7 +838,9 @@ class Scratch(NamedTuple):
     warm: WarmStart
     closure: ClosureWork
     svd: SvdWork
+    part: PartitionWork
     point: PointWork
+    body: BodyWork
     step: StepWork
 
 
@@ -771,12 +854,13 @@ def _rank_of(s):
 
 def _pinv_into(s, U, V, rank, out):
     """out (n, m) <- V_r diag(1/s_r) U_r^T."""
-    for i in range(out.shape[0]):
-        for j in range(out.shape[1]):
-            acc = 0.0
-            for k in range(rank):
-                acc += V[i, k] * U[j, k] / s[k]
-            out[i, j] = acc
+    out[:, :] = 0.0
+    for k in range(rank):
+        inverse = 1.0 / s[k]
+        for i in range(out.shape[0]):
+            scaled = V[i, k] * inverse
+            for j in range(out.shape[1]):
+                out[i, j] += scaled * U[j, k]
 
 
 def _svd_of_passive(passive, J, svd, V0):
@@ -787,13 +871,158 @@ def _svd_of_passive(passive, J, svd, V0):
     return _jacobi_svd(svd.Jp, V0, svd.B, svd.s, svd.U, svd.Vs)
 
 
-def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, dv, x, tol, newton_steps):
-    """(q, status): the chord-Newton assembly at x from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
+def _partition(Jp, r, rows, cols, E):
+    """rows, cols <- orderings of J_p's rows and columns whose leading r x r block holds the pivots of Gaussian
+    elimination with complete pivoting (coordinate partitioning, Wehage and Haug 1982); E (m, np) is work."""
+    m, n = Jp.shape
+    for i in range(m):
+        rows[i] = i
+        for j in range(n):
+            E[i, j] = Jp[i, j]
+    for j in range(n):
+        cols[j] = j
+    for k in range(r):
+        best, bi, bj = -1.0, k, k
+        for i in range(k, m):
+            for j in range(k, n):
+                a = abs(E[rows[i], cols[j]])
+                if a > best:
+                    best, bi, bj = a, i, j
+        rows[k], rows[bi] = rows[bi], rows[k]
+        cols[k], cols[bj] = cols[bj], cols[k]
+        p = E[rows[k], cols[k]]
+        if p == 0.0:
+            return
+        for i in range(k + 1, m):
+            f = E[rows[i], cols[k]] / p
+            if f != 0.0:
+                for j in range(k, n):
+                    E[rows[i], cols[j]] -= f * E[rows[k], cols[j]]
+
+
+def _partitioned_inverse(Jp, r, rows, cols, part, pinv):
+    """pinv (np, m) <- J_p^+ on J_p's range, and part.N (np, np - r) <- a basis of J_p's null space, from the
+    r x r block A = J_p[rows[:r], cols[:r]] of the last partition: one Gauss-Jordan inversion where the SVD
+    route takes a dozen sweeps (module docstring).
+
+    Returns (certified, ratio). ``certified``: A proves that J_p has rank r under ``RANK_TOLERANCE`` exactly as
+    the SVD's count would (s_r >= 1 / |A^-1|_F, s_1 <= |J_p|_F, and for the rows outside A, s_(r+1) <=
+    (1 + |C A^-1|_F) |D - C A^-1 B|_F with the Schur complement of A). ``ratio`` = 1 / (|A^-1|_F |J_p|_F),
+    a lower bound on J_p's conditioning s_r / s_1.
+    """
+    m, n = Jp.shape
+    k = n - r
+    A, Ainv, F, N = part.A, part.Ainv, part.F, part.N
+    for i in range(r):
+        for j in range(r):
+            A[i, j] = Jp[rows[i], cols[j]]
+            Ainv[i, j] = 1.0 if i == j else 0.0
+    for c in range(r):  # Gauss-Jordan with partial pivoting: A -> I, Ainv -> A^-1
+        p = c
+        for i in range(c + 1, r):
+            if abs(A[i, c]) > abs(A[p, c]):
+                p = i
+        if A[p, c] == 0.0:
+            return False, 0.0
+        if p != c:
+            for j in range(r):
+                A[c, j], A[p, j] = A[p, j], A[c, j]
+                Ainv[c, j], Ainv[p, j] = Ainv[p, j], Ainv[c, j]
+        inverse = 1.0 / A[c, c]
+        for j in range(c, r):
+            A[c, j] *= inverse
+        for j in range(r):
+            Ainv[c, j] *= inverse
+        for i in range(r):
+            f = A[i, c]
+            if i != c and f != 0.0:
+                for j in range(c, r):
+                    A[i, j] -= f * A[c, j]
+                for j in range(r):
+                    Ainv[i, j] -= f * Ainv[c, j]
+    for i in range(r):  # F = A^-1 B, B = J_p[rows[:r], cols[r:]]
+        for j in range(k):
+            s = 0.0
+            for l in range(r):
+                s += Ainv[i, l] * Jp[rows[l], cols[r + j]]
+            F[i, j] = s
+    norm_inverse, norm_J, largest = 0.0, 0.0, 0.0
+    for i in range(r):
+        for j in range(r):
+            norm_inverse += Ainv[i, j] * Ainv[i, j]
+    for i in range(m):
+        for j in range(n):
+            norm_J += Jp[i, j] * Jp[i, j]
+            largest = max(largest, abs(Jp[i, j]))
+    norm_inverse, norm_J = math.sqrt(norm_inverse), math.sqrt(norm_J)
+    if r == 0 or norm_inverse == 0.0:
+        return r == 0 and largest <= RANK_TOLERANCE, 1.0
+    certified = 1.0 / norm_inverse > RANK_TOLERANCE * max(norm_J, 1.0)
+    if certified and r < m and k > 0:  # the rows outside A must add no rank
+        schur, coupling = 0.0, 0.0
+        for i in range(r, m):
+            for j in range(k):
+                s = Jp[rows[i], cols[r + j]]
+                for l in range(r):
+                    s -= Jp[rows[i], cols[l]] * F[l, j]
+                schur += s * s
+            for j in range(r):
+                s = 0.0
+                for l in range(r):
+                    s += Jp[rows[i], cols[l]] * Ainv[l, j]
+                coupling += s * s
+        certified = (1.0 + math.sqrt(coupling)) * math.sqrt(schur) <= RANK_TOLERANCE * max(largest, 1.0)
+    for i in range(n):
+        for j in range(k):
+            N[i, j] = 0.0
+        for j in range(m):
+            pinv[i, j] = 0.0
+    for j in range(k):
+        for i in range(r):
+            N[cols[i], j] = -F[i, j]
+        N[cols[r + j], j] = 1.0
+    for i in range(r):
+        for l in range(r):
+            pinv[cols[i], rows[l]] = Ainv[i, l]
+    if k > 0:  # the minimum-norm solution: pinv <- (I - N (N^T N)^-1 N^T) pinv
+        NtN, L, Z = part.NtN, part.L, part.Z
+        for a in range(k):
+            for b in range(k):
+                s = 1.0 if a == b else 0.0
+                for i in range(r):
+                    s += F[i, a] * F[i, b]
+                NtN[a, b] = s
+        _cholesky_into(NtN, 0, k, L)  # I + F^T F: positive definite
+        for a in range(k):
+            for j in range(m):
+                s = 0.0
+                for i in range(r):
+                    s -= F[i, a] * pinv[cols[i], j]
+                Z[a, j] = s
+        for j in range(m):
+            _cholesky_substitute(L, k, Z, j)
+        for i in range(n):
+            for j in range(m):
+                s = 0.0
+                for a in range(k):
+                    s += N[i, a] * Z[a, j]
+                pinv[i, j] -= s
+    return certified, 1.0 / (norm_inverse * norm_J)
+
+
+def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw, x, tol, newton_steps):
+    """(pw.q, status): the chord-Newton assembly at x from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
     passive, m = actuation.passive, len(work.r)
+    q, dv = pw.q, pw.dv
     if warm.flags[0]:
-        q = _integrate(joints, warm.q, _mv(warm.H, x - warm.x))
+        for i in range(len(dv)):
+            acc = 0.0
+            for c in range(len(x)):
+                acc += warm.H[i, c] * (x[c] - warm.x[c])
+            dv[i] = acc
+        _integrate_into(joints, warm.q, dv, q)
     else:
-        q = warm.q.copy()
+        q[:] = warm.q
     for i in range(len(actuation.q)):
         q[actuation.q[i]] = x[i]
     for _ in range(newton_steps):
@@ -812,79 +1041,87 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, dv, x, to
             for k in range(m):
                 acc += warm.pinv[i, k] * work.r[k]
             dv[passive[i]] = -acc
-        q = _integrate(joints, q, dv)
+        _integrate_into(joints, q, dv, pw.q_next)
+        q[:] = pw.q_next
     return q, NOT_ASSEMBLED
 
 
 def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
-    """q, v, H, a0 at (x, x_dot) into S (as ``ActuatedCoordinates.point``); returns (q, v, H, a0, status).
+    """q, v, H, a0 at (x, x_dot) into S (as ``ActuatedCoordinates.point``), with H^T M H in S.step.Mx and the
+    bodies' Jacobians times H for the bias pass; returns (q, v, H, a0, status), S's own arrays, valid until the
+    next call.
 
-    v, H and a0 are S's own arrays, valid until the next call.
+    J_p^+ and J_p's null space come from the partition (:func:`_partitioned_inverse`) while it certifies the rank;
+    at the first point, or when it cannot certify or its block has grown ill-conditioned, from the SVD as the
+    Python route does, which decides the rank and picks a new partition.
     """
     joints, dofs, bodies, closures, actuation = tree
-    kin, warm, work, svd, pw = S.kin, S.warm, S.closure, S.svd, S.point
-    G, v, a0 = pw.G, pw.v, pw.a0
+    kin, warm, work, svd, part, pw, bw = S.kin, S.warm, S.closure, S.svd, S.part, S.point, S.body
+    GN, H, v, a0 = pw.GN, pw.H, pw.v, pw.a0
     passive = actuation.passive
-    nv, n_p, na, m = len(bodies.armature), len(passive), len(actuation.v), len(work.r)
-    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw.dv, x, tol, newton_steps)
+    n_p, na, m = len(passive), len(actuation.v), len(work.r)
+    k = n_p - rank0
+    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw, x, tol, newton_steps)
     if status != OK:
-        return q, v, G, a0, status
+        return q, v, H, a0, status
     residual = 0.0
     for i in range(m):
         residual = max(residual, abs(work.r[i]))
-    svd.Vw[:, :] = warm.V
-    if not _svd_of_passive(passive, work.J, svd, svd.Vw):
-        return q, v, G, a0, RANK_CHANGED
-    rank = _rank_of(svd.s)
-    if rank != rank0:
-        return q, v, G, a0, RANK_CHANGED
-    _pinv_into(svd.s, svd.U, svd.Vs, rank, warm.pinv)
-    G[:, :] = 0.0
+        for j in range(n_p):
+            svd.Jp[i, j] = work.J[i, passive[j]]
+    fresh, conditioning = True, 1.0
+    if warm.flags[2]:
+        certified, conditioning = _partitioned_inverse(svd.Jp, rank0, warm.rows, warm.cols, part, warm.pinv)
+        fresh = not certified or conditioning < PARTITION_REFRESH
+    if fresh:
+        svd.Vw[:, :] = warm.V
+        if not _jacobi_svd(svd.Jp, svd.Vw, svd.B, svd.s, svd.U, svd.Vs):
+            return q, v, H, a0, RANK_CHANGED
+        rank = _rank_of(svd.s)
+        if rank != rank0:
+            return q, v, H, a0, RANK_CHANGED
+        _pinv_into(svd.s, svd.U, svd.Vs, rank, warm.pinv)
+        for i in range(n_p):
+            for j in range(k):
+                part.N[i, j] = svd.Vs[i, rank + j]
+        warm.V[:, :] = svd.Vs
+        _partition(svd.Jp, rank, warm.rows, warm.cols, part.E)
+        warm.flags[2] = 1
+        conditioning = svd.s[rank - 1] / svd.s[0] if rank > 0 else 1.0
+    GN[:, :] = 0.0
     for i in range(na):
-        G[actuation.v[i], i] = 1.0
+        GN[actuation.v[i], i] = 1.0
     for i in range(n_p):
         for col in range(na):
             acc = 0.0
-            for k in range(m):
-                acc += warm.pinv[i, k] * work.J[k, actuation.v[col]]
-            G[passive[i], col] = -acc
-    if rank < n_p:  # internal modes: the zero-momentum basis
-        N = np.zeros((nv, n_p - rank))
-        for i in range(n_p):
-            for k in range(n_p - rank):
-                N[passive[i], k] = svd.Vs[i, rank + k]
-        NMN = _mass_projection(dofs, bodies, kin, N, N)
-        NMG = _mass_projection(dofs, bodies, kin, N, G)
-        for col in range(na):
-            y, positive = _cholesky_solve(NMN, NMG[:, col].copy())
-            if not positive:
-                return q, v, G, a0, NOT_POSITIVE
-            for i in range(nv):
-                acc = 0.0
-                for k in range(len(y)):
-                    acc += N[i, k] * y[k]
-                G[i, col] -= acc
-    for i in range(nv):
+            for kk in range(m):
+                acc += warm.pinv[i, kk] * work.J[kk, actuation.v[col]]
+            GN[passive[i], col] = -acc
+        for j in range(k):
+            GN[passive[i], na + j] = part.N[i, j]
+    _inertia_pass(dofs, bodies, kin, GN, bw)
+    if not _zero_momentum(bodies, na, GN, bw, H, S.step.Mx):
+        return q, v, H, a0, NOT_POSITIVE
+    for i in range(len(v)):
         acc = 0.0
         for col in range(na):
-            acc += G[i, col] * x_dot[col]
+            acc += H[i, col] * x_dot[col]
         v[i] = acc
     _velocities(joints, v, kin)
     _closure_drift(dofs, closures, v, kin, work.drift)
     a0[:] = 0.0
     for i in range(n_p):
         acc = 0.0
-        for k in range(m):
-            acc += warm.pinv[i, k] * work.drift[k]
+        for kk in range(m):
+            acc += warm.pinv[i, kk] * work.drift[kk]
         a0[passive[i]] = -acc
     warm.x[:] = x
     warm.q[:] = q
-    warm.H[:, :] = G
-    warm.V[:, :] = svd.Vs
+    warm.H[:, :] = H
     warm.flags[0], warm.flags[1] = 1, 1
     warm.out[0] = residual
-    warm.out[1] = svd.s[rank - 1] / svd.s[0] if rank > 0 else 1.0
-    return q, v, G, a0, OK
+    warm.out[1] = conditioning
+    return q, v, H, a0, OK
 
 
 def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
@@ -905,20 +1142,26 @@ def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
 
 
 def _evaluate(tree, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
-    """(x_ddot, q, status) of one reduced state under the law; S.step.tau, S.point.v and S.step.Mx hold the rest."""
+    """(x_ddot, q, status) of one reduced state under the law, x_ddot and q S's own arrays; S.step.tau, S.point.v
+    and S.step.Mx hold the rest."""
     q, v, H, a0, status = _point(tree, S, x, x_dot, rank0, tol, newton_steps)
+    step = S.step
+    x_ddot, rhs = step.x_ddot, step.rhs
     n = len(x)
     if status != OK:
-        return np.zeros(n), q, status
-    step, actuated_q = S.step, tree.actuation.q
+        return x_ddot, q, status
+    actuated_q = tree.actuation.q
     for i in range(n):
         step.theta[i] = q[actuated_q[i]]
     _law(t, step.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, step.tau)
-    _reduced_terms(tree.dofs, tree.bodies, S.kin, v, a0, H, step)
-    x_ddot, positive = _cholesky_solve(step.Mx, step.tau - step.b)
-    if not positive:
+    _bias_pass(tree.dofs, tree.bodies, S.kin, v, a0, H, S.body, step.b)
+    if not _cholesky_into(step.Mx, 0, n, S.body.L):
         return x_ddot, q, NOT_POSITIVE
     for i in range(n):
+        rhs[i, 0] = step.tau[i] - step.b[i]
+    _cholesky_substitute(S.body.L, n, rhs, 0)
+    for i in range(n):
+        x_ddot[i] = rhs[i, 0]
         if not math.isfinite(x_ddot[i]):
             return x_ddot, q, NOT_FINITE
     return x_ddot, q, OK
@@ -974,14 +1217,16 @@ def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank
 
 def _one_run(batch, b):
     """Run b's scratch: views into the batch's (B, ...) scratch arrays."""
-    kin, warm, work, svd, pw, step = batch
+    kin, warm, work, svd, part, pw, bw, step = batch
     return Scratch(
         Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.tmp[b], kin.rot[b]),
-        WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.flags[b], warm.out[b]),
+        WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.out[b]),
         ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
         SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
-        PointWork(pw.G[b], pw.v[b], pw.a0[b], pw.dv[b]),
-        StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.Iw[b], step.lin[b], step.ang[b], step.y[b], step.yi[b]),
+        PartitionWork(part.E[b], part.A[b], part.Ainv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.Z[b]),
+        PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b]),
+        BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.K[b], bw.L[b], bw.Y[b]),
+        StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b]),
     )
 
 
@@ -996,12 +1241,12 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 # --------------------------------------------------------------------------- compilation and the Python face
 
 _KERNEL_FUNCTIONS = (
-    "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_solve",
-    "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_rotate3",
-    "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias", "_frame_points",
-    "_frame_error", "_closure_rows", "_closure_drift", "_integrate", "_body", "_body_jacobian_times",
-    "_add_inertia_products", "_mass_projection", "_reduced_terms", "_rank_of", "_pinv_into", "_svd_of_passive",
-    "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
+    "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_into",
+    "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3",
+    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias",
+    "_frame_points", "_frame_error", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
+    "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_svd_of_passive", "_partition",
+    "_partitioned_inverse", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
@@ -1043,14 +1288,19 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     def many(*arrays):
         return tuple(np.repeat(np.asarray(a)[None], batch, axis=0) for a in arrays)
 
+    r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
     return Scratch(
         Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((3, 3)), z((3, 3)))),
-        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), z(2, np.int64), z(2))),
+        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), np.arange(m), np.arange(n_p),
+                        z(3, np.int64), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
         SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
-        PointWork(*many(z((nv, n)), z(nv), z(nv), z(nv))),
-        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((3, 3)), z((3, n)), z((3, n)), z(2 * n), z(2 * n))),
+        PartitionWork(*many(z((m, n_p)), z((r, r)), z((r, r)), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z((k, m)))),
+        PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q)),
+        BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
+                       z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
+        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n))),
     )
 
 
