@@ -20,6 +20,18 @@ Rows (the issue's acceptance in brackets):
    the compiled route of closedloop._compiled (their default); the first
    generic simulation of a fresh install compiles it (about a minute), so
    the rows take the best of their rounds (--repeats, at least 2).
+   The single runs are timed for every fixed-step integrator at 1 ms
+   (semi-implicit Euler, midpoint, heun2, rk3, rk4: 1, 2, 2, 3, 4 stage
+   evaluations per step), and each row names its accuracy: the actuated
+   angles' max error over 1 s against an error-controlled reference
+   (scipy's DOP853 at rtol 1e-10, atol 1e-12 on the reduced ODE, one call
+   per interval between the law's grid times so that no step crosses the
+   kinks of its linear interpolation: tests/test_closedloop_tableaus.py's
+   ``error_controlled_reference``), measured in this run from a start
+   0.02 rad off the reference so that the PD acts. A summary row per
+   mechanism names the cheapest integrator within 1e-6 rad and its ratio
+   to the mj loop [the issue's acceptance: <= 2 with the angles within
+   1e-6 rad]. The reference costs about 10 s of Python per mechanism.
 
 The head-to-head timings of each row group are interleaved round by round
 (``interleaved``), so that both sides of a ratio meet the same machine load;
@@ -54,6 +66,12 @@ from rrc_rrs_pin.rrc_rrs.trajectory import CycloidTrajectory, PeriodicScreening,
 
 DT = 1e-3
 US = 1e6
+
+FIXED_STEP = {"semi_implicit_euler": "semi-implicit Euler", "midpoint": "midpoint", "heun2": "heun2", "rk3": "rk3", "rk4": "RK4"}
+"""The fixed-step integrators of the generic single runs (simulate_reduced's names) and their row labels."""
+
+ACCURACY_DURATION = 1.0
+"""The span of the generic runs' accuracy check against the error-controlled reference [s]."""
 
 
 def best_of(function, repeats: int, number: int = 1) -> float:
@@ -251,6 +269,10 @@ def _twin_with_actuators(spec, kp: float, kd: float) -> mujoco.MjModel:
 def generic_mechanisms(repeats: int, steps: int, batch: int, batch_steps: int) -> list[tuple[str, float, float, str]]:
     """Per test mechanism: the generic reduced simulation and rollout against its MuJoCo twin under the same law.
 
+    Each fixed-step integrator of the single runs carries its accuracy (module
+    docstring): its actuated angles' max error over ACCURACY_DURATION against
+    ``error_controlled_reference``, from a start off the reference.
+
     The law is FeedForwardPD.tracking of a smooth reference (feed-forward from
     the reduced inverse dynamics, PD at 20 rad/s on the smallest reduced
     inertia). MuJoCo's loop applies it as qfrc_applied from Python (one
@@ -260,6 +282,7 @@ def generic_mechanisms(repeats: int, steps: int, batch: int, batch_steps: int) -
     import tempfile
 
     from tests.test_closedloop_reduced import tracking_law
+    from tests.test_closedloop_tableaus import ACCURACY_BOUND, error_controlled_reference, off_reference_start
     from tests.models.mujoco_reference import MujocoReference
 
     rows = []
@@ -269,7 +292,14 @@ def generic_mechanisms(repeats: int, steps: int, batch: int, batch_steps: int) -
         coords = closedloop.ActuatedCoordinates(mech, q0)
         theta0, n = mech.actuator_angles(q0), coords.size
         duration = steps * DT
-        law, _ = tracking_law(coords, theta0, max(duration, batch_steps * DT))
+        law, _ = tracking_law(coords, theta0, max(duration, batch_steps * DT, ACCURACY_DURATION))
+        # Accuracy of each fixed-step integrator: compiled runs against the error-controlled reference.
+        x0, x_dot0 = off_reference_start(theta0)
+        reference = error_controlled_reference(coords, law, x0, x_dot0, DT, ACCURACY_DURATION)
+        errors = {}
+        for integrator in FIXED_STEP:
+            run = closedloop.simulate_reduced(coords, x0, x_dot0, law, dt=DT, duration=ACCURACY_DURATION, integrator=integrator)
+            errors[integrator] = float(np.abs(run.x - reference).max())
         twin = MujocoReference(spec, mech.model)
         model, data = twin.model, mujoco.MjData(twin.model)
         twin._set_state(q0, np.zeros(mech.model.nv))
@@ -288,13 +318,18 @@ def generic_mechanisms(repeats: int, steps: int, batch: int, batch_steps: int) -
         def reduced_run(integrator):
             return lambda: closedloop.simulate_reduced(coords, theta0, np.zeros(n), law, dt=DT, duration=duration, integrator=integrator)
 
-        times = interleaved({"mj": mj_loop, "euler": reduced_run("semi_implicit_euler"), "rk4": reduced_run("rk4")}, repeats)
-        mj, euler, rk4 = (times[k] / steps for k in ("mj", "euler", "rk4"))
-        rows += [
-            (f"{name}: mj_step loop + Python law, per step", mj, mj, "mj loop"),
-            (f"{name}: generic reduced, semi-implicit Euler, per step", euler, mj, "mj loop"),
-            (f"{name}: generic reduced, RK4, per step", rk4, mj, "mj loop"),
-        ]
+        times = interleaved({"mj": mj_loop, **{integrator: reduced_run(integrator) for integrator in FIXED_STEP}}, repeats)
+        mj = times["mj"] / steps
+        rows.append((f"{name}: mj_step loop + Python law, per step", mj, mj, "mj loop"))
+        for integrator in FIXED_STEP:
+            label = FIXED_STEP[integrator]
+            rows.append((f"{name}: generic reduced, {label}, per step (max error {errors[integrator]:.2g} rad)", times[integrator] / steps, mj, "mj loop"))
+        accurate = [i for i in FIXED_STEP if errors[i] <= ACCURACY_BOUND]
+        if accurate:
+            best = min(accurate, key=lambda i: times[i])
+            rows.append((f"{name}: cheapest within {ACCURACY_BOUND:g} rad: {FIXED_STEP[best]} ({errors[best]:.2g} rad)", times[best] / steps, mj, "mj loop"))
+        else:
+            print(f"{name}: no fixed-step integrator within {ACCURACY_BOUND:g} rad at dt = {DT:g} s")
         # Batched: B runs from scattered starts, the same gains; mujoco.rollout with the PD as actuators.
         rng = np.random.default_rng(0)
         X0 = theta0 + 0.01 * rng.normal(size=(batch, n))

@@ -32,7 +32,7 @@ _EXPORTS = {
     "_forward": ("DynamicsSolver", "forward_dynamics", "ForwardDynamics", "kkt_acceleration"),
     "_gains": ("check_gains", "DEFAULT_TORQUE_HEADROOM", "gain_sweep", "GainSweep", "score_gains"),
     "_guards": ("check_work", "require_consistent_state", "STATE_TOLERANCE"),
-    "_integrators": ("DOPRI5", "EULER", "RK4", "rk_step", "Tableau"),
+    "_integrators": ("DOPRI5", "EULER", "HEUN2", "MIDPOINT", "RK3", "RK4", "rk_step", "Tableau", "TABLEAUS"),
     "_inverse": (
         "batched_inverse_dynamics", "inverse_dynamics", "InverseDynamics", "trajectory_inverse_dynamics",
         "TrajectoryInverseDynamics",
@@ -85,7 +85,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._forward import DynamicsSolver, ForwardDynamics, forward_dynamics, kkt_acceleration
     from ._gains import DEFAULT_TORQUE_HEADROOM, GainSweep, check_gains, gain_sweep, score_gains
     from ._guards import STATE_TOLERANCE, check_work, require_consistent_state
-    from ._integrators import DOPRI5, EULER, RK4, Tableau, rk_step
+    from ._integrators import DOPRI5, EULER, HEUN2, MIDPOINT, RK3, RK4, TABLEAUS, Tableau, rk_step
     from ._inverse import (
         InverseDynamics,
         TrajectoryInverseDynamics,

@@ -119,7 +119,20 @@ DOPRI5 = _tableau(
 )
 """Dormand-Prince 5(4): fifth-order solution, fourth-order embedded error estimate, FSAL, dense output."""
 
-TABLEAUS = {t.name: t for t in (EULER, RK4, DOPRI5)}
+# The low-order classics, with the textbook coefficients (Hairer, Norsett and Wanner, Solving
+# Ordinary Differential Equations I, 2nd ed., Section II.1; Butcher, Numerical Methods for Ordinary
+# Differential Equations, 3rd ed., Section 23): fewer stages per step than RK4, for a fixed step
+# that does not need fourth order to meet its accuracy.
+MIDPOINT = _tableau("midpoint", [[0, 0], [0.5, 0]], [0, 1], [0, 0.5], 2)
+"""The explicit midpoint rule (Runge's second-order method): 2 stages."""
+
+HEUN2 = _tableau("heun2", [[0, 0], [1, 0]], [0.5, 0.5], [0, 1], 2)
+"""Heun's second-order method (the explicit trapezoidal rule): 2 stages."""
+
+RK3 = _tableau("rk3", [[0, 0, 0], [0.5, 0, 0], [-1, 2, 0]], [1 / 6, 2 / 3, 1 / 6], [0, 0.5, 1], 3)
+"""Kutta's third-order method: 3 stages."""
+
+TABLEAUS = {t.name: t for t in (EULER, MIDPOINT, HEUN2, RK3, RK4, DOPRI5)}
 """Every tableau by name."""
 
 

@@ -12,7 +12,8 @@ batched rollout (_rollout) takes both from Pinocchio's ``rneaInParallel``
 over the stacked runs (:class:`ReducedTerms`), the same maths to rounding.
 
 Integrators: every explicit Runge-Kutta method steps through
-``_integrators.rk_step`` over its tableau (``"rk4"``, ``"explicit_euler"``, ``"dopri5"``), on the
+``_integrators.rk_step`` over its tableau (``"rk4"``, ``"rk3"``, ``"midpoint"``, ``"heun2"``,
+``"explicit_euler"``, ``"dopri5"``), on the
 state y = (x, x_dot). Semi-implicit Euler (``"semi_implicit_euler"``,
 MuJoCo's default: x_dot += h x_ddot, then x += h x_dot) is a named special
 case: its position update uses the new velocity, a partitioned method that
@@ -37,13 +38,16 @@ from ._closures import closure_residual
 from ._coordinates import DIRECT_SINGULARITY_TOLERANCE
 from ._forward import dense_inertia
 from ._errors import ClosedLoopError, ParameterError, SimulationError, SingularConfigurationError
-from ._integrators import DOPRI5, EULER, RK4, rk_step
+from ._integrators import DOPRI5, EULER, HEUN2, MIDPOINT, RK3, RK4, rk_step
 from ._mechanism import Mechanism
 from ._simulate import Simulation, TorqueLaw
 
 SEMI_IMPLICIT_EULER = "semi_implicit_euler"
 
-METHODS = {"rk4": RK4, "explicit_euler": EULER, "dopri5": DOPRI5, SEMI_IMPLICIT_EULER: None}
+METHODS = {
+    "rk4": RK4, "rk3": RK3, "midpoint": MIDPOINT, "heun2": HEUN2, "explicit_euler": EULER, "dopri5": DOPRI5,
+    SEMI_IMPLICIT_EULER: None,
+}  # fmt: skip
 """The fixed-step methods by name: a tableau for ``rk_step`` (dopri5 propagates its 5th-order solution), or None for semi-implicit Euler."""
 
 INTEGRATORS = tuple(METHODS)
@@ -165,7 +169,8 @@ def simulate_reduced(
             ``actuators(t, theta, theta_dot)`` method (``FeedForwardPD``) is
             called through it, with theta = S q and theta_dot = S H x_dot.
         dt, duration: the step and the simulated time [s].
-        integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
+        integrator: "rk4", "rk3", "midpoint", "heun2", "explicit_euler", "dopri5" (all fixed step dt)
+            or "semi_implicit_euler".
         max_values: the most floats the result may hold.
         compiled: None (default) runs ``ActuatedCoordinates`` under a
             ``FeedForwardPD`` by the compiled kernel (``_compiled``) and

@@ -79,7 +79,8 @@ def rollout(
         law: a batched law with ``actuators(t, theta, theta_dot) -> tau``, all
             (na, B) arrays, e.g. ``closedloop.FeedForwardPD`` with B gain pairs.
         dt, duration: the step and the simulated time [s].
-        integrator: "rk4", "explicit_euler", "dopri5" (fixed step) or "semi_implicit_euler".
+        integrator: "rk4", "rk3", "midpoint", "heun2", "explicit_euler", "dopri5" (all fixed step dt)
+            or "semi_implicit_euler".
         threads: threads of the batched Pinocchio calls (the Python route).
         max_values: the most floats the result may hold.
         compiled: as in ``simulate_reduced``: None takes the compiled kernel

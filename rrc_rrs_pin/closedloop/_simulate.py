@@ -16,7 +16,8 @@ Methods (``method=``):
   internal steps are reported, not stored. The accelerations come from the
   exact KKT solve (``_forward.kkt_acceleration``): smooth in the state, as
   error control needs.
-- ``"rk4"``, ``"euler"``: one fixed step per ``dt``, with lcaba by default
+- ``"rk4"``, ``"rk3"``, ``"midpoint"``, ``"heun2"``, ``"euler"``: one fixed step per ``dt``
+  (the tableaus of ``_integrators``), with lcaba by default
   (``forward="exact"`` to use the KKT solve).
 
 Stabilisation: the integrator drifts off the closures by its own error.
@@ -77,7 +78,7 @@ TorqueLaw = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 """tau = law(t, q, v): actuator torques [N m or N] at time t [s] and state (q, v)."""
 
 STABILISATIONS = ("projection", "baumgarte", "both", "none")
-METHODS = ("dopri5", "rk4", "euler")
+METHODS = ("dopri5", "rk4", "rk3", "midpoint", "heun2", "euler")
 LAW_TIMINGS = ("continuous", "sampled")
 FORWARD_SOLVES = ("exact", "lcaba")
 
@@ -269,9 +270,9 @@ def simulate(
         mech: the mechanism.
         q0, v0: the start, on the closures, shape (nq,), (nv,).
         law: tau = law(t, q, v), shape (na,).
-        dt: the output step [s] (and the step of "rk4" and "euler").
+        dt: the output step [s] (and the step of the fixed-step methods).
         duration: the simulated time [s]: a whole number of dt.
-        method: "dopri5" (error-controlled), "rk4" or "euler" (fixed step dt).
+        method: "dopri5" (error-controlled), "rk4", "rk3", "midpoint", "heun2" or "euler" (fixed step dt).
         rtol, atol: local error tolerances of "dopri5" [-, rad or m, rad/s or m/s].
         law_timing: "continuous" or "sampled" (zero-order hold).
         control_period: the sampling period of a "sampled" law [s]; default dt.
