@@ -187,3 +187,89 @@ def test_the_paper_mechanism_prismatic_joints_and_weld_run_compiled_as_in_python
         a, b = getattr(fast, field), getattr(slow, field)
         assert np.abs(a - b).max() <= ROUTE_TOLERANCE * max(1.0, np.abs(b).max()), field
     assert np.abs(fast.x - x[::2]).max() < 1e-3  # and it tracks the reference
+
+
+def _partition_work(m, n, r):
+    k = n - r
+    z = np.zeros
+    part = _compiled.PartitionWork(z((m, n)), z((r, r)), z(r, np.int64), z((r, k)), z((n, k)), z((k, k)), z((k, k)), z(r),
+                                   z((k, 1)), z((m, n)), z(1))  # fmt: skip
+    return part, np.arange(m), np.arange(n)
+
+
+def _matrix_of_rank(rng, m, n, r, dependent_rows=0):
+    """An (m, n) matrix of rank r whose last ``dependent_rows`` rows are combinations of the others."""
+    A = rng.normal(size=(m - dependent_rows, r)) @ rng.normal(size=(r, n))
+    return np.vstack([A, rng.normal(size=(dependent_rows, m - dependent_rows)) @ A]) if dependent_rows else A
+
+
+@pytest.mark.parametrize("m, n, r, dependent", [(15, 21, 15, 0), (6, 8, 6, 0), (6, 7, 6, 0), (3, 2, 2, 1), (5, 7, 4, 1)])
+def test_partition_solves_as_the_pseudo_inverse(rng, m, n, r, dependent):
+    """The partition's LU gives J_p^+ b (minimum norm) and J_p's null space, also after J_p moves under a fixed
+    partition (the LU's row swaps then differ from the identity), against numpy's pinv and SVD."""
+    swaps = 0
+    J = _matrix_of_rank(rng, m, n, r, dependent)
+    part, rows, cols = _partition_work(m, n, r)
+    _compiled.kernel("_partition")(J, r, rows, cols, part.E)
+    for moved in range(6):
+        Jp = J if moved == 0 else J + 0.3 * _matrix_of_rank(rng, m, n, r, dependent) * (dependent == 0)
+        assert _compiled.kernel("_factor_partition")(Jp, r, rows, cols, part) > 0.0
+        swaps += int(np.any(part.piv != np.arange(r)))
+        if n > r:
+            assert np.abs(Jp @ part.N).max() <= 1e-12 * np.abs(Jp).max() and np.linalg.matrix_rank(part.N) == n - r
+        for _ in range(3):
+            b = Jp @ rng.normal(size=n)
+            out, any_solution = np.zeros(n), np.zeros(n)
+            _compiled.kernel("_solve_partition")(part, r, rows, cols, b, out, True)
+            _compiled.kernel("_solve_partition")(part, r, rows, cols, b, any_solution, False)
+            assert np.abs(out - np.linalg.pinv(Jp) @ b).max() <= 1e-11 * max(1.0, np.abs(out).max())
+            assert np.abs(Jp @ any_solution - b).max() <= 1e-11 * max(1.0, np.abs(b).max())
+    if dependent == 0 and r > 2:
+        assert swaps > 0  # the moved matrices did exercise the LU's row swaps
+
+
+def _certify(Jp, reference, r):
+    m, n = Jp.shape
+    part, rows, cols = _partition_work(m, n, r)
+    _compiled.kernel("_partition")(reference, r, rows, cols, part.E)
+    part.Jref[:] = reference
+    part.bounds[0] = np.linalg.svd(reference, compute_uv=False)[r - 1]
+    _compiled.kernel("_factor_partition")(Jp, r, rows, cols, part)
+    return _compiled.kernel("_rank_certified")(Jp, r, rows, cols, part)
+
+
+def _svd_rank(Jp):
+    s = np.linalg.svd(Jp, compute_uv=False)
+    return int(np.sum(s > _compiled.RANK_TOLERANCE * max(s[0], 1.0)))
+
+
+def test_rank_certificate_never_vouches_for_a_changed_rank(rng):
+    """Walking J_p's smallest kept singular value down to 1e-14: wherever the certificate holds, the SVD's rank
+    is still r, and it stops holding before the rank drops (its conditioning bound stays below the true one)."""
+    m, n, r = 6, 8, 6
+    U, _ = np.linalg.qr(rng.normal(size=(m, m)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    singular = np.linspace(2.0, 0.5, m)
+    reference = U @ np.diag(singular) @ V[:, :m].T
+    held = []
+    for smallest in np.geomspace(0.5, 1e-14, 40):
+        s = singular.copy()
+        s[-1] = smallest
+        Jp = U @ np.diag(s) @ V[:, :m].T
+        certified, conditioning = _certify(Jp, reference, r)
+        if certified:
+            assert _svd_rank(Jp) == r and conditioning <= smallest / s[0] * (1 + 1e-12)
+        held.append(certified)
+    assert held[0] and not held[-1]
+
+
+def test_rank_certificate_sees_a_dependent_row_become_independent(rng):
+    """Rows outside the partition's block (a planar mechanism's out-of-plane row): exactly dependent, certified;
+    pulled off the others' span by 1e-6, the SVD counts one more rank and the certificate refuses."""
+    m, n, r = 5, 7, 4
+    Jp = _matrix_of_rank(rng, m, n, r, dependent_rows=1)
+    assert _certify(Jp, Jp, r)[0] and _svd_rank(Jp) == r
+    tilted = Jp.copy()
+    tilted[-1] += 1e-6 * rng.normal(size=n)
+    assert _svd_rank(tilted) == r + 1
+    assert not _certify(tilted, Jp, r)[0]

@@ -788,13 +788,16 @@ class PartitionWork(NamedTuple):
     """The partitioned route's work (r = the rank, k = np - r internal modes)."""
 
     E: np.ndarray  # (m, np) elimination work
-    A: np.ndarray  # (r, r)
-    Ainv: np.ndarray  # (r, r)
+    LU: np.ndarray  # (r, r) the block's LU
+    piv: np.ndarray  # (r,) int its row swaps
     F: np.ndarray  # (r, k) A^-1 B
     N: np.ndarray  # (np, k) the null-space basis
     NtN: np.ndarray  # (k, k)
-    L: np.ndarray  # (k, k)
-    Z: np.ndarray  # (k, m)
+    L: np.ndarray  # (k, k) its Cholesky factor
+    t: np.ndarray  # (r,) work
+    z: np.ndarray  # (k, 1) work
+    Jref: np.ndarray  # (m, np) J_p at the last SVD
+    bounds: np.ndarray  # (1,) its s_r
 
 
 class PointWork(NamedTuple):
@@ -805,6 +808,7 @@ class PointWork(NamedTuple):
     dv: np.ndarray  # (nv,)
     q: np.ndarray  # (nq,) the configuration being assembled
     q_next: np.ndarray  # (nq,)
+    dp: np.ndarray  # (np,) a passive solve
 
 
 class BodyWork(NamedTuple):
@@ -900,65 +904,135 @@ def _partition(Jp, r, rows, cols, E):
                     E[rows[i], cols[j]] -= f * E[rows[k], cols[j]]
 
 
-def _partitioned_inverse(Jp, r, rows, cols, part, pinv):
-    """pinv (np, m) <- J_p^+ on J_p's range, and part.N (np, np - r) <- a basis of J_p's null space, from the
-    r x r block A = J_p[rows[:r], cols[:r]] of the last partition: one Gauss-Jordan inversion where the SVD
-    route takes a dozen sweeps (module docstring).
-
-    Returns (certified, ratio). ``certified``: A proves that J_p has rank r under ``RANK_TOLERANCE`` exactly as
-    the SVD's count would (s_r >= 1 / |A^-1|_F, s_1 <= |J_p|_F, and for the rows outside A, s_(r+1) <=
-    (1 + |C A^-1|_F) |D - C A^-1 B|_F with the Schur complement of A). ``ratio`` = 1 / (|A^-1|_F |J_p|_F),
-    a lower bound on J_p's conditioning s_r / s_1.
-    """
-    m, n = Jp.shape
+def _factor_partition(Jp, r, rows, cols, part):
+    """LU (partial pivoting) of the block A = J_p[rows[:r], cols[:r]] into part.LU, part.piv; part.N <- the
+    null-space basis [-A^-1 B; I] (B = J_p[rows[:r], cols[r:]]) in J_p's column order, and part.L <- the
+    Cholesky factor of N^T N. Returns the LU's pivot ratio min |u_ii| / max |u_ii| (0 when A is singular)."""
+    n = Jp.shape[1]
     k = n - r
-    A, Ainv, F, N = part.A, part.Ainv, part.F, part.N
+    LU, piv, F, N = part.LU, part.piv, part.F, part.N
     for i in range(r):
         for j in range(r):
-            A[i, j] = Jp[rows[i], cols[j]]
-            Ainv[i, j] = 1.0 if i == j else 0.0
-    for c in range(r):  # Gauss-Jordan with partial pivoting: A -> I, Ainv -> A^-1
+            LU[i, j] = Jp[rows[i], cols[j]]
+        for j in range(k):
+            F[i, j] = Jp[rows[i], cols[r + j]]
+    smallest, largest = math.inf, 0.0
+    for c in range(r):
         p = c
         for i in range(c + 1, r):
-            if abs(A[i, c]) > abs(A[p, c]):
+            if abs(LU[i, c]) > abs(LU[p, c]):
                 p = i
-        if A[p, c] == 0.0:
-            return False, 0.0
+        piv[c] = p
+        if LU[p, c] == 0.0:
+            return 0.0
         if p != c:
             for j in range(r):
-                A[c, j], A[p, j] = A[p, j], A[c, j]
-                Ainv[c, j], Ainv[p, j] = Ainv[p, j], Ainv[c, j]
-        inverse = 1.0 / A[c, c]
-        for j in range(c, r):
-            A[c, j] *= inverse
-        for j in range(r):
-            Ainv[c, j] *= inverse
-        for i in range(r):
-            f = A[i, c]
-            if i != c and f != 0.0:
-                for j in range(c, r):
-                    A[i, j] -= f * A[c, j]
-                for j in range(r):
-                    Ainv[i, j] -= f * Ainv[c, j]
-    for i in range(r):  # F = A^-1 B, B = J_p[rows[:r], cols[r:]]
+                LU[c, j], LU[p, j] = LU[p, j], LU[c, j]
+            for j in range(k):
+                F[c, j], F[p, j] = F[p, j], F[c, j]
+        u = LU[c, c]
+        smallest, largest = min(smallest, abs(u)), max(largest, abs(u))
+        for i in range(c + 1, r):
+            f = LU[i, c] / u
+            LU[i, c] = f
+            if f != 0.0:
+                for j in range(c + 1, r):
+                    LU[i, j] -= f * LU[c, j]
+                for j in range(k):  # the right-hand sides B, eliminated alongside
+                    F[i, j] -= f * F[c, j]
+    for j in range(k):  # back substitution: F <- A^-1 B
+        for i in range(r - 1, -1, -1):
+            s = F[i, j]
+            for l in range(i + 1, r):
+                s -= LU[i, l] * F[l, j]
+            F[i, j] = s / LU[i, i]
+    for i in range(n):
         for j in range(k):
-            s = 0.0
-            for l in range(r):
-                s += Ainv[i, l] * Jp[rows[l], cols[r + j]]
-            F[i, j] = s
-    norm_inverse, norm_J, largest = 0.0, 0.0, 0.0
+            N[i, j] = 0.0
+    for j in range(k):
+        for i in range(r):
+            N[cols[i], j] = -F[i, j]
+        N[cols[r + j], j] = 1.0
+    if k > 0:
+        NtN = part.NtN
+        for a in range(k):
+            for b in range(k):
+                s = 1.0 if a == b else 0.0
+                for i in range(r):
+                    s += F[i, a] * F[i, b]
+                NtN[a, b] = s
+        _cholesky_into(NtN, 0, k, part.L)  # I + F^T F: positive definite
+    return smallest / largest if r > 0 else 1.0
+
+
+def _lu_solve(LU, piv, r, t):
+    """t[:r] <- A^-1 t[:r] from :func:`_factor_partition`'s LU of A."""
+    for c in range(r):  # the row swaps first: they moved whole rows of LU, multipliers included
+        p = piv[c]
+        if p != c:
+            t[c], t[p] = t[p], t[c]
+    for c in range(r):
+        for i in range(c + 1, r):
+            t[i] -= LU[i, c] * t[c]
+    for i in range(r - 1, -1, -1):
+        s = t[i]
+        for l in range(i + 1, r):
+            s -= LU[i, l] * t[l]
+        t[i] = s / LU[i, i]
+
+
+def _solve_partition(part, r, rows, cols, b, out, minimum_norm):
+    """out (np,) <- a solution y of J_p y = b (b in J_p's range) from the block's LU: A^-1 b[rows[:r]] on
+    cols[:r], zero on the rest; with ``minimum_norm``, J_p^+ b: y - N (N^T N)^-1 N^T y."""
+    t = part.t
     for i in range(r):
-        for j in range(r):
-            norm_inverse += Ainv[i, j] * Ainv[i, j]
+        t[i] = b[rows[i]]
+    _lu_solve(part.LU, part.piv, r, t)
+    for i in range(len(out)):
+        out[i] = 0.0
+    for i in range(r):
+        out[cols[i]] = t[i]
+    k = part.N.shape[1]
+    if minimum_norm and k > 0:
+        N, z = part.N, part.z
+        for a in range(k):
+            s = 0.0
+            for i in range(len(out)):
+                s += N[i, a] * out[i]
+            z[a, 0] = s
+        _cholesky_substitute(part.L, k, z, 0)
+        for i in range(len(out)):
+            s = 0.0
+            for a in range(k):
+                s += N[i, a] * z[a, 0]
+            out[i] -= s
+
+
+def _rank_certified(Jp, r, rows, cols, part):
+    """(certified, conditioning): whether J_p provably has rank r under ``RANK_TOLERANCE``, as the SVD's count
+    would say, and a lower bound on its conditioning s_r / s_1.
+
+    s_r: by Weyl's inequality from the last SVD, s_r(J_p) >= s_r(J_ref) - |J_p - J_ref|_F (part.bounds[0],
+    part.Jref), against s_1 <= |J_p|_F. s_(r+1): nothing to bound when r = min(m, np); else, with the block A
+    of this point's LU and the rows outside it [C D], s_(r+1) <= (1 + |C A^-1|_F) |D - C A^-1 B|_F (the Schur
+    complement), against s_1 >= max |J_p_ij|. Uncertified also once the Weyl bound has lost half its margin,
+    so that a new SVD renews it.
+    """
+    m, n = Jp.shape
+    ref, bounds, F = part.Jref, part.bounds, part.F
+    moved, norm, largest = 0.0, 0.0, 0.0
     for i in range(m):
         for j in range(n):
-            norm_J += Jp[i, j] * Jp[i, j]
+            d = Jp[i, j] - ref[i, j]
+            moved += d * d
+            norm += Jp[i, j] * Jp[i, j]
             largest = max(largest, abs(Jp[i, j]))
-    norm_inverse, norm_J = math.sqrt(norm_inverse), math.sqrt(norm_J)
-    if r == 0 or norm_inverse == 0.0:
-        return r == 0 and largest <= RANK_TOLERANCE, 1.0
-    certified = 1.0 / norm_inverse > RANK_TOLERANCE * max(norm_J, 1.0)
-    if certified and r < m and k > 0:  # the rows outside A must add no rank
+    moved, norm = math.sqrt(moved), math.sqrt(norm)
+    low = bounds[0] - moved
+    if not (low > RANK_TOLERANCE * max(norm, 1.0) and low >= 0.5 * bounds[0]):
+        return False, 0.0
+    k = n - r
+    if r < m and k > 0:
         schur, coupling = 0.0, 0.0
         for i in range(r, m):
             for j in range(k):
@@ -966,51 +1040,23 @@ def _partitioned_inverse(Jp, r, rows, cols, part, pinv):
                 for l in range(r):
                     s -= Jp[rows[i], cols[l]] * F[l, j]
                 schur += s * s
-            for j in range(r):
-                s = 0.0
+        if schur > 0.0:
+            t = part.t
+            for j in range(r):  # C A^-1, column by column of A^-1
                 for l in range(r):
-                    s += Jp[rows[i], cols[l]] * Ainv[l, j]
-                coupling += s * s
-        certified = (1.0 + math.sqrt(coupling)) * math.sqrt(schur) <= RANK_TOLERANCE * max(largest, 1.0)
-    for i in range(n):
-        for j in range(k):
-            N[i, j] = 0.0
-        for j in range(m):
-            pinv[i, j] = 0.0
-    for j in range(k):
-        for i in range(r):
-            N[cols[i], j] = -F[i, j]
-        N[cols[r + j], j] = 1.0
-    for i in range(r):
-        for l in range(r):
-            pinv[cols[i], rows[l]] = Ainv[i, l]
-    if k > 0:  # the minimum-norm solution: pinv <- (I - N (N^T N)^-1 N^T) pinv
-        NtN, L, Z = part.NtN, part.L, part.Z
-        for a in range(k):
-            for b in range(k):
-                s = 1.0 if a == b else 0.0
-                for i in range(r):
-                    s += F[i, a] * F[i, b]
-                NtN[a, b] = s
-        _cholesky_into(NtN, 0, k, L)  # I + F^T F: positive definite
-        for a in range(k):
-            for j in range(m):
-                s = 0.0
-                for i in range(r):
-                    s -= F[i, a] * pinv[cols[i], j]
-                Z[a, j] = s
-        for j in range(m):
-            _cholesky_substitute(L, k, Z, j)
-        for i in range(n):
-            for j in range(m):
-                s = 0.0
-                for a in range(k):
-                    s += N[i, a] * Z[a, j]
-                pinv[i, j] -= s
-    return certified, 1.0 / (norm_inverse * norm_J)
+                    t[l] = 1.0 if l == j else 0.0
+                _lu_solve(part.LU, part.piv, r, t)
+                for i in range(r, m):
+                    s = 0.0
+                    for l in range(r):
+                        s += Jp[rows[i], cols[l]] * t[l]
+                    coupling += s * s
+            if (1.0 + math.sqrt(coupling)) * math.sqrt(schur) > RANK_TOLERANCE * max(largest, 1.0):
+                return False, 0.0
+    return True, (low / norm if norm > 0.0 else 1.0)
 
 
-def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw, x, tol, newton_steps):
+def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw, x, rank, tol, newton_steps):
     """(pw.q, status): the chord-Newton assembly at x from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
     passive, m = actuation.passive, len(work.r)
     q, dv = pw.q, pw.dv
@@ -1031,16 +1077,20 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw, x, to
             return q, NOT_ASSEMBLED
         if _dot(work.r, work.r) <= tol * tol:
             return q, OK
-        if not warm.flags[1]:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
+        dv[:] = 0.0
+        if warm.flags[1]:  # the last point's J_p^+ r, by its partition
+            _solve_partition(part, rank, warm.rows, warm.cols, work.r, pw.dp, True)
+            for i in range(len(passive)):
+                dv[passive[i]] = -pw.dp[i]
+        else:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
             svd.Vw[:, :] = np.eye(len(passive))
             _svd_of_passive(passive, work.J, svd, svd.Vw)
             _pinv_into(svd.s, svd.U, svd.Vs, _rank_of(svd.s), warm.pinv)
-        dv[:] = 0.0
-        for i in range(len(passive)):
-            acc = 0.0
-            for k in range(m):
-                acc += warm.pinv[i, k] * work.r[k]
-            dv[passive[i]] = -acc
+            for i in range(len(passive)):
+                acc = 0.0
+                for k in range(m):
+                    acc += warm.pinv[i, k] * work.r[k]
+                dv[passive[i]] = -acc
         _integrate_into(joints, q, dv, pw.q_next)
         q[:] = pw.q_next
     return q, NOT_ASSEMBLED
@@ -1051,9 +1101,10 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     bodies' Jacobians times H for the bias pass; returns (q, v, H, a0, status), S's own arrays, valid until the
     next call.
 
-    J_p^+ and J_p's null space come from the partition (:func:`_partitioned_inverse`) while it certifies the rank;
-    at the first point, or when it cannot certify or its block has grown ill-conditioned, from the SVD as the
-    Python route does, which decides the rank and picks a new partition.
+    J_p's solves and null space come from the partition's LU (:func:`_factor_partition`) while
+    :func:`_rank_certified` proves the rank unchanged; at the first point, when the proof fails or when the
+    block's pivots have fallen below ``PARTITION_REFRESH``, the SVD decides the rank as on the Python route,
+    and picks a new partition.
     """
     joints, dofs, bodies, closures, actuation = tree
     kin, warm, work, svd, part, pw, bw = S.kin, S.warm, S.closure, S.svd, S.part, S.point, S.body
@@ -1061,7 +1112,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     passive = actuation.passive
     n_p, na, m = len(passive), len(actuation.v), len(work.r)
     k = n_p - rank0
-    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, pw, x, tol, newton_steps)
+    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw, x, rank0, tol, newton_steps)
     if status != OK:
         return q, v, H, a0, status
     residual = 0.0
@@ -1069,10 +1120,13 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
         residual = max(residual, abs(work.r[i]))
         for j in range(n_p):
             svd.Jp[i, j] = work.J[i, passive[j]]
-    fresh, conditioning = True, 1.0
-    if warm.flags[2]:
-        certified, conditioning = _partitioned_inverse(svd.Jp, rank0, warm.rows, warm.cols, part, warm.pinv)
-        fresh = not certified or conditioning < PARTITION_REFRESH
+    rows, cols = warm.rows, warm.cols
+    fresh, conditioning = not warm.flags[2], 1.0
+    if not fresh:
+        fresh = _factor_partition(svd.Jp, rank0, rows, cols, part) < PARTITION_REFRESH
+        if not fresh:
+            certified, conditioning = _rank_certified(svd.Jp, rank0, rows, cols, part)
+            fresh = not certified
     if fresh:
         svd.Vw[:, :] = warm.V
         if not _jacobi_svd(svd.Jp, svd.Vw, svd.B, svd.s, svd.U, svd.Vs):
@@ -1080,23 +1134,22 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
         rank = _rank_of(svd.s)
         if rank != rank0:
             return q, v, H, a0, RANK_CHANGED
-        _pinv_into(svd.s, svd.U, svd.Vs, rank, warm.pinv)
-        for i in range(n_p):
-            for j in range(k):
-                part.N[i, j] = svd.Vs[i, rank + j]
         warm.V[:, :] = svd.Vs
-        _partition(svd.Jp, rank, warm.rows, warm.cols, part.E)
+        part.Jref[:, :] = svd.Jp
+        part.bounds[0] = svd.s[rank - 1] if rank > 0 else 0.0
+        _partition(svd.Jp, rank, rows, cols, part.E)
+        if not _factor_partition(svd.Jp, rank, rows, cols, part) > 0.0:
+            return q, v, H, a0, RANK_CHANGED
         warm.flags[2] = 1
         conditioning = svd.s[rank - 1] / svd.s[0] if rank > 0 else 1.0
     GN[:, :] = 0.0
-    for i in range(na):
-        GN[actuation.v[i], i] = 1.0
+    dp = pw.dp
+    for col in range(na):
+        GN[actuation.v[col], col] = 1.0
+        _solve_partition(part, rank0, rows, cols, work.J[:, actuation.v[col]], dp, False)
+        for i in range(n_p):
+            GN[passive[i], col] = -dp[i]
     for i in range(n_p):
-        for col in range(na):
-            acc = 0.0
-            for kk in range(m):
-                acc += warm.pinv[i, kk] * work.J[kk, actuation.v[col]]
-            GN[passive[i], col] = -acc
         for j in range(k):
             GN[passive[i], na + j] = part.N[i, j]
     _inertia_pass(dofs, bodies, kin, GN, bw)
@@ -1109,12 +1162,10 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
         v[i] = acc
     _velocities(joints, v, kin)
     _closure_drift(dofs, closures, v, kin, work.drift)
-    a0[:] = 0.0
+    a0[:] = 0.0  # any particular solution: H^T M N = 0 makes H^T rnea blind to a0's part along N
+    _solve_partition(part, rank0, rows, cols, work.drift, dp, False)
     for i in range(n_p):
-        acc = 0.0
-        for kk in range(m):
-            acc += warm.pinv[i, kk] * work.drift[kk]
-        a0[passive[i]] = -acc
+        a0[passive[i]] = -dp[i]
     warm.x[:] = x
     warm.q[:] = q
     warm.H[:, :] = H
@@ -1223,8 +1274,9 @@ def _one_run(batch, b):
         WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.out[b]),
         ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
         SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
-        PartitionWork(part.E[b], part.A[b], part.Ainv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.Z[b]),
-        PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b]),
+        PartitionWork(part.E[b], part.LU[b], part.piv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.t[b], part.z[b],
+                      part.Jref[b], part.bounds[b]),
+        PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b], pw.dp[b]),
         BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.K[b], bw.L[b], bw.Y[b]),
         StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b]),
     )
@@ -1246,11 +1298,11 @@ _KERNEL_FUNCTIONS = (
     "_rotate3", "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias",
     "_frame_points", "_frame_error", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
     "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_svd_of_passive", "_partition",
-    "_partitioned_inverse", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
+    "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot"})
+_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias", "_body_into"})
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
 
 _compiled: dict[str, object] = {}
@@ -1296,8 +1348,9 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
                         z(3, np.int64), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
         SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
-        PartitionWork(*many(z((m, n_p)), z((r, r)), z((r, r)), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z((k, m)))),
-        PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q)),
+        PartitionWork(*many(z((m, n_p)), z((r, r)), z(r, np.int64), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z(r),
+                            z((k, 1)), z((m, n_p)), z(1))),
+        PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
         BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
                        z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
         StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n))),
