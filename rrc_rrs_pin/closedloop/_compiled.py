@@ -515,10 +515,29 @@ def _frame_error(closures, R, c):
     return _mm(_mm(R[j1], closures.R[c, 0]), _mm(R[j2], closures.R[c, 1]).T)
 
 
+def _closure_residual(closures, kin, r):
+    """r (m,) <- the closures' residual alone (all that a chord step needs); False near a half turn."""
+    R, P = kin.R, kin.P
+    row = 0
+    for c in range(len(closures.rows)):
+        x1, x2 = _frame_points(closures, R, P, c)
+        for i in range(3):
+            r[row + i] = x1[i] - x2[i]
+        if closures.rows[c] == 6:  # a weld (rare): plain arrays
+            rlog, fine = _log3(_frame_error(closures, R, c))
+            if not fine:
+                return False
+            r[row + 3 : row + 6] = rlog
+        row += closures.rows[c]
+    return True
+
+
 def _closure_rows(dofs, closures, kin, work):
     """work.r (m,), work.J (m, nv) <- the closures' residual and its exact derivative (``_closures``); False near a half turn."""
     R, P, AX, r, J, J1, J2 = kin.R, kin.P, kin.AX, work.r, work.J, work.J1, work.J2
     chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
+    if not _closure_residual(closures, kin, r):
+        return False
     row = 0
     nv = J.shape[1]
     for c in range(len(closures.rows)):
@@ -526,17 +545,13 @@ def _closure_rows(dofs, closures, kin, work):
         _point_jacobian(chain, dof_kind, dof_joint, P, AX, closures.joint[c, 0], x1, J1)
         _point_jacobian(chain, dof_kind, dof_joint, P, AX, closures.joint[c, 1], x2, J2)
         for i in range(3):
-            r[row + i] = x1[i] - x2[i]
             for k in range(nv):
                 J[row + i, k] = J1[i, k] - J2[i, k]
-        if closures.rows[c] == 6:  # a weld (rare): plain arrays
+        if closures.rows[c] == 6:
             E = _frame_error(closures, R, c)
-            rlog, fine = _log3(E)
-            if not fine:
-                return False
+            rlog = r[row + 3 : row + 6]
             S = _skew(rlog)
             Jlog = np.eye(3) + 0.5 * S + _log3_coefficients(math.sqrt(_dot(rlog, rlog)))[0] * _mm(S, S)
-            r[row + 3 : row + 6] = rlog
             J[row + 3 : row + 6] = _mm(Jlog, _mm(E.T, J1[3:6]) - J2[3:6])
         row += closures.rows[c]
     return True
@@ -1071,11 +1086,14 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
         q[:] = warm.q
     for i in range(len(actuation.q)):
         q[actuation.q[i]] = x[i]
+    chord = warm.flags[1] != 0  # the last point's J_p^+: the steps need only residuals, J only at the end
     for _ in range(newton_steps):
         _positions(joints, q, kin)
-        if not _closure_rows(dofs, closures, kin, work):
+        if not (_closure_residual(closures, kin, work.r) if chord else _closure_rows(dofs, closures, kin, work)):
             return q, NOT_ASSEMBLED
         if _dot(work.r, work.r) <= tol * tol:
+            if chord:
+                _closure_rows(dofs, closures, kin, work)
             return q, OK
         dv[:] = 0.0
         if warm.flags[1]:  # the last point's J_p^+ r, by its partition
@@ -1296,13 +1314,13 @@ _KERNEL_FUNCTIONS = (
     "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_into",
     "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3",
     "_rotate3", "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias",
-    "_frame_points", "_frame_error", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
+    "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
     "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_svd_of_passive", "_partition",
     "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias", "_body_into"})
+_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias", "_body_into", "_point"})
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
 
 _compiled: dict[str, object] = {}
