@@ -214,7 +214,7 @@ def test_too_much_work_is_refused_before_allocating(tmp_path):
 def test_bad_options_are_one_clear_line(tmp_path):
     coords, theta = five_bar_coordinates(tmp_path)
     zero = lambda t, q, v: np.zeros(2)  # noqa: E731
-    with pytest.raises(closedloop.ParameterError, match="integrator 'rk5' is not one of rk4, explicit_euler, dopri5, semi_implicit_euler"):
+    with pytest.raises(closedloop.ParameterError, match="integrator 'rk5' is not one of rk4, rk3, midpoint, heun2, explicit_euler, dopri5, semi_implicit_euler"):
         closedloop.simulate_reduced(coords, theta, np.zeros(2), zero, dt=DT, duration=0.1, integrator="rk5")
     with pytest.raises(closedloop.ParameterError, match=r"x0 must be 2 finite values \(left_motor, right_motor\)"):
         closedloop.simulate_reduced(coords, [1.0], np.zeros(2), zero, dt=DT, duration=0.1)

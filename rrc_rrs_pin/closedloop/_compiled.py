@@ -5,21 +5,36 @@ their time in about forty Python calls into Pinocchio and numpy per stage.
 This module writes the same stage once more, compiled by numba, so that a
 whole run (every step, every stage, the law) is one call:
 
-1. assembly: the first-order prediction q_last (+) H_last (x - x_last),
-   then at most ``NEWTON_STEPS`` chord-Newton steps with the last J_p^+
-   (exactly ``ActuatedCoordinates._assemble``'s first stage);
-2. the velocity basis G = [I; -J_p^+ J_a] from a one-sided Jacobi SVD of
-   J_p, warm-started from the last point's right singular vectors (a few
-   sweeps at a simulation's pace, instead of a dozen from scratch), and the zero-momentum
-   basis H = G - N (N^T M N)^-1 N^T M G when J_p has a null space N;
-3. a0 = -J_p^+ Jdot v on the passive joints;
-4. H^T M H and H^T rnea(q, v, a0) body by body, with the centre-of-mass
+1. assembly: the prediction q_last (+) [H_last dx + (tau^2 / 2) a0_last],
+   tau = (x_dot_last . dx) / |x_dot_last|^2 (``ActuatedCoordinates._prediction``),
+   then at most ``NEWTON_STEPS`` chord-Newton steps with the last point's
+   J_p^+ (exactly ``ActuatedCoordinates._assemble``'s first stage); the
+   steps evaluate the residual alone, the Jacobian only where they stop;
+2. J_p's solves by coordinate partitioning (Wehage and Haug 1982): r rows
+   and r columns of J_p, picked by complete pivoting at an SVD, whose r x r
+   block A is LU-factorised at every point. A particular solution of
+   J_p y = b is A^-1 b on the block's columns, J_p's null space is
+   N = [-A^-1 B; I], and J_p^+ b (the Newton steps, as on the Python route)
+   is that solution minus its N (N^T N)^-1 N^T part. The rank is proved at
+   every point from the last SVD (Weyl's inequality, and the Schur
+   complement for rows outside the block, :func:`_rank_certified`); where
+   the proof fails or the block's pivots fall below ``PARTITION_REFRESH``,
+   a one-sided Jacobi SVD decides the rank as the Python route does and
+   picks a new partition. So the SVD runs at the first point and then every
+   few dozen steps, and a rank change always meets it;
+3. the velocity basis G = [I; -A^-1 J_a] (on the passive joints), and the
+   zero-momentum basis H = G - N (N^T M N)^-1 N^T M G when J_p has a null
+   space N, from one pass over the bodies that forms [G N]^T M [G N]: its
+   Schur complement is H^T M H;
+4. a0 = -J_p^+ Jdot v on the passive joints (H^T M N = 0 makes H^T rnea blind
+   to a0's part along N; the minimum norm is for the next prediction);
+5. H^T rnea(q, v, a0) body by body, with the centre-of-mass
    Newton-Euler form: each body's mass m, world inertia I_w = R I_c R^T,
    centre c, and the world Jacobians of c and of its rotation, so that
        H^T M H = sum m (J_c H)^T (J_c H) + (J_w H)^T I_w (J_w H)
        H^T rnea = sum (J_c H)^T m (c_ddot - g) + (J_w H)^T (I_w alpha + w x I_w w),
    with c_ddot, alpha the body's accelerations at a0 (plus the armature's share);
-5. the law tau = c(t) - kp theta - kd theta_dot of ``FeedForwardPD``'s
+6. the law tau = c(t) - kp theta - kd theta_dot of ``FeedForwardPD``'s
    folded table, and x_ddot = (H^T M H)^-1 (tau - H^T rnea) by Cholesky.
 
 The tree is data (:class:`Tree`, read from the Pinocchio model): per joint
@@ -68,8 +83,9 @@ JACOBI_SWEEPS = 40
 """Sweeps of the one-sided Jacobi SVD before it gives up (a warm start needs one or two) [-]."""
 
 PARTITION_REFRESH = 1e-3
-"""The partition's conditioning bound 1 / (|A^-1|_F |J_p|_F) below which a point takes the SVD and a new partition
-(the block stays exact to about 1e-16 / this; far above ``RANK_TOLERANCE``, so a rank change always meets the SVD) [-]."""
+"""The block's LU pivot ratio min |u_ii| / max |u_ii| below which a point takes the SVD and a new partition: the
+block has drifted from the well-conditioned choice of complete pivoting (not a rank test: that is
+:func:`_rank_certified`'s) [-]."""
 
 
 class Joints(NamedTuple):
@@ -779,7 +795,9 @@ class WarmStart(NamedTuple):
     rows: np.ndarray  # (m,) int: J_p's rows, the partition's r first
     cols: np.ndarray  # (np,) int: J_p's columns, the partition's r first
     flags: np.ndarray  # (3,) int: has a last point, has its J_p^+, has a partition
-    out: np.ndarray  # (2,): its residual (max abs) and conditioning
+    x_dot: np.ndarray  # (n,) its rates
+    a0: np.ndarray  # (nv,) its bias (the prediction's second-order term)
+    out: np.ndarray  # (2,): its residual (max abs) and conditioning (exact at an SVD, else a lower bound)
 
 
 class ClosureWork(NamedTuple):
@@ -1076,8 +1094,13 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
     passive, m = actuation.passive, len(work.r)
     q, dv = pw.q, pw.dv
     if warm.flags[0]:
+        num, den = 0.0, 0.0
+        for c in range(len(x)):
+            num += warm.x_dot[c] * (x[c] - warm.x[c])
+            den += warm.x_dot[c] * warm.x_dot[c]
+        half_tau2 = 0.5 * (num / den) ** 2 if den > 0.0 else 0.0
         for i in range(len(dv)):
-            acc = 0.0
+            acc = half_tau2 * warm.a0[i]
             for c in range(len(x)):
                 acc += warm.H[i, c] * (x[c] - warm.x[c])
             dv[i] = acc
@@ -1180,10 +1203,12 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
         v[i] = acc
     _velocities(joints, v, kin)
     _closure_drift(dofs, closures, v, kin, work.drift)
-    a0[:] = 0.0  # any particular solution: H^T M N = 0 makes H^T rnea blind to a0's part along N
-    _solve_partition(part, rank0, rows, cols, work.drift, dp, False)
+    a0[:] = 0.0
+    _solve_partition(part, rank0, rows, cols, work.drift, dp, True)
     for i in range(n_p):
         a0[passive[i]] = -dp[i]
+    warm.x_dot[:] = x_dot
+    warm.a0[:] = a0
     warm.x[:] = x
     warm.q[:] = q
     warm.H[:, :] = H
@@ -1289,7 +1314,7 @@ def _one_run(batch, b):
     kin, warm, work, svd, part, pw, bw, step = batch
     return Scratch(
         Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.tmp[b], kin.rot[b]),
-        WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.out[b]),
+        WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.x_dot[b], warm.a0[b], warm.out[b]),
         ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
         SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
         PartitionWork(part.E[b], part.LU[b], part.piv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.t[b], part.z[b],
@@ -1363,7 +1388,7 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     return Scratch(
         Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((3, 3)), z((3, 3)))),
         WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), np.arange(m), np.arange(n_p),
-                        z(3, np.int64), z(2))),
+                        z(3, np.int64), z(n), z(nv), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
         SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
         PartitionWork(*many(z((m, n_p)), z((r, r)), z(r, np.int64), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z(r),

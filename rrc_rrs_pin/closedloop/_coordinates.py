@@ -153,6 +153,7 @@ class ActuatedData:
     Attributes:
         data: the Pinocchio Data the closure kinematics write into.
         x, q, H: the last assembled coordinates, configuration and basis (the warm start).
+        x_dot, a0: the last point's rates and bias, for the prediction's second-order term.
         pinv: the last point's J_p^+, for the next assembly's Newton steps.
         conditioning: the last point's smallest kept singular value of J_p over its largest [-].
     """
@@ -161,6 +162,8 @@ class ActuatedData:
     x: np.ndarray
     q: np.ndarray
     H: np.ndarray | None = None
+    x_dot: np.ndarray | None = None
+    a0: np.ndarray | None = None
     pinv: np.ndarray | None = None
     conditioning: float = 1.0
 
@@ -168,8 +171,8 @@ class ActuatedData:
 class ActuatedCoordinates(Coordinates):
     """x = theta, the actuated joints' positions [rad or m]: a set of coordinates for any mechanism.
 
-    q(theta) is the assembly nearest the warm start, predicted to first order
-    (q_last (+) H_last (theta - theta_last)) and corrected by damped Newton
+    q(theta) is the assembly nearest the warm start, predicted to second order
+    along the last point's rates (:meth:`_prediction`) and corrected by Newton
     to ``tol``; H and a0 follow the module docstring.
     """
 
@@ -202,7 +205,7 @@ class ActuatedCoordinates(Coordinates):
         of ``project_configuration`` when it fails. Its steps use the last point's J_p^+ (a chord method:
         at a simulation's pace J_p hardly moves, and the factorisation is the stage's dearest call)."""
         model, passive = self.mech.model, self.mech.passive_v
-        guess = d.q if d.H is None else pin.integrate(model, d.q, d.H @ (x - d.x))
+        guess = d.q if d.H is None else pin.integrate(model, d.q, self._prediction(d, x))
         guess[self.mech.actuated_q] = x
         q, tol2 = guess, self.tol**2
         for _ in range(NEWTON_STEPS):
@@ -214,6 +217,23 @@ class ActuatedCoordinates(Coordinates):
             q = pin.integrate(model, q, dv)
         q = project_configuration(self.mech, guess, fixed_v=self.mech.actuated_v, tol=self.tol, data=d.data).q
         return q, residual_and_jacobian(self.mech, d.data, q)[1]
+
+    @staticmethod
+    def _prediction(d: ActuatedData, x: np.ndarray) -> np.ndarray:
+        """The tangent step from the last point to x: H dx + (tau^2 / 2) a0 with tau = (x_dot . dx) / |x_dot|^2.
+
+        Along the last velocity, x = x_last + tau x_dot, q moves by tau H x_dot + tau^2 / 2 (dH/dt x_dot), and
+        a0 is that second term's closure-consistent part (J_p^+ of the drift: no component along J_p's null
+        space, which the Newton steps leave alone too). A simulation's next stage lies nearly along the last
+        velocity, so the prediction lands within O(dx^3) there and the Newton steps have less to do
+        (the compiled kernel predicts the same way, so that both routes stay equal to rounding).
+        """
+        dx = x - d.x
+        step = d.H @ dx
+        speed2 = float(d.x_dot @ d.x_dot)
+        if speed2 > 0.0:
+            step += 0.5 * (float(d.x_dot @ dx) / speed2) ** 2 * d.a0
+        return step
 
     def point(self, data: ActuatedData, x: np.ndarray, x_dot: np.ndarray) -> Point:
         mech = self.mech
@@ -252,6 +272,7 @@ class ActuatedCoordinates(Coordinates):
         a0 = np.zeros(mech.model.nv)  # consistent_acceleration at theta_ddot = 0, with the factorisation at hand
         a0[passive] = -pinv @ closure_drift(mech, data.data, q, v)
         data.x, data.q, data.H, data.pinv = x.copy(), q, G, pinv
+        data.x_dot, data.a0 = np.array(x_dot, dtype=float), a0
         data.conditioning = float(s[rank - 1] / s[0]) if rank else 1.0
         return Point(q, v, G, a0)
 

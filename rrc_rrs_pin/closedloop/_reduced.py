@@ -143,9 +143,14 @@ def compiled_route(coordinates, law, compiled: bool | None) -> bool:
     return reason is None
 
 
-def compiled_start_is_regular(runs: _compiled.CompiledRuns, b: int) -> bool:
-    """Whether compiled run b's start passes this module's start checks (else the Python route raises its own error)."""
-    return bool(runs.conditioning0[b] >= DIRECT_SINGULARITY_TOLERANCE and np.linalg.cond(runs.Mx0[b]) <= INERTIA_CONDITION_LIMIT)
+def compiled_starts_are_regular(runs: _compiled.CompiledRuns) -> np.ndarray:
+    """(B,) bool: whether each compiled run's start passes this module's start checks (else the Python route
+    raises its own error); one stacked condition number for the batch (per run, numpy's call costs more than
+    a short run's steps)."""
+    regular = runs.conditioning0 >= DIRECT_SINGULARITY_TOLERANCE
+    with np.errstate(all="ignore"):  # a stopped run's Mx0 may be zeros: its status already sends it to Python
+        regular &= np.linalg.cond(runs.Mx0) <= INERTIA_CONDITION_LIMIT
+    return regular
 
 
 def simulate_reduced(
@@ -197,7 +202,7 @@ def simulate_reduced(
     check_work_size(steps + 1, 1, 2 * n + model.nq + model.nv + na, max_values)
     if compiled_route(coordinates, law, compiled) and law.batch == 1:
         runs = _compiled.run_batch(coordinates, law, x0[None], x_dot0[None], METHODS[integrator], dt, steps)
-        if runs.status[0] == _compiled.OK and compiled_start_is_regular(runs, 0):
+        if runs.status[0] == _compiled.OK and compiled_starts_are_regular(runs)[0]:
             drift = float(runs.drift[0])
             fields = (dt * np.arange(steps + 1), runs.q[0], runs.v[0], runs.tau[0], drift, drift)
             return ReducedSimulation(*fields, x=runs.x[0], x_dot=runs.x_dot[0])

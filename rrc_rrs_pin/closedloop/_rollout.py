@@ -22,7 +22,7 @@ import numpy as np
 from ._errors import ClosedLoopError, ParameterError
 from ._integrators import rk_step
 from . import _compiled
-from ._reduced import MAX_VALUES, METHODS, ReducedTerms, check_simulation_options, check_start, check_work_size, compiled_route, compiled_start_is_regular
+from ._reduced import MAX_VALUES, METHODS, ReducedTerms, check_simulation_options, check_start, check_work_size, compiled_route, compiled_starts_are_regular
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,7 +174,7 @@ def rollout(
 def _compiled_rollout(coordinates, x0, x_dot0, law, *, dt, steps, integrator, threads) -> ReducedRollout:
     """The B runs by the compiled kernel; the runs it stopped (or whose start it cannot vouch for) again by Python."""
     runs = _compiled.run_batch(coordinates, law, x0, x_dot0, METHODS[integrator], dt, steps)
-    redo = [b for b in range(len(x0)) if runs.status[b] != _compiled.OK or not compiled_start_is_regular(runs, b)]
+    redo = np.flatnonzero((runs.status != _compiled.OK) | ~compiled_starts_are_regular(runs)).tolist()
     fields = {"x": runs.x, "x_dot": runs.x_dot, "theta": runs.x.copy(), "theta_dot": runs.x_dot.copy(), "tau": runs.tau}
     failed_at = np.full(len(x0), np.nan)
     if redo:
