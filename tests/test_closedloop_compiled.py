@@ -56,7 +56,7 @@ def test_kernel_terms_are_crba_and_rnea_projected(case, rng):
     x = mech.actuator_angles(q_ref) + 0.01 * rng.normal(size=coords.size)
     tree, scratch, q, v, H, a0, status = _one_point(coords, x, rng.normal(size=coords.size))
     assert status == _compiled.OK
-    _compiled.kernel("_bias_pass")(tree.dofs, tree.bodies, scratch.kin, v, a0, H, scratch.body, scratch.step.b)
+    _compiled.kernel("_bias_pass")(tree.joints, tree.bodies, scratch.kin, a0, H, scratch.body, scratch.step.b)
     data = mech.create_data()
     M = pin.crba(mech.model, data, q)
     M = np.triu(M) + np.triu(M, 1).T

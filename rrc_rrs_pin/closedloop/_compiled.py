@@ -460,8 +460,12 @@ def _positions(joints, q, kin):
 
 
 def _velocities(joints, v, kin):
-    """World angular velocity W[j] of every body and velocity PD[j] of its joint origin."""
-    P, AX, W, PD = kin.P, kin.AX, kin.W, kin.PD
+    """World angular velocity W[j] of every body and velocity PD[j] of its joint origin, and the sums BA[j],
+    BK[j] over the dofs that move body j that give any of its points' acceleration at a = 0 in O(1)
+    (:func:`_point_acceleration`): with rate_d = W[j_d] x u_d, the rate of dof d's world axis,
+        BA = sum v_d rate_d,   BK = sum_rotations -v_d (rate_d x p_j + u_d x pdot_j) + sum_translations v_d rate_d.
+    """
+    P, AX, W, PD, BA, BK = kin.P, kin.AX, kin.W, kin.PD, kin.BA, kin.BK
     for j in range(1, len(joints.parent)):
         par = joints.parent[j]
         iv = joints.idx_v[j]
@@ -474,6 +478,44 @@ def _velocities(joints, v, kin):
                 w = _axpy3(v[iv + k], _row3i(AX, iv + k), w)
         _set3(W, j, w)
         _set3(PD, j, pd)
+        A, K, p = _row3i(BA, par), _row3i(BK, par), _row3i(P, j)
+        for k in range(joints.nv[j]):
+            u = _row3i(AX, iv + k)
+            rate = _cross3(w, u)
+            if joints.kind[j] == PRISMATIC:
+                K = _axpy3(v[iv + k], rate, K)
+            else:
+                A = _axpy3(v[iv + k], rate, A)
+                K = _axpy3(-v[iv + k], _add3(_cross3(rate, p), _cross3(u, pd)), K)
+        _set3(BA, j, A)
+        _set3(BK, j, K)
+
+
+def _acceleration_sums(joints, a, kin):
+    """A0[j], K0[j] <- the running sums of the joint accelerations a down the tree, a_d u_d (rotations) and
+    -a_d u_d x p_j (rotations) or a_d u_d (translations): a's share of a point's acceleration is A0 x x + K0."""
+    P, AX, A0, K0 = kin.P, kin.AX, kin.A0, kin.K0
+    for j in range(1, len(joints.parent)):
+        par = joints.parent[j]
+        iv = joints.idx_v[j]
+        A, K, p = _row3i(A0, par), _row3i(K0, par), _row3i(P, j)
+        for k in range(joints.nv[j]):
+            u = _row3i(AX, iv + k)
+            if joints.kind[j] == PRISMATIC:
+                K = _axpy3(a[iv + k], u, K)
+            else:
+                A = _axpy3(a[iv + k], u, A)
+                K = _axpy3(-a[iv + k], _cross3(u, p), K)
+        _set3(A0, j, A)
+        _set3(K0, j, K)
+
+
+def _point_acceleration(kin, body, x):
+    """(linear, angular) acceleration of the point x (a tuple) on ``body`` from the sums of :func:`_velocities`:
+    BA x x + W x xdot + BK, and BA."""
+    w, A = _row3i(kin.W, body), _row3i(kin.BA, body)
+    xdot = _add3(_row3i(kin.PD, body), _cross3(w, _sub3(x, _row3i(kin.P, body))))
+    return _add3(_add3(_cross3(A, x), _cross3(w, xdot)), _row3i(kin.BK, body)), A
 
 
 def _column(dof_kind, dof_joint, P, AX, d, x):
@@ -494,26 +536,6 @@ def _point_jacobian(chain, dof_kind, dof_joint, P, AX, body, x, J):
         lin, ang = _column(dof_kind, dof_joint, P, AX, d, x)
         for i in range(3):
             J[i, d], J[3 + i, d] = lin[i], ang[i]
-
-
-def _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, body, x):
-    """(linear, angular) acceleration at a = 0 of the point x (a tuple) on ``body`` (module docstring)."""
-    xdot = _add3(_row3i(PD, body), _cross3(_row3i(W, body), _sub3(x, _row3i(P, body))))
-    lin, ang = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    for slot in range(chain.shape[1]):
-        d = chain[body, slot]
-        if d < 0:
-            break
-        j = dof_joint[d]
-        u = _row3i(AX, d)
-        rate = _cross3(_row3i(W, j), u)
-        if dof_kind[d] == PRISMATIC:
-            lin = _axpy3(v[d], rate, lin)
-        else:
-            turn = _add3(_cross3(rate, _sub3(x, _row3i(P, j))), _cross3(u, _sub3(xdot, _row3i(PD, j))))
-            lin = _axpy3(v[d], turn, lin)
-            ang = _axpy3(v[d], rate, ang)
-    return lin, ang
 
 
 def _frame_points(closures, R, P, c):
@@ -573,16 +595,15 @@ def _closure_rows(dofs, closures, kin, work):
     return True
 
 
-def _closure_drift(dofs, closures, v, kin, out):
+def _closure_drift(closures, kin, out):
     """out (m,) <- Jdot v: the residual's second derivative at a = 0 (``_closures.closure_drift``)."""
-    R, P, AX, W, PD = kin.R, kin.P, kin.AX, kin.W, kin.PD
-    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
+    R, P, W = kin.R, kin.P, kin.W
     row = 0
     for c in range(len(closures.rows)):
         j1, j2 = closures.joint[c, 0], closures.joint[c, 1]
         x1, x2 = _frame_points(closures, R, P, c)
-        lin1, ang1 = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, j1, x1)
-        lin2, ang2 = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, j2, x2)
+        lin1, ang1 = _point_acceleration(kin, j1, x1)
+        lin2, ang2 = _point_acceleration(kin, j2, x2)
         out[row], out[row + 1], out[row + 2] = _sub3(lin1, lin2)
         if closures.rows[c] == 6:
             alpha1, alpha2 = np.array(ang1), np.array(ang2)
@@ -637,14 +658,38 @@ def _body_into(bodies, kin, body, bw):
     _set3(bw.c, body, _add3(_row3i(P, body), _rotate3i(R, body, _row3i(com, body))))
 
 
-def _inertia_pass(dofs, bodies, kin, GN, bw):
+def _inertia_pass(joints, bodies, kin, GN, bw):
     """bw.K <- GN^T M GN body by body (module docstring), keeping each massive body's centre bw.c, world
-    inertia bw.Iw and the world Jacobians of its centre and rotation times GN (bw.lin, bw.ang) for the bias pass."""
-    R, P, AX = kin.R, kin.P, kin.AX
-    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
+    inertia bw.Iw and the world Jacobians of its centre and rotation times GN (bw.lin, bw.ang) for the bias pass.
+
+    The Jacobians come from running sums down the tree (O(1) per body, not O(depth)): a rotation dof d's
+    column at x is u_d x (x - p_j), so J_lin GN = Om x x - La with Om = sum u_d GN_d and La = sum (u_d x p_j) GN_d
+    (a translation adds -u_d GN_d to La), and J_ang GN = Om.
+    """
+    P, AX = kin.P, kin.AX
     mass, massive, armature = bodies.mass, bodies.massive, bodies.armature
-    K, lin, ang, Iw, ia = bw.K, bw.lin, bw.ang, bw.Iw, bw.ia
+    K, lin, ang, Iw, ia, Om, La = bw.K, bw.lin, bw.ang, bw.Iw, bw.ia, bw.Om, bw.La
     cols = GN.shape[1]
+    for j in range(1, len(joints.parent)):
+        par, iv = joints.parent[j], joints.idx_v[j]
+        for a in range(3):
+            for i in range(cols):
+                Om[j, a, i] = Om[par, a, i]
+                La[j, a, i] = La[par, a, i]
+        p = _row3i(P, j)
+        for k in range(joints.nv[j]):
+            d = iv + k
+            u = _row3i(AX, d)
+            prismatic = joints.kind[j] == PRISMATIC
+            lever = (-u[0], -u[1], -u[2]) if prismatic else _cross3(u, p)
+            for i in range(cols):
+                h = GN[d, i]
+                if h != 0.0:
+                    if not prismatic:
+                        for a in range(3):
+                            Om[j, a, i] += u[a] * h
+                    for a in range(3):
+                        La[j, a, i] += lever[a] * h
     K[:, :] = 0.0
     for body in range(1, len(mass)):
         if not massive[body]:
@@ -652,21 +697,12 @@ def _inertia_pass(dofs, bodies, kin, GN, bw):
         m = mass[body]
         _body_into(bodies, kin, body, bw)
         c = _row3i(bw.c, body)
-        for a in range(3):
-            for i in range(cols):
-                lin[body, a, i] = 0.0
-                ang[body, a, i] = 0.0
-        for slot in range(chain.shape[1]):
-            d = chain[body, slot]
-            if d < 0:
-                break
-            column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
-            for i in range(cols):
-                h = GN[d, i]
-                if h != 0.0:
-                    for a in range(3):
-                        lin[body, a, i] += column[a] * h
-                        ang[body, a, i] += axis[a] * h
+        for i in range(cols):
+            o = (Om[body, 0, i], Om[body, 1, i], Om[body, 2, i])
+            oc = _cross3(o, c)
+            for a in range(3):
+                lin[body, a, i] = oc[a] - La[body, a, i]
+                ang[body, a, i] = o[a]
         for a in range(3):  # ia <- I_w (J_w GN)
             for i in range(cols):
                 ia[a, i] = Iw[body, a, 0] * ang[body, 0, i] + Iw[body, a, 1] * ang[body, 1, i] + Iw[body, a, 2] * ang[body, 2, i]
@@ -729,11 +765,12 @@ def _zero_momentum(bodies, n, GN, bw, H, Mx):
     return True
 
 
-def _bias_pass(dofs, bodies, kin, v, a0, H, bw, b):
-    """b (n,) <- H^T rnea(q, v, a0), body by body from the inertia pass's bodies (module docstring)."""
-    R, P, AX, W, PD = kin.R, kin.P, kin.AX, kin.W, kin.PD
-    chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
+def _bias_pass(joints, bodies, kin, a0, H, bw, b):
+    """b (n,) <- H^T rnea(q, v, a0), body by body from the inertia pass's bodies (module docstring), with
+    each centre's acceleration from :func:`_velocities`' sums and a0's (:func:`_acceleration_sums`)."""
+    W = kin.W
     mass, massive, armature, Iw, lin, ang = bodies.mass, bodies.massive, bodies.armature, bw.Iw, bw.lin, bw.ang
+    _acceleration_sums(joints, a0, kin)
     n = H.shape[1]
     b[:] = 0.0
     g = (bodies.gravity[0], bodies.gravity[1], bodies.gravity[2])
@@ -742,15 +779,10 @@ def _bias_pass(dofs, bodies, kin, v, a0, H, bw, b):
             continue
         m = mass[body]
         c = _row3i(bw.c, body)
-        c_ddot, alpha = _point_bias(chain, dof_kind, dof_joint, v, P, AX, W, PD, body, c)
-        for slot in range(chain.shape[1]):
-            d = chain[body, slot]
-            if d < 0:
-                break
-            if a0[d] != 0.0:
-                column, axis = _column(dof_kind, dof_joint, P, AX, d, c)
-                c_ddot = _axpy3(a0[d], column, c_ddot)
-                alpha = _axpy3(a0[d], axis, alpha)
+        c_ddot, alpha = _point_acceleration(kin, body, c)
+        A0 = _row3i(kin.A0, body)
+        c_ddot = _add3(_add3(c_ddot, _cross3(A0, c)), _row3i(kin.K0, body))
+        alpha = _add3(alpha, A0)
         w = _row3i(W, body)
         Iw_w = (Iw[body, 0, 0] * w[0] + Iw[body, 0, 1] * w[1] + Iw[body, 0, 2] * w[2],
                 Iw[body, 1, 0] * w[0] + Iw[body, 1, 1] * w[1] + Iw[body, 1, 2] * w[2],
@@ -780,6 +812,10 @@ class Kinematics(NamedTuple):
     AX: np.ndarray  # (nv, 3)
     W: np.ndarray  # (nj, 3)
     PD: np.ndarray  # (nj, 3)
+    BA: np.ndarray  # (nj, 3) the running sums of point accelerations at a = 0 (_velocities)
+    BK: np.ndarray  # (nj, 3)
+    A0: np.ndarray  # (nj, 3) those of a0's share (_acceleration_sums)
+    K0: np.ndarray  # (nj, 3)
     tmp: np.ndarray  # (3, 3) work
     rot: np.ndarray  # (3, 3) work
 
@@ -852,6 +888,8 @@ class BodyWork(NamedTuple):
     lin: np.ndarray  # (nj, 3, n + k) Jacobian of the centre times [G N] (then times H in the first n)
     ang: np.ndarray  # (nj, 3, n + k) Jacobian of the rotation, the same
     ia: np.ndarray  # (3, max(n + k, 3)) work
+    Om: np.ndarray  # (nj, 3, n + k) running sums of the Jacobians (_inertia_pass)
+    La: np.ndarray  # (nj, 3, n + k)
     K: np.ndarray  # (n + k, n + k) [G N]^T M [G N]
     L: np.ndarray  # (n + k, n + k) a Cholesky factor
     Y: np.ndarray  # (k, n) (N^T M N)^-1 N^T M G
@@ -1193,7 +1231,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     for i in range(n_p):
         for j in range(k):
             GN[passive[i], na + j] = part.N[i, j]
-    _inertia_pass(dofs, bodies, kin, GN, bw)
+    _inertia_pass(joints, bodies, kin, GN, bw)
     if not _zero_momentum(bodies, na, GN, bw, H, S.step.Mx):
         return q, v, H, a0, NOT_POSITIVE
     for i in range(len(v)):
@@ -1202,7 +1240,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
             acc += H[i, col] * x_dot[col]
         v[i] = acc
     _velocities(joints, v, kin)
-    _closure_drift(dofs, closures, v, kin, work.drift)
+    _closure_drift(closures, kin, work.drift)
     a0[:] = 0.0
     _solve_partition(part, rank0, rows, cols, work.drift, dp, True)
     for i in range(n_p):
@@ -1248,7 +1286,7 @@ def _evaluate(tree, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
     for i in range(n):
         step.theta[i] = q[actuated_q[i]]
     _law(t, step.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, step.tau)
-    _bias_pass(tree.dofs, tree.bodies, S.kin, v, a0, H, S.body, step.b)
+    _bias_pass(tree.joints, tree.bodies, S.kin, a0, H, S.body, step.b)
     if not _cholesky_into(step.Mx, 0, n, S.body.L):
         return x_ddot, q, NOT_POSITIVE
     for i in range(n):
@@ -1313,14 +1351,14 @@ def _one_run(batch, b):
     """Run b's scratch: views into the batch's (B, ...) scratch arrays."""
     kin, warm, work, svd, part, pw, bw, step = batch
     return Scratch(
-        Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.tmp[b], kin.rot[b]),
+        Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.BA[b], kin.BK[b], kin.A0[b], kin.K0[b], kin.tmp[b], kin.rot[b]),
         WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.x_dot[b], warm.a0[b], warm.out[b]),
         ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
         SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
         PartitionWork(part.E[b], part.LU[b], part.piv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.t[b], part.z[b],
                       part.Jref[b], part.bounds[b]),
         PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b], pw.dp[b]),
-        BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.K[b], bw.L[b], bw.Y[b]),
+        BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.Om[b], bw.La[b], bw.K[b], bw.L[b], bw.Y[b]),
         StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b]),
     )
 
@@ -1338,14 +1376,14 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 _KERNEL_FUNCTIONS = (
     "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_into",
     "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3",
-    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_column", "_point_jacobian", "_point_bias",
+    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_acceleration_sums", "_point_acceleration", "_column", "_point_jacobian",
     "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
     "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_svd_of_passive", "_partition",
     "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_bias", "_body_into", "_point"})
+_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration", "_body_into", "_point"})
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
 
 _compiled: dict[str, object] = {}
@@ -1386,7 +1424,8 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
     return Scratch(
-        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((3, 3)), z((3, 3)))),
+        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)),
+                         z((3, 3)), z((3, 3)))),
         WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), np.arange(m), np.arange(n_p),
                         z(3, np.int64), z(n), z(nv), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
@@ -1395,7 +1434,7 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
                             z((k, 1)), z((m, n_p)), z(1))),
         PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
         BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
-                       z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
+                       z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
         StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n))),
     )
 
