@@ -40,3 +40,24 @@ def test_the_kept_entry_points_are_the_same_commands():
     for name in ("run", "study"):
         kept = subprocess.run([sys.executable, "-m", f"rrc_rrs_pin.{name}", "--help"], capture_output=True, text=True, timeout=120)
         assert kept.returncode == 0 and kept.stdout == _cli(name, "--help").stdout
+
+
+@pytest.mark.parametrize("signum, code, line", [
+    ("SIGTERM", 143, "rrc-rrs-pin: stopped by signal SIGTERM"),
+    ("SIGINT", 130, "rrc-rrs-pin: interrupted while starting; nothing was written"),
+])  # fmt: skip
+def test_a_signal_during_the_subcommands_imports_is_one_line(tmp_path, signum, code, line):
+    """A subcommand module that receives the signal while it is imported (as numpy and Pinocchio take their
+    second): one line and the command's exit code, not a traceback or a death by signal."""
+    import subprocess
+    import sys
+
+    (tmp_path / "slow_start.py").write_text(f"import os, signal\nos.kill(os.getpid(), signal.{signum})\n")
+    script = (
+        f"import sys; sys.path.insert(0, {str(tmp_path)!r}); from rrc_rrs_pin import cli; "
+        "cli.SUBCOMMANDS['slow'] = ('slow_start', 'a module that is signalled while it is imported'); "
+        "sys.exit(cli.main(['slow']))"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert out.returncode == code, out.stderr
+    assert out.stderr.strip() == line

@@ -40,4 +40,16 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         print(f"{PROG}: error: unknown subcommand {name!r} (valid: {', '.join(SUBCOMMANDS)})", file=sys.stderr)
         return 2
-    return importlib.import_module(SUBCOMMANDS[name][0]).main(rest)
+    # The subcommand's imports (numpy, Pinocchio, matplotlib) take a second or more: a SIGTERM or Ctrl-C that
+    # arrives meanwhile gets the same one line and exit code as one that arrives while it computes.
+    from ._lifecycle import EXIT_INTERRUPTED, Terminated, install_signal_handlers, terminated_exit
+
+    install_signal_handlers()
+    try:
+        module = importlib.import_module(SUBCOMMANDS[name][0])
+    except Terminated as terminated:
+        return terminated_exit(PROG, terminated)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted while starting; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return module.main(rest)
