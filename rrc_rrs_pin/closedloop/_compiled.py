@@ -491,23 +491,32 @@ def _velocities(joints, v, kin):
         _set3(BK, j, K)
 
 
-def _acceleration_sums(joints, a, kin):
-    """A0[j], K0[j] <- the running sums of the joint accelerations a down the tree, a_d u_d (rotations) and
-    -a_d u_d x p_j (rotations) or a_d u_d (translations): a's share of a point's acceleration is A0 x x + K0."""
-    P, AX, A0, K0 = kin.P, kin.AX, kin.A0, kin.K0
+def _jacobian_sums(joints, kin, X, Om, La):
+    """Om[j], La[j] (3, k) <- the running sums down the tree that give the world Jacobian of any point x on
+    body j times X (nv, k) in O(1): a rotation dof d's column at x is u_d x (x - p_j), so J_lin X = Om x x - La
+    with Om = sum u_d X_d and La = sum (u_d x p_j) X_d (a translation adds -u_d X_d to La), and J_ang X = Om."""
+    P, AX = kin.P, kin.AX
+    cols = X.shape[1]
     for j in range(1, len(joints.parent)):
-        par = joints.parent[j]
-        iv = joints.idx_v[j]
-        A, K, p = _row3i(A0, par), _row3i(K0, par), _row3i(P, j)
+        par, iv = joints.parent[j], joints.idx_v[j]
+        for a in range(3):
+            for i in range(cols):
+                Om[j, a, i] = Om[par, a, i]
+                La[j, a, i] = La[par, a, i]
+        p = _row3i(P, j)
+        prismatic = joints.kind[j] == PRISMATIC
         for k in range(joints.nv[j]):
-            u = _row3i(AX, iv + k)
-            if joints.kind[j] == PRISMATIC:
-                K = _axpy3(a[iv + k], u, K)
-            else:
-                A = _axpy3(a[iv + k], u, A)
-                K = _axpy3(-a[iv + k], _cross3(u, p), K)
-        _set3(A0, j, A)
-        _set3(K0, j, K)
+            d = iv + k
+            u = _row3i(AX, d)
+            lever = (-u[0], -u[1], -u[2]) if prismatic else _cross3(u, p)
+            for i in range(cols):
+                h = X[d, i]
+                if h != 0.0:
+                    if not prismatic:
+                        for a in range(3):
+                            Om[j, a, i] += u[a] * h
+                    for a in range(3):
+                        La[j, a, i] += lever[a] * h
 
 
 def _point_acceleration(kin, body, x):
@@ -660,36 +669,12 @@ def _body_into(bodies, kin, body, bw):
 
 def _inertia_pass(joints, bodies, kin, GN, bw):
     """bw.K <- GN^T M GN body by body (module docstring), keeping each massive body's centre bw.c, world
-    inertia bw.Iw and the world Jacobians of its centre and rotation times GN (bw.lin, bw.ang) for the bias pass.
-
-    The Jacobians come from running sums down the tree (O(1) per body, not O(depth)): a rotation dof d's
-    column at x is u_d x (x - p_j), so J_lin GN = Om x x - La with Om = sum u_d GN_d and La = sum (u_d x p_j) GN_d
-    (a translation adds -u_d GN_d to La), and J_ang GN = Om.
-    """
-    P, AX = kin.P, kin.AX
+    inertia bw.Iw and the world Jacobians of its centre and rotation times GN (bw.lin, bw.ang, from
+    :func:`_jacobian_sums`: O(1) per body, not O(depth)) for the bias pass."""
     mass, massive, armature = bodies.mass, bodies.massive, bodies.armature
     K, lin, ang, Iw, ia, Om, La = bw.K, bw.lin, bw.ang, bw.Iw, bw.ia, bw.Om, bw.La
     cols = GN.shape[1]
-    for j in range(1, len(joints.parent)):
-        par, iv = joints.parent[j], joints.idx_v[j]
-        for a in range(3):
-            for i in range(cols):
-                Om[j, a, i] = Om[par, a, i]
-                La[j, a, i] = La[par, a, i]
-        p = _row3i(P, j)
-        for k in range(joints.nv[j]):
-            d = iv + k
-            u = _row3i(AX, d)
-            prismatic = joints.kind[j] == PRISMATIC
-            lever = (-u[0], -u[1], -u[2]) if prismatic else _cross3(u, p)
-            for i in range(cols):
-                h = GN[d, i]
-                if h != 0.0:
-                    if not prismatic:
-                        for a in range(3):
-                            Om[j, a, i] += u[a] * h
-                    for a in range(3):
-                        La[j, a, i] += lever[a] * h
+    _jacobian_sums(joints, kin, GN, Om, La)
     K[:, :] = 0.0
     for body in range(1, len(mass)):
         if not massive[body]:
@@ -767,10 +752,11 @@ def _zero_momentum(bodies, n, GN, bw, H, Mx):
 
 def _bias_pass(joints, bodies, kin, a0, H, bw, b):
     """b (n,) <- H^T rnea(q, v, a0), body by body from the inertia pass's bodies (module docstring), with
-    each centre's acceleration from :func:`_velocities`' sums and a0's (:func:`_acceleration_sums`)."""
+    each centre's acceleration from :func:`_velocities`' sums and a0's share J a0 (:func:`_jacobian_sums`)."""
     W = kin.W
     mass, massive, armature, Iw, lin, ang = bodies.mass, bodies.massive, bodies.armature, bw.Iw, bw.lin, bw.ang
-    _acceleration_sums(joints, a0, kin)
+    A0, L0 = kin.A0, kin.L0
+    _jacobian_sums(joints, kin, a0.reshape((len(a0), 1)), A0, L0)
     n = H.shape[1]
     b[:] = 0.0
     g = (bodies.gravity[0], bodies.gravity[1], bodies.gravity[2])
@@ -780,9 +766,9 @@ def _bias_pass(joints, bodies, kin, a0, H, bw, b):
         m = mass[body]
         c = _row3i(bw.c, body)
         c_ddot, alpha = _point_acceleration(kin, body, c)
-        A0 = _row3i(kin.A0, body)
-        c_ddot = _add3(_add3(c_ddot, _cross3(A0, c)), _row3i(kin.K0, body))
-        alpha = _add3(alpha, A0)
+        turn = (A0[body, 0, 0], A0[body, 1, 0], A0[body, 2, 0])
+        c_ddot = _sub3(_add3(c_ddot, _cross3(turn, c)), (L0[body, 0, 0], L0[body, 1, 0], L0[body, 2, 0]))
+        alpha = _add3(alpha, turn)
         w = _row3i(W, body)
         Iw_w = (Iw[body, 0, 0] * w[0] + Iw[body, 0, 1] * w[1] + Iw[body, 0, 2] * w[2],
                 Iw[body, 1, 0] * w[0] + Iw[body, 1, 1] * w[1] + Iw[body, 1, 2] * w[2],
@@ -814,8 +800,8 @@ class Kinematics(NamedTuple):
     PD: np.ndarray  # (nj, 3)
     BA: np.ndarray  # (nj, 3) the running sums of point accelerations at a = 0 (_velocities)
     BK: np.ndarray  # (nj, 3)
-    A0: np.ndarray  # (nj, 3) those of a0's share (_acceleration_sums)
-    K0: np.ndarray  # (nj, 3)
+    A0: np.ndarray  # (nj, 3, 1) a0's Jacobian sums (_jacobian_sums)
+    L0: np.ndarray  # (nj, 3, 1)
     tmp: np.ndarray  # (3, 3) work
     rot: np.ndarray  # (3, 3) work
 
@@ -938,11 +924,16 @@ def _pinv_into(s, U, V, rank, out):
                 out[i, j] += scaled * U[j, k]
 
 
-def _svd_of_passive(passive, J, svd, V0):
-    """svd.s, svd.U, svd.Vs <- the SVD of J's passive columns, warm-started by V0 (turned in place); returns converged."""
+def _passive_columns(passive, J, Jp):
+    """Jp <- J's passive columns."""
     for i in range(J.shape[0]):
         for k in range(len(passive)):
-            svd.Jp[i, k] = J[i, passive[k]]
+            Jp[i, k] = J[i, passive[k]]
+
+
+def _svd_of_passive(passive, J, svd, V0):
+    """svd.s, svd.U, svd.Vs <- the SVD of J's passive columns, warm-started by V0 (turned in place); returns converged."""
+    _passive_columns(passive, J, svd.Jp)
     return _jacobi_svd(svd.Jp, V0, svd.B, svd.s, svd.U, svd.Vs)
 
 
@@ -1197,8 +1188,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     residual = 0.0
     for i in range(m):
         residual = max(residual, abs(work.r[i]))
-        for j in range(n_p):
-            svd.Jp[i, j] = work.J[i, passive[j]]
+    _passive_columns(passive, work.J, svd.Jp)
     rows, cols = warm.rows, warm.cols
     fresh, conditioning = not warm.flags[2], 1.0
     if not fresh:
@@ -1351,7 +1341,7 @@ def _one_run(batch, b):
     """Run b's scratch: views into the batch's (B, ...) scratch arrays."""
     kin, warm, work, svd, part, pw, bw, step = batch
     return Scratch(
-        Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.BA[b], kin.BK[b], kin.A0[b], kin.K0[b], kin.tmp[b], kin.rot[b]),
+        Kinematics(kin.R[b], kin.P[b], kin.AX[b], kin.W[b], kin.PD[b], kin.BA[b], kin.BK[b], kin.A0[b], kin.L0[b], kin.tmp[b], kin.rot[b]),
         WarmStart(warm.x[b], warm.q[b], warm.H[b], warm.pinv[b], warm.V[b], warm.rows[b], warm.cols[b], warm.flags[b], warm.x_dot[b], warm.a0[b], warm.out[b]),
         ClosureWork(work.r[b], work.J[b], work.J1[b], work.J2[b], work.drift[b]),
         SvdWork(svd.Jp[b], svd.B[b], svd.s[b], svd.U[b], svd.Vw[b], svd.Vs[b]),
@@ -1376,9 +1366,9 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 _KERNEL_FUNCTIONS = (
     "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_into",
     "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3",
-    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_acceleration_sums", "_point_acceleration", "_column", "_point_jacobian",
+    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_jacobian_sums", "_point_acceleration", "_column", "_point_jacobian",
     "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
-    "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_svd_of_passive", "_partition",
+    "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_passive_columns", "_svd_of_passive", "_partition",
     "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
@@ -1424,8 +1414,8 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
     return Scratch(
-        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)),
-                         z((3, 3)), z((3, 3)))),
+        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)),
+                         z((nj, 3, 1)), z((3, 3)), z((3, 3)))),
         WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), np.arange(m), np.arange(n_p),
                         z(3, np.int64), z(n), z(nv), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
