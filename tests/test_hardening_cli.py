@@ -223,9 +223,12 @@ def test_gains_stops_on_a_signal_with_one_line_and_nothing_written(tmp_path, sig
     """Ctrl-C exits 130 and SIGTERM 143 while the rollout runs; the previous set stays, no staging is left."""
     out = tmp_path / "out"
     before = make_set(out, "gains", names=("gains.csv", "gains.json", "gains.png"))
-    # The output set's staging folder exists only once the study is computed; a large grid keeps it busy.
-    process = _started(["gains", "--out", out, "--kp", "10", "1e5", "40", "--kd", "0.3", "3000", "40"])
-    time.sleep(6.0)  # past the imports, into the computation
+    # The output set's staging folder exists only once the study is computed; a grid of 3600 pairs, past the
+    # default --max-work, keeps it busy for about 10 s here (the whole command took under 6 s at 1600 pairs on a
+    # faster machine, and the signal came too late). It also shows that a raised --max-work raises the rollout's
+    # memory limit with it.
+    process = _started(["gains", "--out", out, "--kp", "10", "1e5", "60", "--kd", "0.3", "3000", "60", "--max-work", "1e7"])
+    time.sleep(4.0)  # past the imports, into the computation
     os.killpg(process.pid, signum)
     _, err = process.communicate(timeout=60)
     assert process.returncode == code, err

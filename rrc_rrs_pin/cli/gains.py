@@ -40,7 +40,7 @@ from ..rrc_rrs.config import load_config
 from ..errors import ParameterError, ClosedLoopError
 from ..rrc_rrs.grid_law import BatchedGridLaw
 from ..rrc_rrs.model import Mechanism, rrc_rrs_mechanism
-from ..rrc_rrs.rollout import rollout
+from ..rrc_rrs.rollout import VALUES_PER_STATE, rollout
 from ..rrc_rrs.trajectory import PeriodicScreening
 from ..rrc_rrs.working_modes import PAPER_MODE, WorkingMode
 
@@ -91,6 +91,7 @@ def gain_sweep(
     payload_scale: float = DEFAULT_PAYLOAD_SCALE,
     start_error=DEFAULT_START_ERROR,
     torque_limit: float | None = None,
+    max_values: int = closedloop.MAX_VALUES,
 ) -> GainSweep:
     """Simulate every (Kp, Kd) pair of the grid kp x kd at once and score it.
 
@@ -105,9 +106,10 @@ def gain_sweep(
             the start rate is the trajectory's.
         torque_limit: peak torque a pair may use to be chosen best [N m]
             (None: :data:`DEFAULT_TORQUE_HEADROOM` times the feed-forward's peak).
+        max_values: the most floats the rollout may hold (``closedloop.MAX_VALUES``).
 
     Raises:
-        ParameterError: on bad gains, dt, scale or limit.
+        ParameterError: on bad gains, dt, scale or limit, or a rollout past ``max_values``.
     """
     kp, kd = closedloop.check_gains(kp, kd, torque_limit)
     if not (payload_scale > 0 and math.isfinite(payload_scale)):
@@ -127,6 +129,7 @@ def gain_sweep(
     run = rollout(
         mech, np.tile(x0, (B, 1)), np.tile(xd0, (B, 1)), law,
         dt=dt, duration=trajectory.duration, integrator="euler", mode=mode, params=[plant] * B,
+        max_values=max_values,
     )
     theta_d = kinematics.solve_legs(mech.params, trajectory.sample(run.t).pose, mode)[0]  # (N, na)
     workload = {
@@ -242,7 +245,7 @@ EPILOG = "Without --config the workload is the periodic screening motion (rrc_rr
 
 MAX_PAIR_STEPS = 4_000_000
 """Most (Kp, Kd) pairs x integration steps of one study: 16 x the default's 256 x 2000. The rollout keeps
-a few (pairs, steps, 3) float arrays, about 100 MB each at this limit; --max-work raises it."""
+five (pairs, steps, 3) float arrays, about 100 MB each at this limit; --max-work raises it."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -317,8 +320,10 @@ def _study(args: argparse.Namespace) -> int:
     check_reference_motion(params, trajectory, mode, steps)
     kp = gain_grid(args.kp[0], args.kp[1], int(args.kp[2]), "--kp")
     kd = gain_grid(args.kd[0], args.kd[1], int(args.kd[2]), "--kd")
+    # --max-work already bounds pairs x steps, so the rollout's memory follows it rather than refusing on its own.
+    values = max(closedloop.MAX_VALUES, kp.size * kd.size * (steps + 1) * VALUES_PER_STATE)
     sweep = gain_sweep(rrc_rrs_mechanism(params), trajectory, kp, kd, dt=args.dt, mode=mode,
-                       payload_scale=args.payload_scale, torque_limit=args.torque_limit)  # fmt: skip
+                       payload_scale=args.payload_scale, torque_limit=args.torque_limit, max_values=values)  # fmt: skip
     paths = write_outputs(sweep, args.out)
     best = summary(sweep)["best"]
     if best is None:

@@ -89,6 +89,10 @@ class _PinocchioTerms:
         return (Mx[:, 0, 0], Mx[:, 0, 1], Mx[:, 0, 2], Mx[:, 1, 1], Mx[:, 1, 2], Mx[:, 2, 2]), (b[:, 0], b[:, 1], b[:, 2])
 
 
+VALUES_PER_STATE = 15
+"""Floats a rollout stores per run and state: pose, pose rate, theta, theta rate and tau, three each."""
+
+
 def rollout(
     mech: Mechanism,
     x0,
@@ -129,7 +133,7 @@ def rollout(
     steps = _check_options(integrator, route, dt, duration)
     x0, xd0 = _as_batch("x0", x0), _as_batch("xd0", xd0)
     B = len(x0)
-    closedloop.check_work_size(steps + 1, B, 15, max_values)  # pose, pose_dot, theta, theta_dot, tau per stored state
+    closedloop.check_work_size(steps + 1, B, VALUES_PER_STATE, max_values)
     if xd0.shape != x0.shape:
         raise ParameterError(f"x0 and xd0 must have the same shape (B, 3), got {x0.shape} and {xd0.shape}")
     if getattr(law, "batch", B) not in (1, B):
