@@ -267,3 +267,56 @@ def test_map_generations_equal_the_one_by_one_flood(five_bar):
         one = kin.solve(xk, home)
         np.testing.assert_array_equal(pose.q, one.q)
         assert pose.iterations == one.iterations
+
+
+DELTA_GRID = ([[-0.3, 0.3], [-0.3, 0.3], [-0.55, -0.1]], [9, 9, 7])
+"""The delta study's workspace grid (rrc_rrs_pin/configs/studies/delta.toml)."""
+
+
+def _platform_tilt(mech, frame: str, Q: np.ndarray) -> np.ndarray:
+    """The angle of the frame's rotation away from the world's at each assembly, by Pinocchio's forward kinematics [rad]."""
+    model, data, fid = mech.model, mech.model.createData(), mech.model.getFrameId(frame)
+    tilts = []
+    for q in Q:
+        pin.framesForwardKinematics(model, data, q)
+        tilts.append(np.linalg.norm(pin.log3(data.oMf[fid].rotation)))
+    return np.array(tilts)
+
+
+def test_held_rotations_keep_the_delta_map_on_its_level_platform_branch():
+    """The six rods also close on tilted platforms; with the platform's rotations held, every assembly the map
+    finds has the platform level (to 1e-9 rad, its closures and task met), where without them the flood lands
+    on a platform tilted by tens of degrees."""
+    mech = load_template(EXAMPLES / "delta" / "delta.template.toml").load()
+    neutral = pin.neutral(mech.model)
+    axes = grid_axes(*DELTA_GRID)
+    tilts = {}
+    for held in ({}, {"rx": 0.0, "ry": 0.0, "rz": 0.0}):
+        kin = TaskKinematics(mech, Task("platform_centre", ("x", "y", "z"), length=0.2, held=held))
+        home = kin.solve([0.0, 0.0, -0.3], neutral).q
+        kin.check_held(home)
+        m = task_map(TaskMapper(mech, kin.task, home), axes, 0.2)
+        reached = m.klass != UNREACHABLE
+        assert reached.sum() > 250
+        tilts[bool(held)] = _platform_tilt(mech, "platform_centre", m.q[reached])
+        for q, x in zip(m.q[reached], m.points[reached]):
+            assert np.linalg.norm(closedloop.closure_residual(mech, mech.create_data(), q)) < IK_TOLERANCE
+            assert np.abs(kin.coordinates(q) - x).max() < IK_TOLERANCE
+    assert tilts[True].max() < 1e-9
+    assert tilts[False].max() > np.radians(10)
+
+
+def test_a_held_coordinate_must_be_one_the_mechanism_keeps(five_bar):
+    """The five-bar's tip keeps y (planar linkage): holding it is accepted. Its rotation turns with the motors: holding
+    it is refused, naming it; a held coordinate that is also a task one, or not a coordinate, is refused."""
+    mech, _, kin, home, _ = five_bar
+    pin.framesForwardKinematics(mech.model, kin.data, home)
+    oMf = kin.data.oMf[kin.frame]
+    y, ry = float(oMf.translation[1]), float(pin.log3(oMf.rotation)[1])
+    TaskKinematics(mech, Task("left_tip", ("x", "z"), held={"y": y})).check_held(home)
+    with pytest.raises(closedloop.ParameterError, match=r"the actuators move the held coordinate\(s\) ry \(\d"):
+        TaskKinematics(mech, Task("left_tip", ("x", "z"), held={"ry": ry})).check_held(home)
+    with pytest.raises(closedloop.ParameterError, match=r"x cannot be both a task coordinate and held"):
+        Task("left_tip", ("x", "z"), held={"x": 0.0})
+    with pytest.raises(closedloop.ParameterError, match=r"unknown coordinate 'rw'"):
+        Task("left_tip", ("x", "z"), held={"rw": 0.0})

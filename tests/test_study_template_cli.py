@@ -131,6 +131,8 @@ BAD = {
     "objective not a metric": ({"optimize": {"objectives": {"peak_torque": "min"}}}, r"objectives: peak_torque = 'min': unknown metric 'peak_torque'; did you mean 'peak_tau'"),
     "task frame not in the model": ({"task": {"frame": "tip"}}, r"\[task\] frame = 'tip': unknown frame 'tip'"),
     "coordinates not controlled": ({"task": {"coordinates": ["x", "y"], "home": [0.0, 0.0]}}, r"\[task\] coordinates = \['x', 'y'\]: .*do not control coordinate\(s\) y"),
+    "held coordinate unknown": ({"task": {"held": {"rw": 0.0}}}, r"\[task\] held: unknown coordinate 'rw'; did you mean 'rz'"),
+    "held coordinate moved": ({"task": {"held": {"ry": 0.0}}}, r"\[task\] home = \[.*\]: the base design cannot reach it with held \{'ry': 0.0\}"),
     "empty Pareto set": ({"optimize": {"margin": 0.99, "population": 4, "generations": 1}}, r"\[optimize\]: the Pareto set is empty: none of the 4 designs"),
 }  # fmt: skip
 

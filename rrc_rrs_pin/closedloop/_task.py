@@ -13,6 +13,14 @@ closure to the world, T-rows ``task(q) - x = 0``, to the loop closures, and
 solving both for every joint at once by damped Gauss-Newton (the actuated
 joints are free; they are the answer).
 
+**Held coordinates.** Some pose coordinates outside the task are the
+mechanism's to keep, not the actuators' to move: a delta's parallelograms keep
+its platform level. Yet its closures alone also admit assemblies with the
+platform tilted (the six rods, like a hexapod's legs, close on more than one
+platform pose), and a solve may land on one. A task's ``held`` coordinates
+join the inverse kinematics as rows ``x_h(q) - value = 0``, so only the
+assemblies that keep them are found; they do not enter the indices.
+
 **Singularity indices** at an assembled q, from the generic Jacobians: the
 closure Jacobian J (m, nv), the task Jacobian T (nx, nv) and the velocity
 basis G (nv, na: J G = 0, S G = I, so v = G theta_dot). Rates are made
@@ -38,6 +46,7 @@ T G maps actuator speeds L theta_dot [m/s] to end-frame speeds [m/s].
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -73,19 +82,27 @@ class Task:
         coordinates: names from :data:`COORDINATES`, in the order of x.
         length: the characteristic length L that turns rotation rates into
             speeds in the indices [m].
+        held: {coordinate: value} of pose coordinates outside the task that
+            the mechanism keeps at a value (module docstring) [m, rad].
     """
 
     frame: str
     coordinates: tuple[str, ...]
     length: float = 1.0
+    held: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "coordinates", tuple(self.coordinates))
-        for name in self.coordinates:
+        object.__setattr__(self, "held", {str(k): float(v) for k, v in dict(self.held).items()})
+        for name in (*self.coordinates, *self.held):
             if name not in COORDINATES:
                 raise ParameterError(f"task of frame '{self.frame}': " + unknown_name_message("coordinate", name, COORDINATES))
         if len(set(self.coordinates)) != len(self.coordinates) or not self.coordinates:
             raise ParameterError(f"task of frame '{self.frame}': coordinates must be distinct names, got {list(self.coordinates)}")
+        if both := [name for name in self.held if name in self.coordinates]:
+            raise ParameterError(f"task of frame '{self.frame}': {', '.join(both)} cannot be both a task coordinate and held")
+        if bad := {k: v for k, v in self.held.items() if not np.isfinite(v)}:
+            raise ParameterError(f"task of frame '{self.frame}': a held value must be finite, got {bad}")
         if not np.isfinite(self.length) or self.length <= 0:
             raise ParameterError(f"task of frame '{self.frame}': length must be > 0 [m], got {self.length!r}")
 
@@ -93,6 +110,11 @@ class Task:
     def rows(self) -> np.ndarray:
         """Indices of the coordinates in [position (3), rotation vector (3)]."""
         return np.array([COORDINATES.index(c) for c in self.coordinates], dtype=int)
+
+    @property
+    def held_rows(self) -> np.ndarray:
+        """Indices of the held coordinates in [position (3), rotation vector (3)]."""
+        return np.array([COORDINATES.index(c) for c in self.held], dtype=int)
 
     @property
     def row_scale(self) -> np.ndarray:
@@ -167,19 +189,23 @@ class TaskKinematics:
         self.frame = frame_id(mech.model, task.frame)
         self.data = mech.create_data()
         self.rows = task.rows
-        self._rotation = self.rows >= 3
+        # The inverse kinematics' rows: the task's, then the held ones (compared with their values).
+        self._ik_rows = np.concatenate([task.rows, task.held_rows])
+        self._held_values = np.array(list(task.held.values()), dtype=float)
+        self._rotation = self._ik_rows >= 3
         self.scale = task.row_scale
         self.actuator_scale = np.array([task.length if mech.model.joints[mech.model.getJointId(n)].shortname().startswith(("JointModelR", "JointModelRevolute")) else 1.0
                                         for n in mech.actuated])  # fmt: skip
 
-    def _pose_and_jacobian(self) -> tuple[np.ndarray, np.ndarray]:
-        """(x, T) of the frame, from the joint Jacobians already in self.data."""
+    def _pose_and_jacobian(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(x, T) of the frame's ``rows`` (the task's by default), from the joint Jacobians already in self.data."""
         model, data = self.mech.model, self.data
+        rows = self.rows if rows is None else rows
         pin.updateFramePlacement(model, data, self.frame)
         oMf = data.oMf[self.frame]
         pose = np.concatenate([oMf.translation, pin.log3(oMf.rotation)])
         T = pin.getFrameJacobian(model, data, self.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return pose[self.rows], T[self.rows]
+        return pose[rows], T[rows]
 
     def coordinates(self, q: np.ndarray) -> np.ndarray:
         """x(q), shape (nx,) [m, rad]."""
@@ -193,10 +219,14 @@ class TaskKinematics:
         return r, J, self._pose_and_jacobian()[1]
 
     def _system(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """([r(q); x(q) - x], [J; T]) at q: the inverse kinematics' residual and its Jacobian."""
+        """([r(q); x(q) - x; x_h(q) - held], [J; T; T_h]) at q: the inverse kinematics' residual and its Jacobian."""
         r, J = residual_and_jacobian(self.mech, self.data, q)
-        pose, T = self._pose_and_jacobian()
-        return np.concatenate([r, self._task_error(pose, x)]), np.vstack([J, T])
+        pose, T = self._pose_and_jacobian(self._ik_rows)
+        return np.concatenate([r, self._task_error(pose, np.concatenate([x, self._held_values]))]), np.vstack([J, T])
+
+    def _task_jacobian(self, A: np.ndarray) -> np.ndarray:
+        """[J; T] of the inverse kinematics' [J; T; T_h] (..., m + nx + nh, nv): the held rows dropped."""
+        return A[..., : A.shape[-2] - len(self._held_values), :]
 
     def _task_error(self, pose: np.ndarray, x: np.ndarray) -> np.ndarray:
         error = pose - x
@@ -224,7 +254,7 @@ class TaskKinematics:
                 f"residual {norm[0]:.3g} after {iterations[0]} steps (out of reach, or too far from the guess)",
                 residual=float(norm[0]), tolerance=tol,
             )  # fmt: skip
-        return TaskPose(Q[0], float(norm[0]), int(iterations[0]), A[0])
+        return TaskPose(Q[0], float(norm[0]), int(iterations[0]), self._task_jacobian(A[0]))
 
     def solve_many(self, X, Q_guess, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose | None]:
         """:meth:`solve` at K poses, each from its own guess: None where a pose is out of reach from its guess.
@@ -240,10 +270,11 @@ class TaskKinematics:
         """
         X = np.asarray(X, dtype=float).reshape(-1, len(self.rows))
         Q, norm, iterations, A = self._gauss_newton(X, np.asarray(Q_guess, dtype=float).reshape(len(X), -1), tol, max_iter)
-        return [TaskPose(Q[i], float(norm[i]), int(iterations[i]), A[i]) if norm[i] <= tol else None for i in range(len(X))]
+        return [TaskPose(Q[i], float(norm[i]), int(iterations[i]), self._task_jacobian(A[i])) if norm[i] <= tol else None
+                for i in range(len(X))]  # fmt: skip
 
     def _gauss_newton(self, X: np.ndarray, Q_guess: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
-        """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T] (K, ., nv)).
+        """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T; T_h] (K, ., nv)).
 
         Both steps come from the SVD A = U S V^T of [J; T] at the current q,
         computed once per accepted step (stacked over the poses whose q moved)
@@ -364,4 +395,20 @@ class TaskKinematics:
                 + (f"coordinate(s) {', '.join(dead)}" if dead else f"the coordinates {', '.join(self.task.coordinates)} independently")
                 + f" of frame '{self.task.frame}' at the reference pose (the task Jacobian T G has rank "
                 f"{np.linalg.matrix_rank(TG)} < {len(size)}); name only coordinates the mechanism moves"
+            )
+
+    def check_held(self, q: np.ndarray) -> None:
+        """ParameterError when the actuators move a held coordinate at an assembled q (its row of T G does not vanish)."""
+        if not self.task.held:
+            return
+        _, J, T = self.jacobians(q)
+        G = velocity_basis(self.mech, J)
+        _, T_held = self._pose_and_jacobian(self.task.held_rows)
+        scale = float(np.linalg.norm(T @ G, axis=1).max())
+        moved = np.linalg.norm(T_held @ G, axis=1)
+        if loose := [f"{name} ({m:.3g})" for name, m in zip(self.task.held, moved) if m > 1e-9 * scale]:
+            raise ParameterError(
+                f"the actuators move the held coordinate(s) {', '.join(loose)} of frame '{self.task.frame}' at the "
+                f"reference pose (|row of T G| in brackets, against {scale:.3g} for the task's); hold only "
+                "coordinates the mechanism keeps, such as a delta platform's rotations"
             )

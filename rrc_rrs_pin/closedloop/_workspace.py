@@ -129,6 +129,7 @@ class TaskMap:
         conditioning: kappa (see _task), the margin, shape (N,); NaN where unreachable.
         theta: the actuator positions, shape (N, na); NaN where unreachable.
         tolerance: the singular tolerance used [-].
+        q: the assemblies, shape (N, nq); NaN where unreachable.
     """
 
     points: np.ndarray
@@ -136,6 +137,7 @@ class TaskMap:
     conditioning: np.ndarray
     theta: np.ndarray
     tolerance: float
+    q: np.ndarray
 
     @property
     def margin(self) -> np.ndarray:
@@ -188,6 +190,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     klass = np.full(n, UNREACHABLE)
     conditioning = np.full(n, np.nan)
     theta = np.full((n, na), np.nan)
+    assemblies = np.full((n, mapper.mech.model.nq), np.nan)
     attempts = np.zeros(n, dtype=int)
     start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
     solved = np.zeros(n, dtype=bool)
@@ -218,6 +221,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
             klass[k] = classify_pose(ind, tolerance, mapper.reference)
             conditioning[k] = ind.conditioning
             theta[k] = mapper.mech.actuator_angles(pose.q)
+            assemblies[k] = pose.q
             cell = np.unravel_index(k, shape)
             for axis in range(len(shape)):
                 for step in (-1, 1):
@@ -228,7 +232,7 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
                         if not solved[neighbour] and attempts[neighbour] < max_attempts:
                             following.append((neighbour, pose.q))
         queue = following
-    return TaskMap(points, klass, conditioning, theta, tolerance)
+    return TaskMap(points, klass, conditioning, theta, tolerance, assemblies)
 
 
 def _spacing(axes: list[np.ndarray]) -> np.ndarray:

@@ -170,11 +170,16 @@ class TemplateProblem:
         except ParameterError as error:
             raise StudyError(f"{source} frame = {self.study.task.frame!r}: {error}") from None
         except ClosureError as error:
-            raise StudyError(f"{source} home = {self.study.home.tolist()}: the base design cannot reach it ({error})") from None
+            held = f" with held {self.study.task.held}" if self.study.task.held else ""
+            raise StudyError(f"{source} home = {self.study.home.tolist()}: the base design cannot reach it{held} ({error})") from None
         try:
             design.kin.check_controlled(design.mapper.home)
         except ParameterError as error:
             raise StudyError(f"{source} coordinates = {list(self.study.task.coordinates)}: {error}") from None
+        try:
+            design.kin.check_held(design.mapper.home)
+        except ParameterError as error:
+            raise StudyError(f"{source} held = {self.study.task.held}: {error}") from None
 
     def evaluate(self, values: Mapping[str, float]) -> DesignResult:
         """Evaluate one design; never raises for a bad design, it records why instead."""

@@ -262,7 +262,7 @@ def _parameters(data: Any, template: Template, source: str) -> dict[str, float]:
 
 
 def _task(data: dict, source: str, template: Template) -> tuple[Task, np.ndarray]:
-    t = _Table(data, f"{source} [task]", ("frame", "coordinates", "home", "length"))
+    t = _Table(data, f"{source} [task]", ("frame", "coordinates", "home", "length", "held"))
     if not isinstance(data.get("frame"), str):
         raise StudyError(f"{source} [task]: 'frame' is required: the end frame's name in the template's URDF")
     coordinates = data.get("coordinates")
@@ -271,7 +271,17 @@ def _task(data: dict, source: str, template: Template) -> tuple[Task, np.ndarray
     for name in coordinates:
         if name not in COORDINATES:
             raise StudyError(f"{source} [task] coordinates: " + unknown_name_message("coordinate", name, COORDINATES))
-    task = Task(data["frame"], tuple(coordinates), t.number("length", 1.0, positive=True))
+    held = data.get("held", {})
+    if not (isinstance(held, dict) and all(_is_number(v) for v in held.values())):
+        raise StudyError(f"{source} [task]: 'held' must be a table of coordinate = value [m, rad], e.g. {{ rx = 0.0 }}, got {held!r}")
+    for name in held:
+        if name not in COORDINATES:
+            raise StudyError(f"{source} [task] held: " + unknown_name_message("coordinate", name, COORDINATES))
+        if name in coordinates:
+            raise StudyError(f"{source} [task] held: '{name}' is a task coordinate; a held one is one the mechanism keeps")
+        if not math.isfinite(held[name]):
+            raise StudyError(f"{source} [task] held: '{name}' must be finite, got {held[name]!r}")
+    task = Task(data["frame"], tuple(coordinates), t.number("length", 1.0, positive=True), held)
     return task, _vector(t, "home", len(coordinates))
 
 
