@@ -320,3 +320,17 @@ def test_a_held_coordinate_must_be_one_the_mechanism_keeps(five_bar):
         Task("left_tip", ("x", "z"), held={"x": 0.0})
     with pytest.raises(closedloop.ParameterError, match=r"unknown coordinate 'rw'"):
         Task("left_tip", ("x", "z"), held={"rw": 0.0})
+
+
+def test_a_map_whose_nearest_pose_is_out_of_reach_seeds_from_the_next(five_bar):
+    """The grid pose nearest home (x = 0, z = 0.62: 0.638 m from the left motor, past l1 + l2 = 0.6) is out of
+    reach; the flood seeds from the next nearest, and its map holds exactly the closed-form reachable poses of
+    the row it can reach, where it was empty before."""
+    mech, task, _, home, branch = five_bar
+    axes = [np.linspace(-0.06, 0.06, 5), np.array([0.17, 0.62])]
+    m = task_map(TaskMapper(mech, task, home, branch), axes, 0.05)
+    rA, rB = _legs(m.points)
+    reach = (abs(L1 - L2) <= rA) & (rA <= L1 + L2) & (abs(L1 - L2) <= rB) & (rB <= L1 + L2)
+    nearest = np.argmin(np.sum(((m.points - [0.0, 0.4]) / [0.03, 0.45]) ** 2, axis=1))
+    assert not reach[nearest] and reach.sum() == 5
+    np.testing.assert_array_equal(m.klass != UNREACHABLE, reach)

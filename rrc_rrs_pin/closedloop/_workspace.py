@@ -32,6 +32,10 @@ CLASSES = ("regular", "unreachable", "inverse-singular", "direct-singular")
 
 REGULAR, UNREACHABLE, INVERSE_SINGULAR, DIRECT_SINGULAR = range(4)
 
+SEED_POSES = 3
+"""The flood tries the SEED_POSES ** nx grid poses nearest the home pose (its 3 x 3 neighbourhood for two
+coordinates), nearest first, as its seed until one is reached from home; then the map is empty."""
+
 CROSSING_TIME_TOLERANCE = 1e-9
 """How closely a singularity crossed between two samples is located [s]."""
 
@@ -162,7 +166,9 @@ def classify_pose(indices: PoseIndices, tolerance: float, reference: PoseIndices
 def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, max_attempts: int = 2) -> TaskMap:
     """Map a grid of poses by flooding it from the home pose, each pose warm-started from a solved neighbour.
 
-    The first pose solved is the grid pose nearest the home configuration's;
+    The first pose solved is the grid pose nearest the home configuration's
+    (or, while it is out of reach from home, the next nearest, among
+    :data:`SEED_POSES` ** nx);
     each solved pose hands its configuration to its grid neighbours (one step
     along one axis), which are solved in turn. A pose that fails from one
     neighbour is tried again from another, until ``max_attempts`` solves have
@@ -192,9 +198,11 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
     theta = np.full((n, na), np.nan)
     assemblies = np.full((n, mapper.mech.model.nq), np.nan)
     attempts = np.zeros(n, dtype=int)
-    start = int(np.argmin(np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)))
+    # The flood's seed: the grid pose nearest the home pose, or while none is reached, the next nearest.
+    distance = np.sum(((points - mapper.kin.coordinates(mapper.home)) / _spacing(axes)) ** 2, axis=1)
+    seeds = iter(np.argsort(distance, kind="stable")[: SEED_POSES ** len(axes)].tolist())
     solved = np.zeros(n, dtype=bool)
-    queue = [(start, mapper.home)]
+    queue = [(next(seeds), mapper.home)]
     while queue:
         # The flood is a FIFO queue of (pose, warm start) entries, each skipped when its pose is solved or out of
         # attempts. Taken one generation (the entries the last one queued) at a time, the outcome of an entry
@@ -232,6 +240,8 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
                         if not solved[neighbour] and attempts[neighbour] < max_attempts:
                             following.append((neighbour, pose.q))
         queue = following
+        if not queue and not solved.any() and (seed := next(seeds, None)) is not None:
+            queue = [(seed, mapper.home)]  # the seed was out of reach: a grid whose nearest pose misses the workspace
     return TaskMap(points, klass, conditioning, theta, tolerance, assemblies)
 
 
