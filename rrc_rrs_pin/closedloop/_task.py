@@ -51,6 +51,7 @@ from collections.abc import Mapping
 import numpy as np
 import pinocchio as pin
 
+from . import _compiled, _compiled_ik
 from ._closures import residual_and_jacobian, velocity_basis
 from ._errors import ClosureError, ParameterError, SingularConfigurationError, unknown_name_message
 from ._mechanism import Mechanism, frame_id
@@ -180,11 +181,17 @@ class TaskKinematics:
 
     Holds a Pinocchio Data (scratch), so one instance serves one thread.
 
+    Args:
+        mech: the mechanism.
+        task: the end frame and its coordinates.
+        compiled: solve by the numba kernel of :mod:`._compiled_ik` where it takes the mechanism (the same
+            iteration; a pose it cannot take is solved here), False: always by Pinocchio and numpy.
+
     Raises:
         ParameterError: the frame is not in the model (naming the closest frame).
     """
 
-    def __init__(self, mech: Mechanism, task: Task):
+    def __init__(self, mech: Mechanism, task: Task, *, compiled: bool = True):
         self.mech, self.task = mech, task
         self.frame = frame_id(mech.model, task.frame)
         self.data = mech.create_data()
@@ -193,6 +200,9 @@ class TaskKinematics:
         self._ik_rows = np.concatenate([task.rows, task.held_rows])
         self._held_values = np.array(list(task.held.values()), dtype=float)
         self._rotation = self._ik_rows >= 3
+        self._compiled = None
+        if compiled and _compiled.numba_available() and _compiled.unsupported_reason(mech) is None:
+            self._compiled = _compiled_ik.CompiledTask(mech, self.frame, self._ik_rows)
         self.scale = task.row_scale
         self.actuator_scale = np.array([task.length if mech.model.joints[mech.model.getJointId(n)].shortname().startswith(("JointModelR", "JointModelRevolute")) else 1.0
                                         for n in mech.actuated])  # fmt: skip
@@ -274,6 +284,15 @@ class TaskKinematics:
                 for i in range(len(X))]  # fmt: skip
 
     def _gauss_newton(self, X: np.ndarray, Q_guess: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
+        """The damped Gauss-Newton of :meth:`solve` at K poses, by the compiled kernel where it takes them."""
+        if self._compiled is None:
+            return self._gauss_newton_numpy(X, Q_guess, tol, max_iter)
+        Q, norm, iterations, A, status = self._compiled.solve_many(X, self._held_values, Q_guess, tol, max_iter, MAX_TASK_STEP, STALL)
+        if (failed := np.flatnonzero(status != _compiled_ik.DONE)).size:
+            Q[failed], norm[failed], iterations[failed], A[failed] = self._gauss_newton_numpy(X[failed], Q_guess[failed], tol, max_iter)
+        return Q, norm, iterations, A
+
+    def _gauss_newton_numpy(self, X: np.ndarray, Q_guess: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
         """The damped Gauss-Newton of :meth:`solve` at K poses: (q (K, nq), residual norms (K,), steps (K,), [J; T; T_h] (K, ., nv)).
 
         Both steps come from the SVD A = U S V^T of [J; T] at the current q,

@@ -1,0 +1,136 @@
+"""The compiled inverse kinematics by assembly (closedloop._compiled_ik) against the numpy/Pinocchio route of
+closedloop._task: the same damped Gauss-Newton, pose for pose, on the five-bar in its mode, the delta with its
+platform's rotations held, and the 2-RRC/1-RRS with a rotation coordinate."""
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rrc_rrs_pin.closedloop import _compiled_ik
+from rrc_rrs_pin.closedloop._task import Task, TaskKinematics
+from rrc_rrs_pin.closedloop._template import load_template
+from rrc_rrs_pin.closedloop._workspace import Branch, TaskMapper, grid_axes, task_map
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+SAME_Q = 1e-12
+"""|q_compiled - q_numpy| of one pose: the same iteration, rounding only [rad, m]."""
+
+
+def _five_bar():
+    template = load_template(EXAMPLES / "five_bar" / "five_bar.template.toml")
+    mech = template.load()
+    task = Task("left_tip", ("x", "z"), length=0.3)
+    guess = pin.neutral(mech.model)
+    branch = Branch("out", template.modes["out"])
+    guess[branch.bind(mech)[0]] = branch.bind(mech)[1]
+    return mech, task, TaskKinematics(mech, task, compiled=False).solve([0.0, 0.4], guess).q, branch
+
+
+def _delta():
+    mech = load_template(EXAMPLES / "delta" / "delta.template.toml").load()
+    task = Task("platform_centre", ("x", "y", "z"), length=0.2, held={"rx": 0.0, "ry": 0.0, "rz": 0.0})
+    return mech, task, TaskKinematics(mech, task, compiled=False).solve([0.0, 0.0, -0.3], pin.neutral(mech.model)).q, None
+
+
+def _rrc_rrs():
+    from rrc_rrs_pin.rrc_rrs.kinematics import inverse_kinematics
+    from rrc_rrs_pin.rrc_rrs.model import rrc_rrs_mechanism
+    from rrc_rrs_pin.rrc_rrs.parameters import Parameters
+    from rrc_rrs_pin.rrc_rrs.working_modes import PAPER_MODE
+
+    logging.getLogger("rrc_rrs_pin.rrc_rrs.model").setLevel(logging.ERROR)  # the paper's known inertia note
+    params = Parameters()
+    mech = rrc_rrs_mechanism(params)
+    home = inverse_kinematics(mech, np.array([0.0, 0.24, 0.0]), PAPER_MODE).q
+    knees = {f"leg{i}_knee": float(home[mech.joint_index_q(f"leg{i}_knee")]) for i in (1, 2, 3)}
+    return mech, Task("platform", ("x", "z", "rx"), length=params.b4), home, Branch("RRR", knees)
+
+
+CASES = {"five_bar": _five_bar, "delta": _delta, "rrc_rrs": _rrc_rrs}
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request):
+    return request.param, *CASES[request.param]()
+
+
+def test_the_kernel_takes_every_case(case):
+    """Each mechanism runs on the compiled route (else the comparisons below would compare numpy with itself)."""
+    _, mech, task, _, _ = case
+    assert TaskKinematics(mech, task)._compiled is not None
+    assert TaskKinematics(mech, task, compiled=False)._compiled is None
+
+
+def test_compiled_solves_equal_the_numpy_route_pose_for_pose(case):
+    """From home to scattered poses (near ones, far ones that take capped and damped steps, unreachable ones): the
+    same poses converge, to the same q within 1e-12, in the same number of steps, with the same [J; T]."""
+    name, mech, task, home, _ = case
+    compiled, numpy_route = TaskKinematics(mech, task), TaskKinematics(mech, task, compiled=False)
+    x0 = numpy_route.coordinates(home)
+    rng = np.random.default_rng(7)
+    spread = np.array([0.3 if c in ("rx", "ry", "rz") else 0.08 for c in task.coordinates])
+    X = np.vstack([x0 + spread * rng.uniform(-1, 1, size=(20, len(x0))), x0 + 4 * spread * rng.uniform(-1, 1, size=(10, len(x0))),
+                   x0 + [5.0] * len(x0)])  # fmt: skip
+    guesses = np.repeat(home[None], len(X), axis=0)
+    for k in range(20, 30):  # the far poses from guesses turned up to 1.5 rad off home in every joint: capped, rejected steps
+        guesses[k] = pin.integrate(mech.model, home, 1.5 * rng.uniform(-1, 1, size=mech.model.nv))
+    a, b = compiled.solve_many(X, guesses), numpy_route.solve_many(X, guesses)
+    assert [p is None for p in a] == [p is None for p in b]
+    solved = [(p, r) for p, r in zip(a, b) if p is not None]
+    assert len(solved) >= 15 and a[-1] is None, name
+    assert any(r.iterations >= 10 for _, r in solved), "no pose took the damped or capped steps"
+    for p, r in solved:
+        assert p.iterations == r.iterations
+        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+        np.testing.assert_allclose(p.jacobian, r.jacobian, rtol=0, atol=1e-10)
+        assert p.residual <= 1e-11
+    # The poses that do not converge too: the same steps, where each stops (a stall, or the damping's limit).
+    runs = [kin._gauss_newton(X, guesses, 1e-11, 40) for kin in (compiled, numpy_route)]
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
+    # (an unreachable pose's residual where it stalls is a least-squares minimum reached by rank-deficient steps:
+    # the routes' rounding shows there at 2e-9 relative)
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=1e-7, atol=1e-14)
+
+
+def test_compiled_maps_equal_the_numpy_route_cell_for_cell(case):
+    """The flood over a grid: the same classes, the same assemblies to 1e-9, and kappa to 1e-6 by both routes.
+    kappa is a function of q that can be ill-conditioned: at the delta's pose (0, 0, -0.2) the task basis has
+    |H| = 2.8e6, and 3e-11 between the routes' q moves kappa by 8e-7."""
+    name, mech, task, home, branch = case
+    x0 = TaskKinematics(mech, task, compiled=False).coordinates(home)
+    half = np.array([0.5 if c in ("rx", "ry", "rz") else 0.15 for c in task.coordinates])
+    axes = grid_axes(np.column_stack([x0 - half, x0 + half]), [7] * len(x0))
+    maps = []
+    for compiled in (True, False):
+        mapper = TaskMapper(mech, task, home, branch)
+        mapper.kin = TaskKinematics(mech, task, compiled=compiled)
+        maps.append(task_map(mapper, axes, 0.2))
+    np.testing.assert_array_equal(maps[0].klass, maps[1].klass)
+    np.testing.assert_allclose(maps[0].q, maps[1].q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(maps[0].conditioning, maps[1].conditioning, rtol=0, atol=1e-6)
+    assert (maps[0].klass != 1).sum() > 20, name
+
+
+def test_a_pose_the_kernel_cannot_take_is_solved_by_the_numpy_route(monkeypatch):
+    """Poses the kernel reports FAILED (its log3 near a half turn, say) come back as the numpy route solves them,
+    whatever the kernel left in its arrays."""
+    mech, task, home, _ = _five_bar()
+    compiled = TaskKinematics(mech, task)
+    real = compiled._compiled.solve_many
+
+    def failing(*args):
+        Q, norms, steps, jacobians, status = real(*args)
+        Q[::2], norms[::2], steps[::2], jacobians[::2], status[::2] = np.nan, np.inf, 0, np.nan, _compiled_ik.FAILED
+        return Q, norms, steps, jacobians, status
+
+    monkeypatch.setattr(compiled._compiled, "solve_many", failing)
+    X = TaskKinematics(mech, task, compiled=False).coordinates(home) + np.random.default_rng(2).uniform(-0.05, 0.05, size=(6, 2))
+    guesses = np.repeat(home[None], len(X), axis=0)
+    expected = TaskKinematics(mech, task, compiled=False).solve_many(X, guesses)
+    for p, r in zip(compiled.solve_many(X, guesses), expected):
+        assert p.iterations == r.iterations
+        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
