@@ -97,9 +97,9 @@ def test_compiled_solves_equal_the_numpy_route_pose_for_pose(case):
 
 
 def test_compiled_maps_equal_the_numpy_route_cell_for_cell(case):
-    """The flood over a grid: the same classes, the same assemblies to 1e-9, and kappa to 1e-6 by both routes.
-    kappa is a function of q that can be ill-conditioned: at the delta's pose (0, 0, -0.2) the task basis has
-    |H| = 2.8e6, and 3e-11 between the routes' q moves kappa by 8e-7."""
+    """The flood over a grid: the same classes, the same assemblies to 1e-9, and kappa to 1e-9 by both routes
+    wherever kappa is a well-conditioned function of q. It is not near an inverse singularity: at the delta's
+    pose (0, 0, -0.2) the task basis has |H| = 2.8e6, and 3e-11 between the routes' q moves kappa by 1e-6."""
     name, mech, task, home, branch = case
     x0 = TaskKinematics(mech, task, compiled=False).coordinates(home)
     half = np.array([0.5 if c in ("rx", "ry", "rz") else 0.15 for c in task.coordinates])
@@ -111,7 +111,12 @@ def test_compiled_maps_equal_the_numpy_route_cell_for_cell(case):
         maps.append(task_map(mapper, axes, 0.2))
     np.testing.assert_array_equal(maps[0].klass, maps[1].klass)
     np.testing.assert_allclose(maps[0].q, maps[1].q, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(maps[0].conditioning, maps[1].conditioning, rtol=0, atol=1e-6)
+    kin = TaskKinematics(mech, task, compiled=False)
+    reached = np.flatnonzero(maps[1].klass != 1)
+    gains = np.array([kin.indices(maps[1].q[k]).inverse_gain for k in reached])
+    well = reached[gains < 1e4]
+    assert len(well) > 0.9 * len(reached)
+    np.testing.assert_allclose(maps[0].conditioning[well], maps[1].conditioning[well], rtol=0, atol=1e-9)
     assert (maps[0].klass != 1).sum() > 20, name
 
 
@@ -134,3 +139,22 @@ def test_a_pose_the_kernel_cannot_take_is_solved_by_the_numpy_route(monkeypatch)
     for p, r in zip(compiled.solve_many(X, guesses), expected):
         assert p.iterations == r.iterations
         np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+
+
+@pytest.mark.parametrize("m, n, rank", [(6, 4, 4), (4, 6, 4), (21, 24, 18), (21, 24, 21), (15, 9, 7), (5, 5, 2)])
+def test_the_minimum_norm_step_is_lstsq(m, n, rank):
+    """The complete orthogonal decomposition's step equals numpy's lstsq (SVD, cut-off eps max(m, n) s_max) on
+    rank-deficient systems of both shapes, consistent or not; the damped step equals the SVD formula."""
+    rng = np.random.default_rng(m * 100 + n + rank)
+    A = rng.normal(size=(m, rank)) @ rng.normal(size=(rank, n)) * np.exp(rng.uniform(-3, 3, size=n))  # scaled columns
+    z = np.zeros
+    w = _compiled_ik.IkWork(z(m), z((m, n)), z(m), z((m, n)), z((6, n)), z((m, n)), z(m), z(n, np.int64), z((n, n + 1)), z(n),
+                            z((n, n)), z((n, n)), z((n, 1)), z(n), z(n), z(1))  # fmt: skip
+    for e in (A @ rng.normal(size=n), rng.normal(size=m)):
+        _compiled_ik.kernel("_minimum_norm_step")(A, e, np.finfo(float).eps * max(m, n), w)
+        expected = np.linalg.lstsq(A, -e, rcond=None)[0]
+        np.testing.assert_allclose(w.step, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+        mu2 = 1e-4 * np.abs(A).max() ** 2
+        assert _compiled_ik.kernel("_damped_step")(A, e, mu2, w)
+        U, s, Vt = np.linalg.svd(A, full_matrices=False)
+        np.testing.assert_allclose(w.step, -Vt.T @ (s / (s * s + mu2) * (U.T @ e)), rtol=0, atol=1e-10 * np.abs(w.step).max())

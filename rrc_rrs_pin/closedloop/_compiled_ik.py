@@ -12,15 +12,22 @@ K poses are one call:
   with T the frame's LOCAL_WORLD_ALIGNED Jacobian rows (the frame origin's
   velocity, then the world angular velocity) and a rotation coordinate's
   error wrapped to (-pi, pi], as ``_task``;
-- the Gauss-Newton step -V S^+ U^T e with lstsq's cut-off, the
-  Levenberg-Marquardt step -V diag(s / (s^2 + mu^2)) U^T e after a rejected
-  one, the cap MAX_TASK_STEP, the acceptance test and the stall test, each
-  exactly ``_task``'s; the SVD is a one-sided Jacobi one, warm-started by the
-  pose's last right singular vectors.
+- the Gauss-Newton step, the minimum-norm least-squares solution of
+  A dq = -e, and after a rejected step the Levenberg-Marquardt one,
+  (A^T A + mu^2 I)^-1 A^T (-e), the cap MAX_TASK_STEP, the acceptance test
+  and the stall test, each ``_task``'s. Where ``_task`` takes both steps
+  from an SVD (-V S^+ U^T e with lstsq's cut-off eps max(m, n) s_max, and
+  -V diag(s / (s^2 + mu^2)) U^T e), this kernel takes the first from a
+  complete orthogonal decomposition (Householder QR with column pivoting,
+  cut at the same relative size of its diagonal, then the trailing columns
+  rotated away: Golub and Van Loan, Matrix Computations, 4th ed., 5.5.2) and
+  the second from a Cholesky factor of A^T A + mu^2 I: the same steps in
+  exact arithmetic, a tenth of the work of a Jacobi SVD on the delta's
+  21 x 24 system.
 
 The kernel decides nothing the Python route would decide differently: a
 pose it cannot take (a frame rotation near a half turn, which its log3
-does not handle; a Jacobi SVD that does not converge) comes back with
+does not handle; a damped system its Cholesky factor refuses) comes back with
 ``FAILED`` and the caller solves that pose by the Python route. The two
 routes are the same maths and differ by rounding only;
 tests/test_compiled_ik.py checks them against each other.
@@ -49,18 +56,21 @@ class TaskFrame(NamedTuple):
 
 
 class IkWork(NamedTuple):
-    """One pose's work: the system at q and at a trial, and the SVD."""
+    """One pose's work: the system at q and at a trial, and the steps' factorisations."""
 
     e: np.ndarray  # (mr,)
     A: np.ndarray  # (mr, nv)
     e_trial: np.ndarray  # (mr,)
     A_trial: np.ndarray  # (mr, nv)
     J6: np.ndarray  # (6, nv) the frame's world Jacobian
-    B: np.ndarray  # (mr, nv) SVD work
-    s: np.ndarray  # (nv,)
-    U: np.ndarray  # (mr, nv)
-    V: np.ndarray  # (nv, nv) the turning V
-    Vs: np.ndarray  # (nv, nv)
+    W: np.ndarray  # (mr, nv) the decomposition, in place
+    c: np.ndarray  # (mr,) its right-hand side, turned
+    perm: np.ndarray  # (nv,) int: its column order
+    Z: np.ndarray  # (nv, nv + 1) the trailing rotations' vectors
+    y: np.ndarray  # (nv,)
+    G: np.ndarray  # (nv, nv) A^T A + mu^2 I
+    L: np.ndarray  # (nv, nv) its Cholesky factor
+    g: np.ndarray  # (nv, 1)
     step: np.ndarray  # (nv,)
     trial: np.ndarray  # (nq,)
     target: np.ndarray  # (nx + nh,)
@@ -103,6 +113,123 @@ def _system(joints, dofs, closures, kin, cwork, frame, target, q, e, A, J6):
     return True
 
 
+def _minimum_norm_step(A, e, cutoff, w):
+    """w.step <- the minimum-norm least-squares solution of A dq = -e (lstsq's, with its relative cut-off) by a
+    complete orthogonal decomposition: A P = Q [R11 R12; 0 0], then [R11 R12] = [T 0] Z (module docstring)."""
+    m, n = A.shape
+    W, c, perm, Z, y = w.W, w.c, w.perm, w.Z, w.y
+    for i in range(m):
+        c[i] = -e[i]
+        for j in range(n):
+            W[i, j] = A[i, j]
+    for j in range(n):
+        perm[j] = j
+    rank, first = 0, 0.0
+    for k in range(min(m, n)):
+        # the pivot: the column of largest norm below row k (recomputed, not downdated: the systems are small)
+        best, p = -1.0, k
+        for j in range(k, n):
+            acc = 0.0
+            for i in range(k, m):
+                acc += W[i, j] * W[i, j]
+            if acc > best:
+                best, p = acc, j
+        alpha = math.sqrt(best)
+        if k == 0:
+            first = alpha
+        if alpha <= cutoff * first or alpha == 0.0:
+            break
+        if p != k:
+            for i in range(m):
+                W[i, k], W[i, p] = W[i, p], W[i, k]
+            perm[k], perm[p] = perm[p], perm[k]
+        x0 = W[k, k]
+        s = -alpha if x0 >= 0.0 else alpha
+        v0 = x0 - s
+        vtv = alpha * alpha - x0 * x0 + v0 * v0
+        W[k, k] = s
+        for j in range(k + 1, n):
+            acc = v0 * W[k, j]
+            for i in range(k + 1, m):
+                acc += W[i, k] * W[i, j]
+            f = 2.0 * acc / vtv
+            W[k, j] -= f * v0
+            for i in range(k + 1, m):
+                W[i, j] -= f * W[i, k]
+        acc = v0 * c[k]
+        for i in range(k + 1, m):
+            acc += W[i, k] * c[i]
+        f = 2.0 * acc / vtv
+        c[k] -= f * v0
+        for i in range(k + 1, m):
+            c[i] -= f * W[i, k]
+        rank = k + 1
+    r = rank
+    # [R11 R12] = [T 0] Z: a reflector per row, from the last, on its diagonal entry and the trailing columns
+    for k in range(r - 1, -1, -1):
+        alpha2 = W[k, k] * W[k, k]
+        for j in range(r, n):
+            alpha2 += W[k, j] * W[k, j]
+        alpha = math.sqrt(alpha2)
+        x0 = W[k, k]
+        s = -alpha if x0 >= 0.0 else alpha
+        Z[k, 0] = x0 - s
+        for j in range(r, n):
+            Z[k, 1 + j - r] = W[k, j]
+        Z[k, n] = alpha2 - x0 * x0 + Z[k, 0] * Z[k, 0]  # v^T v
+        W[k, k] = s
+        for i in range(k):
+            acc = W[i, k] * Z[k, 0]
+            for j in range(r, n):
+                acc += W[i, j] * Z[k, 1 + j - r]
+            f = 2.0 * acc / Z[k, n] if Z[k, n] > 0.0 else 0.0
+            W[i, k] -= f * Z[k, 0]
+            for j in range(r, n):
+                W[i, j] -= f * Z[k, 1 + j - r]
+    for i in range(n):
+        y[i] = 0.0
+    for i in range(r - 1, -1, -1):  # T w = c
+        acc = c[i]
+        for j in range(i + 1, r):
+            acc -= W[i, j] * y[j]
+        y[i] = acc / W[i, i]
+    for k in range(r):  # y <- H_(r-1) ... H_0 [w; 0]
+        if Z[k, n] > 0.0:
+            acc = Z[k, 0] * y[k]
+            for j in range(r, n):
+                acc += Z[k, 1 + j - r] * y[j]
+            f = 2.0 * acc / Z[k, n]
+            y[k] -= f * Z[k, 0]
+            for j in range(r, n):
+                y[j] -= f * Z[k, 1 + j - r]
+    for j in range(n):
+        w.step[perm[j]] = y[j]
+
+
+def _damped_step(A, e, mu2, w):
+    """w.step <- (A^T A + mu2 I)^-1 A^T (-e), the Levenberg-Marquardt step; False when its factor fails."""
+    m, n = A.shape
+    G, g = w.G, w.g
+    for a in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc -= A[i, a] * e[i]
+        g[a, 0] = acc
+        for b in range(a + 1):
+            acc = 0.0
+            for i in range(m):
+                acc += A[i, a] * A[i, b]
+            G[a, b] = acc
+            G[b, a] = acc
+        G[a, a] += mu2
+    if not _cholesky_into(G, 0, n, w.L):
+        return False
+    _cholesky_substitute(w.L, n, g, 0)
+    for a in range(n):
+        w.step[a] = g[a, 0]
+    return True
+
+
 def _norm(e):
     s = 0.0
     for i in range(len(e)):
@@ -116,41 +243,20 @@ def _solve_pose(joints, dofs, closures, kin, cwork, frame, w, q, tol, max_iter, 
         return FAILED, np.inf, 0
     mr, nv = w.A.shape
     norm = _norm(w.e)
-    lam, iterations, stopped, moved = 0.0, 0, False, True
+    lam, iterations, stopped = 0.0, 0, False
     cutoff = 2.220446049250313e-16 * max(mr, nv)
-    for a in range(nv):
-        for b in range(nv):
-            w.V[a, b] = 1.0 if a == b else 0.0
     while not stopped and norm > tol and iterations < max_iter:
         iterations += 1
-        if moved:
-            if not _jacobi_svd(w.A, w.V, w.B, w.s, w.U, w.Vs):
-                return FAILED, norm, iterations
-            moved = False
-        damped = lam > 1e-10
-        mu2 = 0.0
-        if damped:
+        if lam > 1e-10:  # after a rejected step: Levenberg-Marquardt's
             largest = 0.0
             for a in range(mr):
                 for b in range(nv):
                     largest = max(largest, abs(w.A[a, b]))
-            mu2 = lam * max(largest, 1e-12) ** 2
+            if not _damped_step(w.A, w.e, lam * max(largest, 1e-12) ** 2, w):
+                return FAILED, norm, iterations
+        else:
+            _minimum_norm_step(w.A, w.e, cutoff, w)
         biggest = 0.0
-        for k in range(nv):
-            w.step[k] = 0.0
-        for k in range(nv):
-            s = w.s[k]
-            if damped:
-                weight = s / (s * s + mu2)
-            else:
-                weight = 1.0 / s if s > cutoff * w.s[0] else 0.0
-            if weight == 0.0:
-                continue
-            projected = 0.0
-            for i in range(mr):
-                projected -= w.e[i] * w.U[i, k]
-            for i in range(nv):
-                w.step[i] += weight * projected * w.Vs[i, k]
         for i in range(nv):
             biggest = max(biggest, abs(w.step[i]))
         shrink = min(1.0, max_step / max(biggest, 1e-300))
@@ -167,7 +273,7 @@ def _solve_pose(joints, dofs, closures, kin, cwork, frame, w, q, tol, max_iter, 
             q[:] = w.trial
             w.e[:] = w.e_trial
             w.A[:, :] = w.A_trial
-            norm, moved = trial_norm, True
+            norm = trial_norm
             lam = lam * 0.1 if lam > 1e-9 else 0.0
         else:
             lam = max(lam * 100.0, 1e-8)
@@ -189,11 +295,12 @@ def _solve_many(joints, dofs, closures, kin, cwork, frame, w, X, held, Q, tol, m
 
 
 _SHARED = (
-    "_positions", "_closure_rows", "_point_jacobian", "_integrate_into", "_jacobi_svd", "_log3", "_row3i", "_rotate3i", "_add3",
+    "_positions", "_closure_rows", "_point_jacobian", "_integrate_into", "_cholesky_into", "_cholesky_substitute", "_log3", "_row3i",
+    "_rotate3i", "_add3",
 )  # fmt: skip
 """The tree's compiled functions this kernel calls, from :mod:`._compiled`."""
 
-_KERNEL_FUNCTIONS = ("_system", "_norm", "_solve_pose", "_solve_many")
+_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many")
 
 _kernel: dict[str, object] = {}
 
@@ -235,8 +342,8 @@ class CompiledTask:
         self.kin = _compiled.Kinematics(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)),
                                         z((nj, 3, 1)), z((3, 3)), z((3, 3)))  # fmt: skip
         self.closure_work = _compiled.ClosureWork(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))
-        self.work = IkWork(z(mr), z((mr, nv)), z(mr), z((mr, nv)), z((6, nv)), z((mr, nv)), z(nv), z((mr, nv)), np.eye(nv),
-                           z((nv, nv)), z(nv), z(nq), z(len(rows)))  # fmt: skip
+        self.work = IkWork(z(mr), z((mr, nv)), z(mr), z((mr, nv)), z((6, nv)), z((mr, nv)), z(mr), z(nv, np.int64), z((nv, nv + 1)),
+                           z(nv), z((nv, nv)), z((nv, nv)), z((nv, 1)), z(nv), z(nq), z(len(rows)))  # fmt: skip
         self.shape = (mr, nv)
 
     def solve_many(self, X, held, Q_guess, tol: float, max_iter: int, max_step: float, stall: float):
