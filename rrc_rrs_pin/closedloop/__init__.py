@@ -53,7 +53,7 @@ _EXPORTS = {
     "_spec": ("Closure", "CLOSURE_KINDS", "ClosureSpec"),
     "_task": ("COORDINATES", "PoseIndices", "Task", "TaskKinematics", "TaskPose"),
     "_template": ("load_template", "MassRule", "Template", "TemplateParameter"),
-    "_trajectory": ("Cycloid", "task_motion", "task_rates", "TaskMotion"),
+    "_trajectory": ("Cycloid", "task_motion", "task_rates", "task_rates_many", "TaskMotion"),
     "_workspace": ("Branch", "grid_axes", "grid_poses", "motion_margin", "MotionMargin", "task_map", "TaskMap", "TaskMapper"),
 }  # fmt: skip
 """The submodule that defines each lazily imported public name."""
@@ -107,7 +107,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never run
     from ._spec import CLOSURE_KINDS, Closure, ClosureSpec
     from ._task import COORDINATES, PoseIndices, Task, TaskKinematics, TaskPose
     from ._template import MassRule, Template, TemplateParameter, load_template
-    from ._trajectory import Cycloid, TaskMotion, task_motion, task_rates
+    from ._trajectory import Cycloid, TaskMotion, task_motion, task_rates, task_rates_many
     from ._workspace import Branch, MotionMargin, TaskMap, TaskMapper, grid_axes, grid_poses, motion_margin, task_map
 
 from ._errors import __all__ as _error_names  # noqa: E402

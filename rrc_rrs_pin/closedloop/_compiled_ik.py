@@ -294,13 +294,33 @@ def _solve_many(joints, dofs, closures, kin, cwork, frame, w, X, held, Q, tol, m
         jacobians[k] = w.A
 
 
+def _solve_chain(joints, dofs, closures, kin, cwork, frame, w, X, held, q0, Q, tol, max_iter, max_step, stall, norms, steps, jacobians, status):
+    """A path: Q[k] <- the assembly at X[k] from Q[k - 1]'s (q0's for the first), until a pose fails or does not
+    converge; returns how many poses converged (the first that did not has its status and norm filled)."""
+    nx = X.shape[1]
+    for k in range(len(X)):
+        if k == 0:
+            Q[0] = q0
+        else:
+            Q[k] = Q[k - 1]
+        for i in range(nx):
+            w.target[i] = X[k, i]
+        for i in range(len(held)):
+            w.target[nx + i] = held[i]
+        status[k], norms[k], steps[k] = _solve_pose(joints, dofs, closures, kin, cwork, frame, w, Q[k], tol, max_iter, max_step, stall)
+        jacobians[k] = w.A
+        if status[k] != DONE or not norms[k] <= tol:
+            return k
+    return len(X)
+
+
 _SHARED = (
     "_positions", "_closure_rows", "_point_jacobian", "_integrate_into", "_cholesky_into", "_cholesky_substitute", "_log3", "_row3i",
     "_rotate3i", "_add3",
 )  # fmt: skip
 """The tree's compiled functions this kernel calls, from :mod:`._compiled`."""
 
-_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many")
+_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_solve_chain")
 
 _kernel: dict[str, object] = {}
 
@@ -358,6 +378,20 @@ class CompiledTask:
                               np.ascontiguousarray(held, dtype=float), Q, float(tol), int(max_iter), float(max_step), float(stall),
                               norms, steps, jacobians, status)  # fmt: skip
         return Q, norms, steps, jacobians, status
+
+    def solve_chain(self, X, held, q0, tol: float, max_iter: int, max_step: float, stall: float):
+        """(q (K, nq), residual norms, steps, [J; T; T_h], status, count): the path's poses, each from the last
+        one's assembly, the first ``count`` converged (see ``_solve_chain``)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        K = len(X)
+        Q = np.zeros((K, len(q0)))
+        norms, steps, status = np.zeros(K), np.zeros(K, np.int64), np.zeros(K, np.int64)
+        jacobians = np.zeros((K, *self.shape))
+        t = self.tree
+        count = kernel("_solve_chain")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, X,
+                                       np.ascontiguousarray(held, dtype=float), np.ascontiguousarray(q0, dtype=float), Q, float(tol),
+                                       int(max_iter), float(max_step), float(stall), norms, steps, jacobians, status)  # fmt: skip
+        return Q, norms, steps, jacobians, status, int(count)
 
 
 __all__ = ["DONE", "FAILED", "CompiledTask", "kernel"]

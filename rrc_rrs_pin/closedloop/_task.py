@@ -266,6 +266,36 @@ class TaskKinematics:
             )  # fmt: skip
         return TaskPose(Q[0], float(norm[0]), int(iterations[0]), self._task_jacobian(A[0]))
 
+    def solve_path(self, X, q_start: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose]:
+        """:meth:`solve` at K poses of a path, each from the last one's assembly (the first from ``q_start``).
+
+        On the compiled route the whole path is one call; a pose the kernel
+        cannot take is solved by :meth:`solve` and the path goes on from it.
+
+        Raises:
+            ClosureError: a pose is out of reach from the last one's assembly; its ``index`` attribute is the
+                pose's index in X.
+        """
+        X = np.asarray(X, dtype=float).reshape(-1, len(self.rows))
+        poses: list[TaskPose] = []
+        q, k = np.asarray(q_start, dtype=float), 0
+        while k < len(X):
+            if self._compiled is not None:
+                Q, norm, steps, A, _, count = self._compiled.solve_chain(X[k:], self._held_values, q, tol, max_iter, MAX_TASK_STEP, STALL)
+                poses += [TaskPose(Q[i], float(norm[i]), int(steps[i]), self._task_jacobian(A[i])) for i in range(count)]
+                if count:
+                    q, k = Q[count - 1], k + count
+                if k == len(X):
+                    break
+            try:  # the pose the kernel stopped at (or every pose, on the numpy route): solved here, or refused
+                pose = self.solve(X[k], q, tol=tol, max_iter=max_iter)
+            except ClosureError as error:
+                error.index = k
+                raise
+            poses.append(pose)
+            q, k = pose.q, k + 1
+        return poses
+
     def solve_many(self, X, Q_guess, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose | None]:
         """:meth:`solve` at K poses, each from its own guess: None where a pose is out of reach from its guess.
 

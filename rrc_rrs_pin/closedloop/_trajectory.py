@@ -76,20 +76,45 @@ def task_rates(kin: TaskKinematics, q: np.ndarray, x_dot: np.ndarray, x_ddot: np
     Raises:
         ParameterError: when the task rates cannot be produced (an inverse singularity).
     """
+    V, A = task_rates_many(kin, np.asarray(q, dtype=float)[None], np.asarray(x_dot, dtype=float)[None], np.asarray(x_ddot, dtype=float)[None])
+    return V[0], A[0]
+
+
+def task_rates_many(kin: TaskKinematics, Q: np.ndarray, X_dot: np.ndarray, X_ddot: np.ndarray, jacobians: np.ndarray | None = None,
+                    times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`task_rates` at N assembled samples: (V, A), each (N, nv), the least-squares solves stacked.
+
+    Args:
+        Q: the assemblies, shape (N, nq).
+        X_dot, X_ddot: the end frame's rates, shape (N, nx).
+        jacobians: [J; T] at each assembly (``TaskPose.jacobian``), shape (N, m + nx, nv), when known.
+        times: the samples' times [s], which an error names (else it names the sample's index).
+
+    Raises:
+        ParameterError: when the task rates cannot be produced at a sample (an inverse singularity), naming it.
+    """
     mech = kin.mech
     model, data = mech.model, kin.data
-    _, J, T = kin.jacobians(q)
-    A = np.vstack([J, T])
-    rhs = np.concatenate([np.zeros(len(J)), x_dot])
-    v = np.linalg.lstsq(A, rhs, rcond=None)[0]
-    drift = closure_drift(mech, data, q, v)  # runs forwardKinematics(q, v, 0)
-    pin.updateFramePlacements(model, data)
-    frame_drift = pin.getFrameClassicalAcceleration(model, data, kin.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector[kin.rows]
-    a = np.linalg.lstsq(A, np.concatenate([-drift, x_ddot - frame_drift]), rcond=None)[0]
-    scale = max(1.0, float(np.abs(rhs).max()))
-    if np.abs(A @ v - rhs).max() > 1e-7 * scale:
-        raise ParameterError(f"the end frame '{kin.task.frame}' cannot move at {x_dot.tolist()} here: an inverse singularity")
-    return v, a
+    if jacobians is None:
+        jacobians = np.array([np.vstack(kin.jacobians(q)[1:]) for q in Q])
+    m = mech.constraint_rows
+    # lstsq's minimum-norm solution, its cut-off eps max(rows, nv) s_max: one pseudo-inverse per sample, used twice
+    pinv = np.linalg.pinv(jacobians, rtol=np.finfo(float).eps * max(jacobians.shape[1:]))
+    rhs = np.concatenate([np.zeros((len(Q), m)), X_dot], axis=1)
+    V = np.einsum("kvr,kr->kv", pinv, rhs)
+    scale = np.maximum(1.0, np.abs(rhs).max(axis=1))
+    miss = np.abs(np.einsum("krv,kv->kr", jacobians, V) - rhs).max(axis=1) > 1e-7 * scale
+    if miss.any():
+        k = int(np.flatnonzero(miss)[0])
+        where = "here" if len(Q) == 1 and times is None else f"at t = {times[k]:.6g} s" if times is not None else f"at sample {k}"
+        raise ParameterError(f"the end frame '{kin.task.frame}' cannot move at {X_dot[k].tolist()} {where}: an inverse singularity")
+    second = np.empty_like(rhs)
+    for k, (q, v) in enumerate(zip(Q, V)):
+        drift = closure_drift(mech, data, q, v)  # runs forwardKinematics(q, v, 0)
+        pin.updateFramePlacements(model, data)
+        frame_drift = pin.getFrameClassicalAcceleration(model, data, kin.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector[kin.rows]
+        second[k, :m], second[k, m:] = -drift, X_ddot[k] - frame_drift
+    return V, np.einsum("kvr,kr->kv", pinv, second)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,7 +135,8 @@ class TaskMotion:
     theta_dot: np.ndarray
 
 
-def task_motion(kin: TaskKinematics, path: Cycloid, t: np.ndarray, q_start: np.ndarray, q: np.ndarray | None = None) -> TaskMotion:
+def task_motion(kin: TaskKinematics, path: Cycloid, t: np.ndarray, q_start: np.ndarray, q: np.ndarray | None = None,
+                jacobians: np.ndarray | None = None) -> TaskMotion:  # fmt: skip
     """The tree's motion along a task path: q by assembly (each sample from the previous), then v and a.
 
     Args:
@@ -119,22 +145,22 @@ def task_motion(kin: TaskKinematics, path: Cycloid, t: np.ndarray, q_start: np.n
         t: sample times, shape (N,) [s].
         q_start: a configuration near the first sample's assembly.
         q: the assemblies, shape (N, nq), when they are already known (e.g. from a margin check).
+        jacobians: [J; T] at those assemblies (``MotionMargin.jacobians``), when known.
 
     Raises:
         ClosureError: a sample is out of reach (naming its time).
-        ParameterError: the path's rates cannot be produced at a sample.
+        ParameterError: the path's rates cannot be produced at a sample (naming its time).
     """
     mech = kin.mech
     t = np.asarray(t, dtype=float)
     x, x_dot, x_ddot = path.sample(t)
-    Q = np.empty((len(t), mech.model.nq)) if q is None else np.asarray(q, dtype=float)
-    V, A = np.empty((len(t), mech.model.nv)), np.empty((len(t), mech.model.nv))
-    previous = q_start
-    for k in range(len(t)):
-        if q is None:
-            try:
-                Q[k] = previous = kin.solve(x[k], previous).q
-            except ClosureError as error:
-                raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-        V[k], A[k] = task_rates(kin, Q[k], x_dot[k], x_ddot[k])
+    if q is None:
+        try:
+            poses = kin.solve_path(x, q_start)
+        except ClosureError as error:
+            raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
+        Q, jacobians = np.array([p.q for p in poses]), np.array([p.jacobian for p in poses])
+    else:
+        Q = np.asarray(q, dtype=float)
+    V, A = task_rates_many(kin, Q, x_dot, x_ddot, jacobians, times=t)
     return TaskMotion(t, Q, V, A, mech.actuator_angles(Q), V[:, mech.actuated_v])

@@ -259,12 +259,14 @@ class MotionMargin:
         margin: kappa at each sample, shape (N,) [-].
         crossing: None, or {"kind": "inverse" | "direct", "time": t*, "between": [t_k, t_k+1]}
             for the first singularity crossed between two samples.
+        jacobians: [J; T] at each assembly, shape (N, m + nx, nv) (``TaskPose.jacobian``).
     """
 
     t: np.ndarray
     q: np.ndarray
     margin: np.ndarray
     crossing: dict | None
+    jacobians: np.ndarray | None = None
 
     @property
     def least(self) -> float:
@@ -298,16 +300,13 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
     x = path(t)
     Q = np.empty((len(t), mapper.mech.model.nq))
     margin, orientation = np.empty(len(t)), np.empty(len(t), dtype=int)
-    q = np.asarray(q_start, dtype=float)
-    jacobians = []
-    for k in range(len(t)):
-        try:
-            pose = mapper.kin.solve(x[k], q)
-        except ClosureError as error:
-            raise ClosureError(f"at t = {t[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-        Q[k] = q = pose.q
-        jacobians.append(pose.jacobian)
-    for k, ind in enumerate(mapper.kin.indices_many(np.array(jacobians))):
+    try:
+        poses = mapper.kin.solve_path(x, np.asarray(q_start, dtype=float))
+    except ClosureError as error:
+        raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
+    Q[:] = [pose.q for pose in poses]
+    jacobians = np.array([pose.jacobian for pose in poses])
+    for k, ind in enumerate(mapper.kin.indices_many(jacobians)):
         margin[k], orientation[k] = ind.margin, ind.orientation
     crossing = None
     branch = np.array([mapper.on_branch(q) for q in Q])
@@ -318,7 +317,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
         if orientation[k] * orientation[k + 1] < 0:
             crossing = _locate(mapper, path, t[k], t[k + 1], Q[k], orientation[k])
             break
-    return MotionMargin(t, Q, margin, crossing)
+    return MotionMargin(t, Q, margin, crossing, jacobians)
 
 
 def _locate(mapper: TaskMapper, path, low: float, high: float, q: np.ndarray, sign: int) -> dict:

@@ -217,7 +217,7 @@ class TemplateProblem:
             motion = motion_margin(design.mapper, path, t, design.mapper.home)
             margin, crossing = motion.margin, motion.crossing
             if crossing is None:
-                tm = task_motion(design.kin, path, t, design.mapper.home, q=motion.q)
+                tm = task_motion(design.kin, path, t, design.mapper.home, q=motion.q, jacobians=motion.jacobians)
                 q, v, a, omega = tm.q, tm.v, tm.a, tm.theta_dot
         else:
             theta, theta_dot, theta_ddot = path.sample(t)
