@@ -158,3 +158,26 @@ def test_the_minimum_norm_step_is_lstsq(m, n, rank):
         assert _compiled_ik.kernel("_damped_step")(A, e, mu2, w)
         U, s, Vt = np.linalg.svd(A, full_matrices=False)
         np.testing.assert_allclose(w.step, -Vt.T @ (s / (s * s + mu2) * (U.T @ e)), rtol=0, atol=1e-10 * np.abs(w.step).max())
+
+
+def test_compiled_task_rates_equal_the_numpy_route(case):
+    """v and a along a cycloid of the end frame by the kernel equal the stacked pseudo-inverse route's, and a is
+    the path's acceleration by central differences of v (an independent check of the drift terms)."""
+    from rrc_rrs_pin.closedloop._trajectory import Cycloid, task_motion, task_rates_many
+
+    name, mech, task, home, _ = case
+    compiled, numpy_route = TaskKinematics(mech, task), TaskKinematics(mech, task, compiled=False)
+    x0 = numpy_route.coordinates(home)
+    step = np.array([0.2 if c in ("rx", "ry", "rz") else 0.04 for c in task.coordinates])
+    path = Cycloid(x0 - step, x0 + step, 0.5)
+    t = np.linspace(0.0, 0.5, 41)
+    motion = task_motion(numpy_route, path, t, home)
+    _, x_dot, x_ddot = path.sample(t)
+    V, A = task_rates_many(compiled, motion.q, x_dot, x_ddot)
+    scale = max(1.0, np.abs(motion.a).max())
+    np.testing.assert_allclose(V, motion.v, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(A, motion.a, rtol=0, atol=1e-9 * scale)
+    h = 1e-5
+    for k in (10, 20, 30):
+        ahead, behind = (task_motion(compiled, path, np.array([t[k] + s]), motion.q[k]) for s in (h, -h))
+        np.testing.assert_allclose((ahead.v[0] - behind.v[0]) / (2 * h), A[k], rtol=0, atol=1e-5 * scale)

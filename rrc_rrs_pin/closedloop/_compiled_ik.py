@@ -6,7 +6,8 @@ into Pinocchio and numpy per step and pose (the closures' residual and
 Jacobian, the frame's pose and Jacobian, the SVD, the integration). This
 module writes the same iteration once more over :mod:`._compiled`'s tree
 (joint placements, closure rows and point Jacobians in world axes), so that
-K poses are one call:
+K poses, or a whole path with its rates (``_trajectory.task_rates``), are one
+call:
 
 - the system [r(q); x(q) - x; x_h(q) - held] and its Jacobian [J; T; T_h],
   with T the frame's LOCAL_WORLD_ALIGNED Jacobian rows (the frame origin's
@@ -314,13 +315,54 @@ def _solve_chain(joints, dofs, closures, kin, cwork, frame, w, X, held, q0, Q, t
     return len(X)
 
 
+def _rates(joints, dofs, closures, kin, cwork, frame, w, Q, X_dot, X_ddot, V, Acc, miss):
+    """Every sample k of an assembled path: V[k], Acc[k] <- the minimum-norm solutions of
+    [J; T] v = [0; x_dot] and [J; T] a = [-Jdot v; x_ddot - Tdot v] (``_trajectory.task_rates``), and miss[k] <- how
+    far [J; T] v misses its right-hand side, relative to max(1, |rhs|) (an inverse singularity where it is large).
+    Returns False where the kernel cannot take a sample (its frame near a half turn)."""
+    m, nv, nx = len(cwork.r), V.shape[1], X_dot.shape[1]
+    rows = m + nx
+    A, e = w.A_trial[:rows], w.e_trial[:rows]
+    cutoff = 2.220446049250313e-16 * max(rows, nv)
+    R, P, j = kin.R, kin.P, frame.joint
+    for k in range(len(Q)):
+        if not _system(joints, dofs, closures, kin, cwork, frame, w.target, Q[k], w.e_trial, w.A_trial, w.J6):
+            return False
+        scale = 1.0
+        for i in range(rows):
+            e[i] = 0.0 if i < m else -X_dot[k, i - m]
+            scale = max(scale, abs(e[i]))
+        _minimum_norm_step(A, e, cutoff, w)
+        worst = 0.0
+        for i in range(rows):
+            acc = -e[i]
+            for c in range(nv):
+                V[k, c] = w.step[c]
+                acc -= A[i, c] * w.step[c]
+            worst = max(worst, abs(acc))
+        miss[k] = worst / scale
+        _velocities(joints, V[k], kin)
+        _closure_drift(closures, kin, cwork.drift)
+        origin = _add3(_row3i(P, j), _rotate3i(R, j, (frame.p[0], frame.p[1], frame.p[2])))
+        lin, ang = _point_acceleration(kin, j, origin)
+        for i in range(m):
+            e[i] = cwork.drift[i]
+        for i in range(nx):
+            r = frame.rows[i]
+            e[m + i] = -(X_ddot[k, i] - (lin[r] if r < 3 else ang[r - 3]))
+        _minimum_norm_step(A, e, cutoff, w)
+        for c in range(nv):
+            Acc[k, c] = w.step[c]
+    return True
+
+
 _SHARED = (
     "_positions", "_closure_rows", "_point_jacobian", "_integrate_into", "_cholesky_into", "_cholesky_substitute", "_log3", "_row3i",
-    "_rotate3i", "_add3",
+    "_rotate3i", "_add3", "_velocities", "_closure_drift", "_point_acceleration",
 )  # fmt: skip
 """The tree's compiled functions this kernel calls, from :mod:`._compiled`."""
 
-_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_solve_chain")
+_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_solve_chain", "_rates")
 
 _kernel: dict[str, object] = {}
 
@@ -392,6 +434,15 @@ class CompiledTask:
                                        np.ascontiguousarray(held, dtype=float), np.ascontiguousarray(q0, dtype=float), Q, float(tol),
                                        int(max_iter), float(max_step), float(stall), norms, steps, jacobians, status)  # fmt: skip
         return Q, norms, steps, jacobians, status, int(count)
+
+    def rates(self, Q, X_dot, X_ddot):
+        """(V, A, miss) of an assembled path (see ``_rates``), or None where the kernel cannot take a sample."""
+        Q = np.ascontiguousarray(Q, dtype=float)
+        V, A, miss = np.zeros((len(Q), self.shape[1])), np.zeros((len(Q), self.shape[1])), np.zeros(len(Q))
+        t = self.tree
+        ok = kernel("_rates")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, Q,
+                              np.ascontiguousarray(X_dot, dtype=float), np.ascontiguousarray(X_ddot, dtype=float), V, A, miss)  # fmt: skip
+        return (V, A, miss) if ok else None
 
 
 __all__ = ["DONE", "FAILED", "CompiledTask", "kernel"]

@@ -95,6 +95,11 @@ def task_rates_many(kin: TaskKinematics, Q: np.ndarray, X_dot: np.ndarray, X_ddo
     """
     mech = kin.mech
     model, data = mech.model, kin.data
+    compiled = kin._compiled.rates(Q, X_dot, X_ddot) if kin._compiled is not None else None
+    if compiled is not None:  # the same solves in the numba kernel (_compiled_ik._rates)
+        V, A, miss = compiled
+        _check_rates(kin, X_dot, miss > 1e-7, times)
+        return V, A
     if jacobians is None:
         jacobians = np.array([np.vstack(kin.jacobians(q)[1:]) for q in Q])
     m = mech.constraint_rows
@@ -103,11 +108,7 @@ def task_rates_many(kin: TaskKinematics, Q: np.ndarray, X_dot: np.ndarray, X_ddo
     rhs = np.concatenate([np.zeros((len(Q), m)), X_dot], axis=1)
     V = np.einsum("kvr,kr->kv", pinv, rhs)
     scale = np.maximum(1.0, np.abs(rhs).max(axis=1))
-    miss = np.abs(np.einsum("krv,kv->kr", jacobians, V) - rhs).max(axis=1) > 1e-7 * scale
-    if miss.any():
-        k = int(np.flatnonzero(miss)[0])
-        where = "here" if len(Q) == 1 and times is None else f"at t = {times[k]:.6g} s" if times is not None else f"at sample {k}"
-        raise ParameterError(f"the end frame '{kin.task.frame}' cannot move at {X_dot[k].tolist()} {where}: an inverse singularity")
+    _check_rates(kin, X_dot, np.abs(np.einsum("krv,kv->kr", jacobians, V) - rhs).max(axis=1) > 1e-7 * scale, times)
     second = np.empty_like(rhs)
     for k, (q, v) in enumerate(zip(Q, V)):
         drift = closure_drift(mech, data, q, v)  # runs forwardKinematics(q, v, 0)
@@ -115,6 +116,14 @@ def task_rates_many(kin: TaskKinematics, Q: np.ndarray, X_dot: np.ndarray, X_ddo
         frame_drift = pin.getFrameClassicalAcceleration(model, data, kin.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector[kin.rows]
         second[k, :m], second[k, m:] = -drift, X_ddot[k] - frame_drift
     return V, np.einsum("kvr,kr->kv", pinv, second)
+
+
+def _check_rates(kin: TaskKinematics, X_dot: np.ndarray, miss: np.ndarray, times: np.ndarray | None) -> None:
+    """ParameterError naming the first sample whose task rates [J; T] v misses (an inverse singularity)."""
+    if miss.any():
+        k = int(np.flatnonzero(miss)[0])
+        where = "here" if len(X_dot) == 1 and times is None else f"at t = {times[k]:.6g} s" if times is not None else f"at sample {k}"
+        raise ParameterError(f"the end frame '{kin.task.frame}' cannot move at {X_dot[k].tolist()} {where}: an inverse singularity")
 
 
 @dataclasses.dataclass(frozen=True)

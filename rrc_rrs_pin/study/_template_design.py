@@ -45,7 +45,8 @@ UNREACHABLE_BOX_MARGIN = -1.0
 """The box margin of a design that cannot reach a pose of the box: below any required margin [-]."""
 
 
-def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, workspace: closedloop.DynamicsWorkspace | None = None) -> np.ndarray:
+def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, workspace: closedloop.DynamicsWorkspace | None = None,
+                        J: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Actuator torques (N, na) [N m or N] of a consistent motion (q, v, a): the one seam to the batched generic inverse dynamics.
 
     The samples' closure Jacobians give G and the internal modes in one stacked
@@ -58,9 +59,11 @@ def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, works
         mech: the mechanism.
         q, v, a: shape (N, nq), (N, nv), (N, nv), consistent with the closures (e.g. a TaskMotion).
         workspace: the design's pools (default: built for this call).
+        J: the closure Jacobians at q, shape (N, m, nv), when known (the margin's assembly has them).
     """
-    data = mech.create_data()
-    J = np.array([closedloop.closure_jacobian(mech, data, qk) for qk in q])
+    if J is None:
+        data = mech.create_data()
+        J = np.array([closedloop.closure_jacobian(mech, data, qk) for qk in q])
     G, N = closedloop.actuation_bases(mech, J)
     motion = closedloop.Motion(q, v, a, G, modes=N if N.shape[2] else None, J=J)
     return closedloop.batched_inverse_dynamics(mech, motion, workspace=workspace).tau
@@ -219,6 +222,7 @@ class TemplateProblem:
             if crossing is None:
                 tm = task_motion(design.kin, path, t, design.mapper.home, q=motion.q, jacobians=motion.jacobians)
                 q, v, a, omega = tm.q, tm.v, tm.a, tm.theta_dot
+                J = motion.jacobians[:, : design.mech.constraint_rows]
         else:
             theta, theta_dot, theta_ddot = path.sample(t)
             joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home,
@@ -242,7 +246,7 @@ class TemplateProblem:
                        f"(between samples at {crossing['between'][0]:.6g} and {crossing['between'][1]:.6g} s)")  # fmt: skip
             return DesignResult(values, "singular", metrics, message)
         if spec.space == "task":
-            tau = trajectory_dynamics(design.mech, q, v, a, design.workspace)
+            tau = trajectory_dynamics(design.mech, q, v, a, design.workspace, J=J)
         peak, rms, energy = analysis.peak_torque(tau), analysis.rms(tau), analysis.motor_energy(t, tau, omega)
         for i in range(tau.shape[1]):
             metrics[f"peak_tau{i + 1}"], metrics[f"rms_tau{i + 1}"], metrics[f"energy{i + 1}"] = peak[i], rms[i], energy[i]
