@@ -151,12 +151,16 @@ def _end_to_end() -> int:
 #   workspace map of the study's grid, the box, the trajectory's assembly and margin, its dynamics)
 #   / its trajectory's batched inverse dynamics alone (study._template_design.trajectory_dynamics: the
 #   samples' closure Jacobians and bases, then closedloop.batched_inverse_dynamics in the design's
-#   DynamicsWorkspace), and the per-sample closedloop.inverse_dynamics beside it; the issue's goal is <= 3;
+#   DynamicsWorkspace), and the per-sample closedloop.inverse_dynamics beside it; the issue's goal is <= 3.
+#   Each study twice: at its shipped trajectory samples (31 and 51: the workspace map of hundreds of poses
+#   outweighs the dynamics of so few), and resampled at 2001, the 2-RRC/1-RRS study's sampling;
 # - map throughput in poses per second: the generic route (inverse kinematics by assembly, kappa)
 #   against the 2-RRC/1-RRS closed form (study._workspace.classify) on the same grid of the paper's design.
 
 
 def template_rows() -> None:
+    import tomllib
+
     import numpy as np
 
     from rrc_rrs_pin import closedloop
@@ -171,8 +175,11 @@ def template_rows() -> None:
     from rrc_rrs_pin.study._workspace import classify
 
     root = Path(__file__).resolve().parents[1] / "rrc_rrs_pin" / "configs" / "studies"
-    for name in ("five_bar", "delta"):
-        study = load_template_study(root / f"{name}.toml")
+    for name, samples in (("five_bar", None), ("delta", None), ("five_bar", 2001), ("delta", 2001)):
+        data = tomllib.loads((root / f"{name}.toml").read_text())
+        if samples is not None:
+            data["trajectory"]["samples"] = samples
+        study = load_template_study(root / f"{name}.toml", data)
         problem = TemplateProblem(study)
         assert problem.evaluate({}).status == "ok"
         design = problem.build({})
@@ -185,7 +192,7 @@ def template_rows() -> None:
         t_map = min(_cpu_seconds(lambda: problem.workspace_map(design), number=1) for _ in range(3))
         cells = int(np.prod(study.workspace.points))
         print(f"{name}: one design evaluation / its trajectory's batched inverse dynamics ({spec.samples} samples): "
-              f"{t_eval / t_id:.0f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3; the per-sample "
+              f"{t_eval / t_id:.1f}  ({1e3 * t_eval:.0f} ms / {1e3 * t_id:.1f} ms of CPU time; goal <= 3; the per-sample "
               f"route {1e3 * t_sample:.1f} ms); of which the workspace map of {cells} poses {1e3 * t_map:.0f} ms")  # fmt: skip
     params = Parameters()
     mech = rrc_rrs_mechanism(params)

@@ -94,7 +94,11 @@ class TaskMapper:
 
     def on_branch(self, q: np.ndarray) -> bool:
         """True when every mode joint keeps the sign of sin(guess)."""
-        return bool(np.all(np.sign(np.sin(q[self.branch_idx])) == self.branch_sign))
+        return bool(self.on_branch_many(np.asarray(q)[None])[0])
+
+    def on_branch_many(self, Q: np.ndarray) -> np.ndarray:
+        """:meth:`on_branch` of each configuration of Q (K, nq), shape (K,)."""
+        return np.all(np.sign(np.sin(Q[:, self.branch_idx])) == self.branch_sign, axis=1)
 
     def solve(self, x: np.ndarray, warm: np.ndarray | None, *, retry_home: bool = True) -> np.ndarray | None:
         """q with the end frame at x on the branch, from ``warm`` (then from home); None when out of reach."""
@@ -309,7 +313,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
     for k, ind in enumerate(mapper.kin.indices_many(jacobians)):
         margin[k], orientation[k] = ind.margin, ind.orientation
     crossing = None
-    branch = np.array([mapper.on_branch(q) for q in Q])
+    branch = mapper.on_branch_many(Q)
     for k in range(len(t) - 1):
         if branch[k] != branch[k + 1]:
             crossing = {"kind": "inverse", "time": float(0.5 * (t[k] + t[k + 1])), "between": [float(t[k]), float(t[k + 1])]}
