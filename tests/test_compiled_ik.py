@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from rrc_rrs_pin import closedloop
 from rrc_rrs_pin.closedloop import _compiled_ik
 from rrc_rrs_pin.closedloop._task import Task, TaskKinematics
 from rrc_rrs_pin.closedloop._template import load_template
@@ -127,10 +128,10 @@ def test_a_pose_the_kernel_cannot_take_is_solved_by_the_numpy_route(monkeypatch)
     compiled = TaskKinematics(mech, task)
     real = compiled._compiled.solve_many
 
-    def failing(*args):
-        Q, norms, steps, jacobians, status = real(*args)
+    def failing(*args, **kwargs):
+        Q, norms, steps, jacobians, status, count = real(*args, **kwargs)
         Q[::2], norms[::2], steps[::2], jacobians[::2], status[::2] = np.nan, np.inf, 0, np.nan, _compiled_ik.FAILED
-        return Q, norms, steps, jacobians, status
+        return Q, norms, steps, jacobians, status, count
 
     monkeypatch.setattr(compiled._compiled, "solve_many", failing)
     X = TaskKinematics(mech, task, compiled=False).coordinates(home) + np.random.default_rng(2).uniform(-0.05, 0.05, size=(6, 2))
@@ -151,11 +152,11 @@ def test_the_minimum_norm_step_is_lstsq(m, n, rank):
     w = _compiled_ik.IkWork(z(m), z((m, n)), z(m), z((m, n)), z((6, n)), z((m, n)), z(m), z(n, np.int64), z((n, n + 1)), z(n),
                             z((n, n)), z((n, n)), z((n, 1)), z(n), z(n), z(1))  # fmt: skip
     for e in (A @ rng.normal(size=n), rng.normal(size=m)):
-        _compiled_ik.kernel("_minimum_norm_step")(A, e, np.finfo(float).eps * max(m, n), w)
+        _compiled_ik.ik_kernel("_minimum_norm_step")(A, e, np.finfo(float).eps * max(m, n), w)
         expected = np.linalg.lstsq(A, -e, rcond=None)[0]
         np.testing.assert_allclose(w.step, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
         mu2 = 1e-4 * np.abs(A).max() ** 2
-        assert _compiled_ik.kernel("_damped_step")(A, e, mu2, w)
+        assert _compiled_ik.ik_kernel("_damped_step")(A, e, mu2, w)
         U, s, Vt = np.linalg.svd(A, full_matrices=False)
         np.testing.assert_allclose(w.step, -Vt.T @ (s / (s * s + mu2) * (U.T @ e)), rtol=0, atol=1e-10 * np.abs(w.step).max())
 
@@ -181,3 +182,33 @@ def test_compiled_task_rates_equal_the_numpy_route(case):
     for k in (10, 20, 30):
         ahead, behind = (task_motion(compiled, path, np.array([t[k] + s]), motion.q[k]) for s in (h, -h))
         np.testing.assert_allclose((ahead.v[0] - behind.v[0]) / (2 * h), A[k], rtol=0, atol=1e-5 * scale)
+
+
+def test_a_path_is_one_compiled_chain_and_stops_where_numpy_does(case, monkeypatch):
+    """solve_path: each pose from the last one's assembly, equal to the numpy route's; a pose the kernel cannot
+    take is solved by the numpy route and the chain goes on from it; an unreachable pose is refused with its index."""
+    name, mech, task, home, _ = case
+    compiled, numpy_route = TaskKinematics(mech, task), TaskKinematics(mech, task, compiled=False)
+    x0 = numpy_route.coordinates(home)
+    step = np.array([0.2 if c in ("rx", "ry", "rz") else 0.04 for c in task.coordinates])
+    X = x0 + np.linspace(-1, 1, 15)[:, None] * step
+    expected = numpy_route.solve_path(X, home)
+    for p, r in zip(compiled.solve_path(X, home), expected):
+        assert p.iterations == r.iterations
+        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+    real = compiled._compiled.solve_many
+
+    def failing_at_5(X, held, Q, *args, chain=False):  # the kernel gives up at the path's sixth pose
+        Q_out, norms, steps, jacobians, status, count = real(X[: min(5, len(X))], held, Q[: min(5, len(X))], *args, chain=chain)
+        return Q_out, norms, steps, jacobians, status, count if len(X) > 5 else len(X)
+
+    monkeypatch.setattr(compiled._compiled, "solve_many", failing_at_5)
+    for p, r in zip(compiled.solve_path(X, home), expected):
+        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+    monkeypatch.undo()
+    far = X.copy()
+    far[9] = x0 + 50 * step
+    for kin in (compiled, numpy_route):
+        with pytest.raises(closedloop.ClosureError) as error:
+            kin.solve_path(far, home)
+        assert error.value.index == 9

@@ -282,27 +282,13 @@ def _solve_pose(joints, dofs, closures, kin, cwork, frame, w, q, tol, max_iter, 
     return DONE, norm, iterations
 
 
-def _solve_many(joints, dofs, closures, kin, cwork, frame, w, X, held, Q, tol, max_iter, max_step, stall, norms, steps, jacobians, status):
-    """Every pose k: Q[k] <- its assembly from Q[k] at the task pose X[k] (and the held values), with its
-    residual norm, steps, [J; T; T_h] and status."""
+def _solve_many(joints, dofs, closures, kin, cwork, frame, w, X, held, Q, chain, tol, max_iter, max_step, stall, norms, steps, jacobians, status):
+    """Every pose k: Q[k] <- its assembly at X[k] (and the held values) from Q[k], with its residual norm, steps,
+    [J; T; T_h] and status. A ``chain`` is a path: pose k starts from pose k - 1's assembly, and the chain stops
+    at the first pose that fails or does not converge. Returns how many poses were taken (converged, for a chain)."""
     nx = X.shape[1]
     for k in range(len(X)):
-        for i in range(nx):
-            w.target[i] = X[k, i]
-        for i in range(len(held)):
-            w.target[nx + i] = held[i]
-        status[k], norms[k], steps[k] = _solve_pose(joints, dofs, closures, kin, cwork, frame, w, Q[k], tol, max_iter, max_step, stall)
-        jacobians[k] = w.A
-
-
-def _solve_chain(joints, dofs, closures, kin, cwork, frame, w, X, held, q0, Q, tol, max_iter, max_step, stall, norms, steps, jacobians, status):
-    """A path: Q[k] <- the assembly at X[k] from Q[k - 1]'s (q0's for the first), until a pose fails or does not
-    converge; returns how many poses converged (the first that did not has its status and norm filled)."""
-    nx = X.shape[1]
-    for k in range(len(X)):
-        if k == 0:
-            Q[0] = q0
-        else:
+        if chain and k > 0:
             Q[k] = Q[k - 1]
         for i in range(nx):
             w.target[i] = X[k, i]
@@ -310,7 +296,7 @@ def _solve_chain(joints, dofs, closures, kin, cwork, frame, w, X, held, q0, Q, t
             w.target[nx + i] = held[i]
         status[k], norms[k], steps[k] = _solve_pose(joints, dofs, closures, kin, cwork, frame, w, Q[k], tol, max_iter, max_step, stall)
         jacobians[k] = w.A
-        if status[k] != DONE or not norms[k] <= tol:
+        if chain and (status[k] != DONE or not norms[k] <= tol):
             return k
     return len(X)
 
@@ -362,12 +348,12 @@ _SHARED = (
 )  # fmt: skip
 """The tree's compiled functions this kernel calls, from :mod:`._compiled`."""
 
-_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_solve_chain", "_rates")
+_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_rates")
 
 _kernel: dict[str, object] = {}
 
 
-def kernel(name: str):
+def ik_kernel(name: str):
     """The numba-compiled function ``name`` of this kernel (compiled on first use)."""
     if not _kernel:
         import numba
@@ -408,31 +394,18 @@ class CompiledTask:
                            z(nv), z((nv, nv)), z((nv, nv)), z((nv, 1)), z(nv), z(nq), z(len(rows)))  # fmt: skip
         self.shape = (mr, nv)
 
-    def solve_many(self, X, held, Q_guess, tol: float, max_iter: int, max_step: float, stall: float):
-        """(q (K, nq), residual norms (K,), steps (K,), [J; T; T_h] (K, mr, nv), status (K,)) from the guesses."""
+    def solve_many(self, X, held, Q_guess, tol: float, max_iter: int, max_step: float, stall: float, chain: bool = False):
+        """(q (K, nq), residual norms (K,), steps (K,), [J; T; T_h] (K, mr, nv), status (K,), count) from the
+        guesses; a ``chain`` takes Q_guess[0] only and solves the poses as a path (see ``_solve_many``)."""
         X = np.ascontiguousarray(X, dtype=float)
         Q = np.array(Q_guess, dtype=float, order="C")
         K = len(X)
         norms, steps, status = np.zeros(K), np.zeros(K, np.int64), np.zeros(K, np.int64)
         jacobians = np.zeros((K, *self.shape))
         t = self.tree
-        kernel("_solve_many")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, X,
-                              np.ascontiguousarray(held, dtype=float), Q, float(tol), int(max_iter), float(max_step), float(stall),
-                              norms, steps, jacobians, status)  # fmt: skip
-        return Q, norms, steps, jacobians, status
-
-    def solve_chain(self, X, held, q0, tol: float, max_iter: int, max_step: float, stall: float):
-        """(q (K, nq), residual norms, steps, [J; T; T_h], status, count): the path's poses, each from the last
-        one's assembly, the first ``count`` converged (see ``_solve_chain``)."""
-        X = np.ascontiguousarray(X, dtype=float)
-        K = len(X)
-        Q = np.zeros((K, len(q0)))
-        norms, steps, status = np.zeros(K), np.zeros(K, np.int64), np.zeros(K, np.int64)
-        jacobians = np.zeros((K, *self.shape))
-        t = self.tree
-        count = kernel("_solve_chain")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, X,
-                                       np.ascontiguousarray(held, dtype=float), np.ascontiguousarray(q0, dtype=float), Q, float(tol),
-                                       int(max_iter), float(max_step), float(stall), norms, steps, jacobians, status)  # fmt: skip
+        count = ik_kernel("_solve_many")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, X,
+                                         np.ascontiguousarray(held, dtype=float), Q, bool(chain), float(tol), int(max_iter),
+                                         float(max_step), float(stall), norms, steps, jacobians, status)  # fmt: skip
         return Q, norms, steps, jacobians, status, int(count)
 
     def rates(self, Q, X_dot, X_ddot):
@@ -440,9 +413,9 @@ class CompiledTask:
         Q = np.ascontiguousarray(Q, dtype=float)
         V, A, miss = np.zeros((len(Q), self.shape[1])), np.zeros((len(Q), self.shape[1])), np.zeros(len(Q))
         t = self.tree
-        ok = kernel("_rates")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, Q,
+        ok = ik_kernel("_rates")(t.joints, t.dofs, t.closures, self.kin, self.closure_work, self.frame, self.work, Q,
                               np.ascontiguousarray(X_dot, dtype=float), np.ascontiguousarray(X_ddot, dtype=float), V, A, miss)  # fmt: skip
         return (V, A, miss) if ok else None
 
 
-__all__ = ["DONE", "FAILED", "CompiledTask", "kernel"]
+__all__ = ["DONE", "FAILED", "CompiledTask", "ik_kernel"]

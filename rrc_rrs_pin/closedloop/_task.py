@@ -281,7 +281,8 @@ class TaskKinematics:
         q, k = np.asarray(q_start, dtype=float), 0
         while k < len(X):
             if self._compiled is not None:
-                Q, norm, steps, A, _, count = self._compiled.solve_chain(X[k:], self._held_values, q, tol, max_iter, MAX_TASK_STEP, STALL)
+                Q, norm, steps, A, _, count = self._compiled.solve_many(X[k:], self._held_values, np.repeat(q[None], len(X) - k, axis=0),
+                                                                        tol, max_iter, MAX_TASK_STEP, STALL, chain=True)  # fmt: skip
                 poses += [TaskPose(Q[i], float(norm[i]), int(steps[i]), self._task_jacobian(A[i])) for i in range(count)]
                 if count:
                     q, k = Q[count - 1], k + count
@@ -317,7 +318,7 @@ class TaskKinematics:
         """The damped Gauss-Newton of :meth:`solve` at K poses, by the compiled kernel where it takes them."""
         if self._compiled is None:
             return self._gauss_newton_numpy(X, Q_guess, tol, max_iter)
-        Q, norm, iterations, A, status = self._compiled.solve_many(X, self._held_values, Q_guess, tol, max_iter, MAX_TASK_STEP, STALL)
+        Q, norm, iterations, A, status, _ = self._compiled.solve_many(X, self._held_values, Q_guess, tol, max_iter, MAX_TASK_STEP, STALL)
         if (failed := np.flatnonzero(status != _compiled_ik.DONE)).size:
             Q[failed], norm[failed], iterations[failed], A[failed] = self._gauss_newton_numpy(X[failed], Q_guess[failed], tol, max_iter)
         return Q, norm, iterations, A
