@@ -193,9 +193,10 @@ def test_a_path_is_one_compiled_chain_and_stops_where_numpy_does(case, monkeypat
     step = np.array([0.2 if c in ("rx", "ry", "rz") else 0.04 for c in task.coordinates])
     X = x0 + np.linspace(-1, 1, 15)[:, None] * step
     expected = numpy_route.solve_path(X, home)
-    for p, r in zip(compiled.solve_path(X, home), expected):
-        assert p.iterations == r.iterations
-        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+    path = compiled.solve_path(X, home)
+    np.testing.assert_array_equal(path.iterations, expected.iterations)
+    np.testing.assert_allclose(path.q, expected.q, rtol=0, atol=SAME_Q)
+    np.testing.assert_allclose(path.jacobian, expected.jacobian, rtol=0, atol=1e-10)
     real = compiled._compiled.solve_many
 
     def failing_at_5(X, held, Q, *args, chain=False):  # the kernel gives up at the path's sixth pose
@@ -203,8 +204,7 @@ def test_a_path_is_one_compiled_chain_and_stops_where_numpy_does(case, monkeypat
         return Q_out, norms, steps, jacobians, status, count if len(X) > 5 else len(X)
 
     monkeypatch.setattr(compiled._compiled, "solve_many", failing_at_5)
-    for p, r in zip(compiled.solve_path(X, home), expected):
-        np.testing.assert_allclose(p.q, r.q, rtol=0, atol=SAME_Q)
+    np.testing.assert_allclose(compiled.solve_path(X, home).q, expected.q, rtol=0, atol=SAME_Q)
     monkeypatch.undo()
     far = X.copy()
     far[9] = x0 + 50 * step

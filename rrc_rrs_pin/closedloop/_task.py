@@ -151,6 +151,23 @@ class TaskPose:
 
 
 @dataclasses.dataclass(frozen=True)
+class TaskPath:
+    """The assemblies of a path's K poses (:meth:`TaskKinematics.solve_path`), as :class:`TaskPose`'s fields stacked.
+
+    Attributes:
+        q: shape (K, nq).
+        residual: shape (K,) [m, rad].
+        iterations: shape (K,).
+        jacobian: [J; T] at each q, shape (K, m + nx, nv).
+    """
+
+    q: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    jacobian: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
 class PoseIndices:
     """The singularity indices of an assembled configuration (module docstring).
 
@@ -266,7 +283,7 @@ class TaskKinematics:
             )  # fmt: skip
         return TaskPose(Q[0], float(norm[0]), int(iterations[0]), self._task_jacobian(A[0]))
 
-    def solve_path(self, X, q_start: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose]:
+    def solve_path(self, X, q_start: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> TaskPath:
         """:meth:`solve` at K poses of a path, each from the last one's assembly (the first from ``q_start``).
 
         On the compiled route the whole path is one call; a pose the kernel
@@ -277,25 +294,28 @@ class TaskKinematics:
                 pose's index in X.
         """
         X = np.asarray(X, dtype=float).reshape(-1, len(self.rows))
-        poses: list[TaskPose] = []
+        K, m = len(X), self.mech.constraint_rows + len(self.rows)
+        path = TaskPath(np.zeros((K, self.mech.model.nq)), np.zeros(K), np.zeros(K, dtype=int), np.zeros((K, m, self.mech.model.nv)))
         q, k = np.asarray(q_start, dtype=float), 0
-        while k < len(X):
+        while k < K:
             if self._compiled is not None:
-                Q, norm, steps, A, _, count = self._compiled.solve_many(X[k:], self._held_values, np.repeat(q[None], len(X) - k, axis=0),
+                Q, norm, steps, A, _, count = self._compiled.solve_many(X[k:], self._held_values, np.repeat(q[None], K - k, axis=0),
                                                                         tol, max_iter, MAX_TASK_STEP, STALL, chain=True)  # fmt: skip
-                poses += [TaskPose(Q[i], float(norm[i]), int(steps[i]), self._task_jacobian(A[i])) for i in range(count)]
+                done = slice(k, k + count)
+                path.q[done], path.residual[done], path.iterations[done] = Q[:count], norm[:count], steps[:count]
+                path.jacobian[done] = self._task_jacobian(A[:count])
                 if count:
                     q, k = Q[count - 1], k + count
-                if k == len(X):
+                if k == K:
                     break
             try:  # the pose the kernel stopped at (or every pose, on the numpy route): solved here, or refused
                 pose = self.solve(X[k], q, tol=tol, max_iter=max_iter)
             except ClosureError as error:
                 error.index = k
                 raise
-            poses.append(pose)
+            path.q[k], path.residual[k], path.iterations[k], path.jacobian[k] = pose.q, pose.residual, pose.iterations, pose.jacobian
             q, k = pose.q, k + 1
-        return poses
+        return path
 
     def solve_many(self, X, Q_guess, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> list[TaskPose | None]:
         """:meth:`solve` at K poses, each from its own guess: None where a pose is out of reach from its guess.
@@ -405,7 +425,7 @@ class TaskKinematics:
             direct_gain = float(np.linalg.norm(G, 2))
         return PoseIndices(float(conditioning), int(orientation), inverse_gain, direct_gain)
 
-    def indices_many(self, jacobians: np.ndarray) -> list[PoseIndices]:
+    def indices_many(self, jacobians: np.ndarray, G: np.ndarray | None = None) -> list[PoseIndices]:
         """``indices(q, gains=False)`` at K assembled poses from their [J; T] (:attr:`TaskPose.jacobian`), stacked.
 
         One velocity basis and one SVD for all K; where the poses' closure
@@ -413,12 +433,13 @@ class TaskKinematics:
 
         Args:
             jacobians: shape (K, m + nx, nv).
+            G: the velocity bases at the poses (``actuation_bases`` of their J), shape (K, nv, na), when known.
         """
         m = self.mech.constraint_rows
         if not len(jacobians):
             return []
         try:
-            G = velocity_basis(self.mech, jacobians[:, :m]) / self.actuator_scale
+            G = (velocity_basis(self.mech, jacobians[:, :m]) if G is None else G) / self.actuator_scale
         except SingularConfigurationError:
             return [self.indices(None, gains=False, jacobian=a) for a in jacobians]
         conditioning, orientation = _conditioning((jacobians[:, m:] * self.scale[:, None]) @ G)

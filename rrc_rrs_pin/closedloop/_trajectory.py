@@ -165,10 +165,10 @@ def task_motion(kin: TaskKinematics, path: Cycloid, t: np.ndarray, q_start: np.n
     x, x_dot, x_ddot = path.sample(t)
     if q is None:
         try:
-            poses = kin.solve_path(x, q_start)
+            assembled = kin.solve_path(x, q_start)
         except ClosureError as error:
             raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-        Q, jacobians = np.array([p.q for p in poses]), np.array([p.jacobian for p in poses])
+        Q, jacobians = assembled.q, assembled.jacobian
     else:
         Q = np.asarray(q, dtype=float)
     V, A = task_rates_many(kin, Q, x_dot, x_ddot, jacobians, times=t)

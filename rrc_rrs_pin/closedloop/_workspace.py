@@ -23,7 +23,8 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from ._errors import ClosureError, ParameterError
+from ._closures import actuation_bases
+from ._errors import ClosureError, ParameterError, SingularConfigurationError
 from ._mechanism import Mechanism
 from ._task import PoseIndices, Task, TaskKinematics, TaskPose
 
@@ -264,6 +265,7 @@ class MotionMargin:
         crossing: None, or {"kind": "inverse" | "direct", "time": t*, "between": [t_k, t_k+1]}
             for the first singularity crossed between two samples.
         jacobians: [J; T] at each assembly, shape (N, m + nx, nv) (``TaskPose.jacobian``).
+        bases: (G, N) of ``actuation_bases`` at the assemblies, or None where the closure rank changes along them.
     """
 
     t: np.ndarray
@@ -271,6 +273,7 @@ class MotionMargin:
     margin: np.ndarray
     crossing: dict | None
     jacobians: np.ndarray | None = None
+    bases: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def least(self) -> float:
@@ -305,12 +308,15 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
     Q = np.empty((len(t), mapper.mech.model.nq))
     margin, orientation = np.empty(len(t)), np.empty(len(t), dtype=int)
     try:
-        poses = mapper.kin.solve_path(x, np.asarray(q_start, dtype=float))
+        assembled = mapper.kin.solve_path(x, np.asarray(q_start, dtype=float))
     except ClosureError as error:
         raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-    Q[:] = [pose.q for pose in poses]
-    jacobians = np.array([pose.jacobian for pose in poses])
-    for k, ind in enumerate(mapper.kin.indices_many(jacobians)):
+    Q[:], jacobians = assembled.q, assembled.jacobian
+    try:  # one stacked SVD for the margin's indices and for the motion's dynamics (MotionMargin.bases)
+        bases = actuation_bases(mapper.mech, jacobians[:, : mapper.mech.constraint_rows])
+    except SingularConfigurationError:  # the rank changes along the path: the indices go pose by pose
+        bases = None
+    for k, ind in enumerate(mapper.kin.indices_many(jacobians, None if bases is None else bases[0])):
         margin[k], orientation[k] = ind.margin, ind.orientation
     crossing = None
     branch = mapper.on_branch_many(Q)
@@ -321,7 +327,7 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
         if orientation[k] * orientation[k + 1] < 0:
             crossing = _locate(mapper, path, t[k], t[k + 1], Q[k], orientation[k])
             break
-    return MotionMargin(t, Q, margin, crossing, jacobians)
+    return MotionMargin(t, Q, margin, crossing, jacobians, bases)
 
 
 def _locate(mapper: TaskMapper, path, low: float, high: float, q: np.ndarray, sign: int) -> dict:

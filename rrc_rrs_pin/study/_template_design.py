@@ -46,7 +46,7 @@ UNREACHABLE_BOX_MARGIN = -1.0
 
 
 def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, workspace: closedloop.DynamicsWorkspace | None = None,
-                        J: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+                        J: np.ndarray | None = None, bases: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:  # fmt: skip
     """Actuator torques (N, na) [N m or N] of a consistent motion (q, v, a): the one seam to the batched generic inverse dynamics.
 
     The samples' closure Jacobians give G and the internal modes in one stacked
@@ -60,11 +60,12 @@ def trajectory_dynamics(mech, q: np.ndarray, v: np.ndarray, a: np.ndarray, works
         q, v, a: shape (N, nq), (N, nv), (N, nv), consistent with the closures (e.g. a TaskMotion).
         workspace: the design's pools (default: built for this call).
         J: the closure Jacobians at q, shape (N, m, nv), when known (the margin's assembly has them).
+        bases: ``actuation_bases(mech, J)`` when known (``MotionMargin.bases``).
     """
     if J is None:
         data = mech.create_data()
         J = np.array([closedloop.closure_jacobian(mech, data, qk) for qk in q])
-    G, N = closedloop.actuation_bases(mech, J)
+    G, N = closedloop.actuation_bases(mech, J) if bases is None else bases
     motion = closedloop.Motion(q, v, a, G, modes=N if N.shape[2] else None, J=J)
     return closedloop.batched_inverse_dynamics(mech, motion, workspace=workspace).tau
 
@@ -222,7 +223,7 @@ class TemplateProblem:
             if crossing is None:
                 tm = task_motion(design.kin, path, t, design.mapper.home, q=motion.q, jacobians=motion.jacobians)
                 q, v, a, omega = tm.q, tm.v, tm.a, tm.theta_dot
-                J = motion.jacobians[:, : design.mech.constraint_rows]
+                J, bases = motion.jacobians[:, : design.mech.constraint_rows], motion.bases
         else:
             theta, theta_dot, theta_ddot = path.sample(t)
             joint = closedloop.trajectory_inverse_dynamics(design.mech, theta, theta_dot, theta_ddot, design.mapper.home,
@@ -246,7 +247,7 @@ class TemplateProblem:
                        f"(between samples at {crossing['between'][0]:.6g} and {crossing['between'][1]:.6g} s)")  # fmt: skip
             return DesignResult(values, "singular", metrics, message)
         if spec.space == "task":
-            tau = trajectory_dynamics(design.mech, q, v, a, design.workspace, J=J)
+            tau = trajectory_dynamics(design.mech, q, v, a, design.workspace, J=J, bases=bases)
         peak, rms, energy = analysis.peak_torque(tau), analysis.rms(tau), analysis.motor_energy(t, tau, omega)
         for i in range(tau.shape[1]):
             metrics[f"peak_tau{i + 1}"], metrics[f"rms_tau{i + 1}"], metrics[f"energy{i + 1}"] = peak[i], rms[i], energy[i]
