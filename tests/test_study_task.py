@@ -334,3 +334,35 @@ def test_a_map_whose_nearest_pose_is_out_of_reach_seeds_from_the_next(five_bar):
     nearest = np.argmin(np.sum(((m.points - [0.0, 0.4]) / [0.03, 0.45]) ** 2, axis=1))
     assert not reach[nearest] and reach.sum() == 5
     np.testing.assert_array_equal(m.klass != UNREACHABLE, reach)
+
+
+def _delta_reach(points: np.ndarray, R=0.20, La=0.20, Lr=0.45, r=0.05) -> np.ndarray:
+    """The closed-form reach of the delta template's defaults, level platform at ``points`` (N, 3): arm i (length La,
+    turning in the plane of u_i and z about its base R u_i) meets its rod (length Lr, from the platform at p + r u_i)
+    iff |Lr^2 - |d|^2 - La^2| <= 2 La |(d.u_i, d.z)|, with d = p + (r - R) u_i."""
+    worst = np.zeros(len(points))
+    for k in range(3):
+        angle = 2 * np.pi * k / 3
+        u, t = np.array([np.cos(angle), np.sin(angle), 0.0]), np.array([-np.sin(angle), np.cos(angle), 0.0])
+        d = points + (r - R) * u
+        a, b, c = d @ u, d @ t, d[:, 2]
+        worst = np.maximum(worst, np.abs(Lr**2 - a * a - b * b - c * c - La**2) / (2 * La * np.hypot(a, c)))
+    return worst <= 1.0
+
+
+def test_delta_map_reachability_is_the_closed_form_parallelogram_reach():
+    """Cell for cell over the delta study's grid, the generic map with the platform's rotations held reaches a pose
+    iff the closed form does (321 of 567). Without the held rotations one more cell is 'reached', by a tilted
+    platform that no parallelogram delta takes."""
+    mech = load_template(EXAMPLES / "delta" / "delta.template.toml").load()
+    axes = grid_axes(*DELTA_GRID)
+    reached = {}
+    for held in ({}, {"rx": 0.0, "ry": 0.0, "rz": 0.0}):
+        kin = TaskKinematics(mech, Task("platform_centre", ("x", "y", "z"), length=0.2, held=held))
+        home = kin.solve([0.0, 0.0, -0.3], pin.neutral(mech.model)).q
+        m = task_map(TaskMapper(mech, kin.task, home), axes, 0.2)
+        reached[bool(held)] = m.klass != UNREACHABLE
+    reach = _delta_reach(m.points)
+    assert reach.sum() > 300 and (~reach).sum() > 200
+    np.testing.assert_array_equal(reached[True], reach)
+    assert (reached[False] & ~reach).sum() >= 1
