@@ -43,8 +43,8 @@ def test_the_kept_entry_points_are_the_same_commands():
 
 
 @pytest.mark.parametrize("signum, code, line", [
-    ("SIGTERM", 143, "rrc-rrs-pin: stopped by signal SIGTERM"),
-    ("SIGINT", 130, "rrc-rrs-pin: interrupted while starting; nothing was written"),
+    ("SIGTERM", 143, "rrc-rrs-pin slow: stopped by signal SIGTERM"),
+    ("SIGINT", 130, "rrc-rrs-pin slow: interrupted while starting; nothing was written"),
 ])  # fmt: skip
 def test_a_signal_during_the_subcommands_imports_is_one_line(tmp_path, signum, code, line):
     """A subcommand module that receives the signal while it is imported (as numpy and Pinocchio take their

@@ -47,9 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     install_signal_handlers()
     try:
         module = importlib.import_module(SUBCOMMANDS[name][0])
-    except Terminated as terminated:
-        return terminated_exit(PROG, terminated)
+    except Terminated as terminated:  # named as the subcommand names itself (e.g. "rrc-rrs-pin show: ...")
+        return terminated_exit(f"{PROG} {name}", terminated)
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted while starting; nothing was written", file=sys.stderr)
+        print(f"{PROG} {name}: interrupted while starting; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
     return module.main(rest)
