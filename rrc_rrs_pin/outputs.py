@@ -231,6 +231,11 @@ def atomic_write(
     return path
 
 
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`); return the path."""
+    return atomic_write(path, lambda handle: handle.write(data), binary=True)
+
+
 def _check_header(names: Sequence[str]) -> list[str]:
     """Validate CSV column names: non-empty, unique strings without comma, quote or newline."""
     names = list(names)

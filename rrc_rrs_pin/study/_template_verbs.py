@@ -15,12 +15,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..outputs import atomic_write, ensure_directory, write_json
+from ..outputs import atomic_write, ensure_directory, write_bytes, write_json
 from ._cluster import executor
 from ._plots import objectives_figure, png_bytes, task_map_figure
 from ._template_spec import TemplateStudy
 from ._toml import tables_toml
-from ._verbs import _write_bytes
 
 
 def _slice_name(coordinate: str, value: float | None) -> str:
@@ -52,8 +51,8 @@ def template_workspace_verb(study: TemplateStudy, args: argparse.Namespace) -> l
     out = Path(args.out)
     written = [] if args.no_html else _workspace_html(study, result, out, args.view)
     ensure_directory(out)
-    written += [_write_bytes(out / name, data) for name, data in pngs.items()]
-    written.append(_write_bytes(out / "grid.npz", npz.getvalue()))
+    written += [write_bytes(out / name, data) for name, data in pngs.items()]
+    written.append(write_bytes(out / "grid.npz", npz.getvalue()))
     written.append(write_json(out / "summary.json", result.summary))
     return written
 
@@ -99,7 +98,7 @@ def template_optimize_verb(study: TemplateStudy, args: argparse.Namespace) -> li
     written = [out / "results.jsonl", out / "results.csv"]
     written.append(atomic_write(out / "pareto.jsonl", lambda h: h.write(jsonl)))
     written.append(atomic_write(out / "pareto.csv", lambda h: h.write(csv)))
-    written.append(_write_bytes(out / "pareto.png", png))
+    written.append(write_bytes(out / "pareto.png", png))
     written += [atomic_write(designs / name, lambda h, text=text: h.write(text)) for name, text in configs.items()]
     sensitivity = "variable," + ",".join(study.optimize.senses) + "\n" + "".join(
         f"{n}," + ",".join(_sensitivity_cell(result.sensitivity[m][n]) for m in study.optimize.senses) + "\n" for n in names

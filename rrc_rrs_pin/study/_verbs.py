@@ -15,7 +15,7 @@ import numpy as np
 
 from ..rrc_rrs.kinematics import inverse_kinematics
 from ..rrc_rrs.model import rrc_rrs_mechanism
-from ..outputs import atomic_write, ensure_directory, write_json
+from ..outputs import atomic_write, ensure_directory, write_bytes, write_json
 from ._cli import Verb, register
 from ._cluster import executor
 from ._optimize import run_optimize
@@ -24,10 +24,6 @@ from ._spec import load_study
 from ._sweep import run_sweep
 from ._toml import run_config_toml
 from ._workspace import workspace_maps
-
-
-def _write_bytes(path: Path, data: bytes) -> Path:
-    return atomic_write(path, lambda handle: handle.write(data), binary=True)
 
 
 def _slice_name(gamma: float) -> str:
@@ -72,8 +68,8 @@ def run_workspace(args: argparse.Namespace) -> list[Path]:
             add_workspace_clouds(viewer, result.grid, study.run.params.b4, visible=study.run.mode.name)
             written.append(publish(viewer, out / "workspace.html", view=args.view, what=f"workspace of mode {study.run.mode.name}"))
     ensure_directory(out)
-    written += [_write_bytes(out / name, data) for name, data in pngs.items()]
-    written.append(_write_bytes(out / "grid.npz", npz.getvalue()))
+    written += [write_bytes(out / name, data) for name, data in pngs.items()]
+    written.append(write_bytes(out / "grid.npz", npz.getvalue()))
     written.append(write_json(out / "summary.json", result.summary))
     return written
 
@@ -96,7 +92,7 @@ def run_sweep_verb(args: argparse.Namespace) -> list[Path]:
     summary = {**result.summary, "base": base, "evaluated_now": result.evaluated}
     png = png_bytes(pareto_figure(result.records, result.summary["pareto_front"], result.summary["pareto_margin"], base))
     out = Path(args.out)
-    return [out / "results.jsonl", out / "results.csv", _write_bytes(out / "pareto.png", png), write_json(out / "summary.json", summary)]
+    return [out / "results.jsonl", out / "results.csv", write_bytes(out / "pareto.png", png), write_json(out / "summary.json", summary)]
 
 
 def run_optimize_verb(args: argparse.Namespace) -> list[Path]:
@@ -117,7 +113,7 @@ def run_optimize_verb(args: argparse.Namespace) -> list[Path]:
     return [
         atomic_write(out / "best.toml", lambda h: h.write(toml)),
         write_json(out / "best.json", result.report),
-        _write_bytes(out / "compare.png", png),
+        write_bytes(out / "compare.png", png),
     ]
 
 
