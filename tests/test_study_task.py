@@ -366,3 +366,23 @@ def test_delta_map_reachability_is_the_closed_form_parallelogram_reach():
     assert reach.sum() > 300 and (~reach).sum() > 200
     np.testing.assert_array_equal(reached[True], reach)
     assert (reached[False] & ~reach).sum() >= 1
+
+
+def test_stacked_gains_equal_the_pose_by_pose_indices(five_bar):
+    """indices_many(gains=True), one pseudo-inverse for all poses, gives each pose's |H|, |G| and kappa as indices()
+    does (with lstsq), near the stretched leg and the in-line distal links as well as at regular poses."""
+    mech, task, kin, home, branch = five_bar
+    direction = np.array([np.cos(1.2), np.sin(1.2)])
+    q, poses = home, []
+    for fraction in (0.6, 0.9, 0.99, 0.9999):
+        q = kin.solve(A + fraction * (L1 + L2) * direction, q).q
+        poses.append(kin.solve_many(kin.coordinates(q)[None], q[None])[0])
+    rng = np.random.default_rng(4)
+    poses += [p for p in kin.solve_many(kin.coordinates(home) + rng.uniform(-0.1, 0.1, size=(6, 2)), np.repeat(home[None], 6, 0)) if p]
+    stacked = kin.indices_many(np.array([p.jacobian for p in poses]), gains=True)
+    for p, s in zip(poses, stacked):
+        one = kin.indices(p.q, jacobian=p.jacobian)
+        np.testing.assert_allclose([s.conditioning, s.inverse_gain, s.direct_gain], [one.conditioning, one.inverse_gain, one.direct_gain],
+                                   rtol=1e-9)  # fmt: skip
+        assert s.orientation == one.orientation
+    assert max(s.inverse_gain for s in stacked) > 1e2  # the stretched leg's

@@ -425,15 +425,17 @@ class TaskKinematics:
             direct_gain = float(np.linalg.norm(G, 2))
         return PoseIndices(float(conditioning), int(orientation), inverse_gain, direct_gain)
 
-    def indices_many(self, jacobians: np.ndarray, G: np.ndarray | None = None) -> list[PoseIndices]:
-        """``indices(q, gains=False)`` at K assembled poses from their [J; T] (:attr:`TaskPose.jacobian`), stacked.
+    def indices_many(self, jacobians: np.ndarray, G: np.ndarray | None = None, *, gains: bool = False) -> list[PoseIndices]:
+        """``indices(q, gains=gains)`` at K assembled poses from their [J; T] (:attr:`TaskPose.jacobian`), stacked.
 
-        One velocity basis and one SVD for all K; where the poses' closure
+        One velocity basis and one SVD for all K (and with ``gains``, one
+        pseudo-inverse for their task bases H); where the poses' closure
         ranks differ or one locks the actuators, pose by pose instead.
 
         Args:
             jacobians: shape (K, m + nx, nv).
             G: the velocity bases at the poses (``actuation_bases`` of their J), shape (K, nv, na), when known.
+            gains: compute |H| and |G| too (only a singular pose needs them, to name its kind).
         """
         m = self.mech.constraint_rows
         if not len(jacobians):
@@ -441,9 +443,17 @@ class TaskKinematics:
         try:
             G = (velocity_basis(self.mech, jacobians[:, :m]) if G is None else G) / self.actuator_scale
         except SingularConfigurationError:
-            return [self.indices(None, gains=False, jacobian=a) for a in jacobians]
-        conditioning, orientation = _conditioning((jacobians[:, m:] * self.scale[:, None]) @ G)
-        return [PoseIndices(float(c), int(o), np.nan, np.nan) for c, o in zip(conditioning, orientation)]
+            return [self.indices(None, gains=gains, jacobian=a) for a in jacobians]
+        T = jacobians[:, m:] * self.scale[:, None]
+        conditioning, orientation = _conditioning(T @ G)
+        inverse_gain = direct_gain = np.full(len(jacobians), np.nan)
+        if gains:  # as indices(): H = lstsq([J; T], [0; I]), its 2-norm, inf where it misses
+            A = np.concatenate([jacobians[:, :m], T], axis=1)
+            rhs = np.vstack([np.zeros((m, T.shape[1])), np.eye(T.shape[1])])
+            H = np.linalg.pinv(A, rtol=np.finfo(float).eps * max(A.shape[1:])) @ rhs
+            inverse_gain = np.where(np.abs(A @ H - rhs).max(axis=(1, 2)) <= 1e-8, np.linalg.norm(H, 2, axis=(1, 2)), np.inf)
+            direct_gain = np.linalg.norm(G, 2, axis=(1, 2))
+        return [PoseIndices(float(c), int(o), float(i), float(d)) for c, o, i, d in zip(conditioning, orientation, inverse_gain, direct_gain)]
 
     def check_controlled(self, q: np.ndarray) -> None:
         """ParameterError when the actuators do not control every task coordinate at an assembled q.

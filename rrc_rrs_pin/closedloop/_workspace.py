@@ -225,12 +225,15 @@ def task_map(mapper: TaskMapper, axes: list[np.ndarray], tolerance: float, *, ma
                 elif not pose:  # a solve that jumps off the branch spends no attempt: another neighbour may stay on it
                     attempts[k] += 1
         order = sorted(found)
-        indices = mapper.kin.indices_many(np.array([found[e].jacobian for e in order]))
+        jacobians = np.array([found[e].jacobian for e in order])
+        indices = mapper.kin.indices_many(jacobians)
+        singular = [i for i, ind in enumerate(indices) if ind.conditioning < tolerance]
+        if singular:  # only a singular pose needs the gains that name its kind
+            for i, ind in zip(singular, mapper.kin.indices_many(jacobians[singular], gains=True)):
+                indices[i] = ind
         following = []
         for e, ind in zip(order, indices):
             k, pose = queue[e][0], found[e]
-            if ind.conditioning < tolerance:  # only a singular pose needs the gains that name its kind
-                ind = mapper.kin.indices(pose.q, jacobian=pose.jacobian)
             klass[k] = classify_pose(ind, tolerance, mapper.reference)
             conditioning[k] = ind.conditioning
             theta[k] = mapper.mech.actuator_angles(pose.q)
