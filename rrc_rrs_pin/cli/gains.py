@@ -37,7 +37,7 @@ from .. import closedloop, outputs
 from ..closedloop import GainSweep
 from ..rrc_rrs import kinematics, reduced
 from ..rrc_rrs.config import load_config
-from ..errors import ParameterError, ClosedLoopError
+from ..errors import ParameterError
 from ..rrc_rrs.grid_law import BatchedGridLaw
 from ..rrc_rrs.model import Mechanism, rrc_rrs_mechanism
 from ..rrc_rrs.rollout import VALUES_PER_STATE, rollout

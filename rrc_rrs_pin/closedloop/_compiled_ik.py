@@ -42,6 +42,10 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _compiled
+from ._compiled import (  # the tree's functions; ik_kernel rebinds each name to its compiled version
+    _add3, _cholesky_into, _cholesky_substitute, _closure_drift, _closure_rows, _integrate_into, _log3, _point_acceleration,
+    _point_jacobian, _positions, _rotate3i, _row3i, _velocities,
+)  # fmt: skip
 
 DONE, FAILED = 0, 1
 """A compiled pose's status: solved as the Python route would (converged or not), or to be solved by it."""
