@@ -68,7 +68,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._closures import RANK_TOLERANCE, _log3_coefficients  # compiled here too: the one Jlog3 series
+from ._closures import RANK_TOLERANCE, _log3_coefficients, closure_jacobian  # _log3_coefficients compiled here too: one Jlog3 series
 from ._coordinates import NEWTON_STEPS, ActuatedCoordinates
 from ._laws import FeedForwardPD
 
@@ -1153,7 +1153,7 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
             for i in range(len(passive)):
                 dv[passive[i]] = -pw.dp[i]
         else:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
-            svd.Vw[:, :] = np.eye(len(passive))
+            svd.Vw[:, :] = warm.V  # J_p's right singular vectors at the reference (new_scratch): a sweep or two
             _svd_of_passive(passive, work.J, svd, svd.Vw)
             _pinv_into(svd.s, svd.U, svd.Vs, _rank_of(svd.s), warm.pinv)
             for i in range(len(passive)):
@@ -1413,10 +1413,14 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
 
     r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
+    # The Jacobi SVD's start: J_p's right singular vectors at the reference, near every run's first point, so that
+    # a run's first SVD takes a sweep or two instead of about ten from the identity (a 20-step rollout felt those).
+    J = closure_jacobian(coordinates.mech, coordinates.mech.create_data(), q)
+    V0 = np.linalg.svd(J[:, tree.actuation.passive])[2].T if n_p else np.eye(n_p)
     return Scratch(
         Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)),
                          z((nj, 3, 1)), z((3, 3)), z((3, 3)))),
-        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), np.eye(n_p), np.arange(m), np.arange(n_p),
+        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), V0, np.arange(m), np.arange(n_p),
                         z(3, np.int64), z(n), z(nv), z(2))),
         ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
         SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
