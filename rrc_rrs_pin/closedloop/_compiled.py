@@ -1399,14 +1399,27 @@ def numba_available() -> bool:
     return True
 
 
+def kinematics_work(nj: int, nv: int) -> Kinematics:
+    """A Kinematics for nj joints and nv dofs, zero but for the world's rotation (R[0] = I)."""
+    z = np.zeros
+    R = z((nj, 3, 3))
+    R[0] = np.eye(3)
+    return Kinematics(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)), z((nj, 3, 1)),
+                      z((3, 3)), z((3, 3)))  # fmt: skip
+
+
+def closure_work(m: int, nv: int) -> ClosureWork:
+    """A ClosureWork for m closure rows and nv dofs."""
+    z = np.zeros
+    return ClosureWork(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))
+
+
 def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     """The scratch of ``batch`` runs, each array (B, ...), every warm start at the coordinates' reference
     (as ``ActuatedCoordinates.create_data``); :func:`_one_run` takes one run's views."""
     nv, nj = len(tree.bodies.armature), len(tree.joints.parent)
     n, n_p, m = len(tree.actuation.q), len(tree.actuation.passive), int(tree.closures.rows.sum())
     q = coordinates.q_reference.copy()
-    R = np.zeros((nj, 3, 3))
-    R[0] = np.eye(3)
 
     def many(*arrays):
         return tuple(np.repeat(np.asarray(a)[None], batch, axis=0) for a in arrays)
@@ -1418,11 +1431,10 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
     J = closure_jacobian(coordinates.mech, coordinates.mech.create_data(), q)
     V0 = np.linalg.svd(J[:, tree.actuation.passive])[2].T if n_p else np.eye(n_p)
     return Scratch(
-        Kinematics(*many(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)),
-                         z((nj, 3, 1)), z((3, 3)), z((3, 3)))),
+        Kinematics(*many(*kinematics_work(nj, nv))),
         WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), V0, np.arange(m), np.arange(n_p),
                         z(3, np.int64), z(n), z(nv), z(2))),
-        ClosureWork(*many(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))),
+        ClosureWork(*many(*closure_work(m, nv))),
         SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
         PartitionWork(*many(z((m, n_p)), z((r, r)), z(r, np.int64), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z(r),
                             z((k, 1)), z((m, n_p)), z(1))),

@@ -47,6 +47,9 @@ from ._compiled import (  # the tree's functions; ik_kernel rebinds each name to
     _point_jacobian, _positions, _rotate3i, _row3i, _velocities,
 )  # fmt: skip
 
+EPS = float(np.finfo(float).eps)
+"""Machine epsilon: lstsq's relative cut-off is EPS max(rows, columns)."""
+
 DONE, FAILED = 0, 1
 """A compiled pose's status: solved as the Python route would (converged or not), or to be solved by it."""
 
@@ -81,6 +84,11 @@ class IkWork(NamedTuple):
     target: np.ndarray  # (nx + nh,)
 
 
+def _frame_origin(kin, frame):
+    """The task frame's world origin (a tuple), from the joint placements in kin."""
+    return _add3(_row3i(kin.P, frame.joint), _rotate3i(kin.R, frame.joint, (frame.p[0], frame.p[1], frame.p[2])))
+
+
 def _system(joints, dofs, closures, kin, cwork, frame, target, q, e, A, J6):
     """e, A <- the system and its Jacobian at q (module docstring); False where the kernel cannot take q."""
     _positions(joints, q, kin)
@@ -96,7 +104,7 @@ def _system(joints, dofs, closures, kin, cwork, frame, target, q, e, A, J6):
     for a in range(3):
         for b in range(3):
             Rf[a, b] = R[j, a, 0] * frame.R[0, b] + R[j, a, 1] * frame.R[1, b] + R[j, a, 2] * frame.R[2, b]
-    origin = _add3(_row3i(P, j), _rotate3i(R, j, (frame.p[0], frame.p[1], frame.p[2])))
+    origin = _frame_origin(kin, frame)
     rotation = np.zeros(3)
     for i in frame.rows:
         if i >= 3:
@@ -249,7 +257,7 @@ def _solve_pose(joints, dofs, closures, kin, cwork, frame, w, q, tol, max_iter, 
     mr, nv = w.A.shape
     norm = _norm(w.e)
     lam, iterations, stopped = 0.0, 0, False
-    cutoff = 2.220446049250313e-16 * max(mr, nv)
+    cutoff = EPS * max(mr, nv)
     while not stopped and norm > tol and iterations < max_iter:
         iterations += 1
         if lam > 1e-10:  # after a rejected step: Levenberg-Marquardt's
@@ -313,8 +321,7 @@ def _rates(joints, dofs, closures, kin, cwork, frame, w, Q, X_dot, X_ddot, V, Ac
     m, nv, nx = len(cwork.r), V.shape[1], X_dot.shape[1]
     rows = m + nx
     A, e = w.A_trial[:rows], w.e_trial[:rows]
-    cutoff = 2.220446049250313e-16 * max(rows, nv)
-    R, P, j = kin.R, kin.P, frame.joint
+    cutoff = EPS * max(rows, nv)
     for k in range(len(Q)):
         if not _system(joints, dofs, closures, kin, cwork, frame, w.target, Q[k], w.e_trial, w.A_trial, w.J6):
             return False
@@ -333,8 +340,7 @@ def _rates(joints, dofs, closures, kin, cwork, frame, w, Q, X_dot, X_ddot, V, Ac
         miss[k] = worst / scale
         _velocities(joints, V[k], kin)
         _closure_drift(closures, kin, cwork.drift)
-        origin = _add3(_row3i(P, j), _rotate3i(R, j, (frame.p[0], frame.p[1], frame.p[2])))
-        lin, ang = _point_acceleration(kin, j, origin)
+        lin, ang = _point_acceleration(kin, frame.joint, _frame_origin(kin, frame))
         for i in range(m):
             e[i] = cwork.drift[i]
         for i in range(nx):
@@ -352,7 +358,7 @@ _SHARED = (
 )  # fmt: skip
 """The tree's compiled functions this kernel calls, from :mod:`._compiled`."""
 
-_KERNEL_FUNCTIONS = ("_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_rates")
+_KERNEL_FUNCTIONS = ("_frame_origin", "_system", "_minimum_norm_step", "_damped_step", "_norm", "_solve_pose", "_solve_many", "_rates")
 
 _kernel: dict[str, object] = {}
 
@@ -389,11 +395,7 @@ class CompiledTask:
         m = int(tree.closures.rows.sum())
         mr = m + len(rows)
         z = np.zeros
-        R = z((nj, 3, 3))
-        R[0] = np.eye(3)
-        self.kin = _compiled.Kinematics(R, z((nj, 3)), z((nv, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3)), z((nj, 3, 1)),
-                                        z((nj, 3, 1)), z((3, 3)), z((3, 3)))  # fmt: skip
-        self.closure_work = _compiled.ClosureWork(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))
+        self.kin, self.closure_work = _compiled.kinematics_work(nj, nv), _compiled.closure_work(m, nv)
         self.work = IkWork(z(mr), z((mr, nv)), z(mr), z((mr, nv)), z((6, nv)), z((mr, nv)), z(mr), z(nv, np.int64), z((nv, nv + 1)),
                            z(nv), z((nv, nv)), z((nv, nv)), z((nv, 1)), z(nv), z(nq), z(len(rows)))  # fmt: skip
         self.shape = (mr, nv)

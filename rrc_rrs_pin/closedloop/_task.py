@@ -283,15 +283,19 @@ class TaskKinematics:
             )  # fmt: skip
         return TaskPose(Q[0], float(norm[0]), int(iterations[0]), self._task_jacobian(A[0]))
 
-    def solve_path(self, X, q_start: np.ndarray, *, tol: float = TASK_TOLERANCE, max_iter: int = 40) -> TaskPath:
+    def solve_path(self, X, q_start: np.ndarray, *, times: np.ndarray | None = None, tol: float = TASK_TOLERANCE,
+                   max_iter: int = 40) -> TaskPath:  # fmt: skip
         """:meth:`solve` at K poses of a path, each from the last one's assembly (the first from ``q_start``).
 
         On the compiled route the whole path is one call; a pose the kernel
         cannot take is solved by :meth:`solve` and the path goes on from it.
 
+        Args:
+            times: the poses' times [s], which an error names.
+
         Raises:
-            ClosureError: a pose is out of reach from the last one's assembly; its ``index`` attribute is the
-                pose's index in X.
+            ClosureError: a pose is out of reach from the last one's assembly (naming its time when ``times`` is
+                given); its ``index`` attribute is the pose's index in X.
         """
         X = np.asarray(X, dtype=float).reshape(-1, len(self.rows))
         K, m = len(X), self.mech.constraint_rows + len(self.rows)
@@ -311,8 +315,10 @@ class TaskKinematics:
             try:  # the pose the kernel stopped at (or every pose, on the numpy route): solved here, or refused
                 pose = self.solve(X[k], q, tol=tol, max_iter=max_iter)
             except ClosureError as error:
+                if times is not None:
+                    error = ClosureError(f"at t = {times[k]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance)
                 error.index = k
-                raise
+                raise error from None
             path.q[k], path.residual[k], path.iterations[k], path.jacobian[k] = pose.q, pose.residual, pose.iterations, pose.jacobian
             q, k = pose.q, k + 1
         return path

@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._closures import closure_drift
-from ._errors import ClosureError, ParameterError
+from ._errors import ParameterError
 from ._task import TaskKinematics
 
 
@@ -164,10 +164,7 @@ def task_motion(kin: TaskKinematics, path: Cycloid, t: np.ndarray, q_start: np.n
     t = np.asarray(t, dtype=float)
     x, x_dot, x_ddot = path.sample(t)
     if q is None:
-        try:
-            assembled = kin.solve_path(x, q_start)
-        except ClosureError as error:
-            raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
+        assembled = kin.solve_path(x, q_start, times=t)
         Q, jacobians = assembled.q, assembled.jacobian
     else:
         Q = np.asarray(q, dtype=float)

@@ -307,14 +307,9 @@ def motion_margin(mapper: TaskMapper, path: Callable[[np.ndarray], np.ndarray], 
         ClosureError: a sample is out of reach (naming its time).
     """
     t = np.asarray(t, dtype=float)
-    x = path(t)
-    Q = np.empty((len(t), mapper.mech.model.nq))
     margin, orientation = np.empty(len(t)), np.empty(len(t), dtype=int)
-    try:
-        assembled = mapper.kin.solve_path(x, np.asarray(q_start, dtype=float))
-    except ClosureError as error:
-        raise ClosureError(f"at t = {t[error.index]:.6g} s: {error}", residual=error.residual, tolerance=error.tolerance) from None
-    Q[:], jacobians = assembled.q, assembled.jacobian
+    assembled = mapper.kin.solve_path(path(t), np.asarray(q_start, dtype=float), times=t)
+    Q, jacobians = assembled.q, assembled.jacobian
     try:  # one stacked SVD for the margin's indices and for the motion's dynamics (MotionMargin.bases)
         bases = actuation_bases(mapper.mech, jacobians[:, : mapper.mech.constraint_rows])
     except SingularConfigurationError:  # the rank changes along the path: the indices go pose by pose
