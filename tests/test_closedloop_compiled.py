@@ -24,9 +24,10 @@ ROUTE_TOLERANCE = 1e-10  # [rad, N m]: compiled against Python runs over 1 s; me
 
 def _one_point(coords, x, x_dot):
     tree = _compiled.tree_of(coords.mech)
-    scratch = _compiled.kernel("_one_run")(_compiled.new_scratch(tree, coords), 0)
-    q, v, H, a0, status = _compiled.kernel("_point")(tree, scratch, x, x_dot, coords.rank, coords.tol, _compiled.NEWTON_STEPS)
-    return tree, scratch, q.copy(), v.copy(), H.copy(), a0.copy(), status
+    scratch = _compiled.one_run(_compiled.new_scratch(tree, coords), 0)
+    status = _compiled.kernel("_point")(tree, scratch, x, x_dot, coords.rank, coords.tol, _compiled.NEWTON_STEPS)
+    point = scratch.point
+    return tree, scratch, point.q.copy(), point.v.copy(), point.H.copy(), point.a0.copy(), status
 
 
 def test_every_test_mechanism_has_the_compiled_route(case):

@@ -224,27 +224,11 @@ def tree_of(mech) -> Tree:
 # --------------------------------------------------------------------------- small linear algebra
 
 
-def _mm(A, B):
-    """A B by loops (numba's @ on arrays calls SciPy's BLAS, which the run command does not install)."""
-    out = np.zeros((A.shape[0], B.shape[1]))
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(B.shape[1]):
-                    out[i, j] += a * B[k, j]
-    return out
-
-
-def _mv(A, x):
-    """A x by loops."""
-    out = np.zeros(A.shape[0])
-    for i in range(A.shape[0]):
-        s = 0.0
-        for k in range(A.shape[1]):
-            s += A[i, k] * x[k]
-        out[i] = s
-    return out
+def _copy(src, dst):
+    """dst[...] <- src for C-ordered arrays of one size (a slice assignment between arrays needs numba's runtime)."""
+    a, b = src.reshape(src.size), dst.reshape(dst.size)
+    for i in range(a.size):
+        b[i] = a[i]
 
 
 def _dot(a, b):
@@ -254,29 +238,60 @@ def _dot(a, b):
     return s
 
 
-def _cross_new(a, b):
-    """a x b as a new array (the weld's array code; the per-body loops use tuples, _cross3)."""
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+# 3x3 matrices as tuples of three row tuples: the weld's algebra allocates nothing (the kernel runs without
+# numba's reference counting, which forbids allocation).
 
 
-def _skew(w):
-    S = np.zeros((3, 3))
-    S[0, 1], S[0, 2], S[1, 2] = -w[2], w[1], -w[0]
-    S[1, 0], S[2, 0], S[2, 1] = w[2], -w[1], w[0]
-    return S
+def _mat3_of(A):
+    """A (3, 3) array as a tuple matrix."""
+    return (A[0, 0], A[0, 1], A[0, 2]), (A[1, 0], A[1, 1], A[1, 2]), (A[2, 0], A[2, 1], A[2, 2])
+
+
+def _mat3_T(A):
+    return (A[0][0], A[1][0], A[2][0]), (A[0][1], A[1][1], A[2][1]), (A[0][2], A[1][2], A[2][2])
+
+
+def _row_times3(a, B):
+    """The row a times the tuple matrix B."""
+    return (a[0] * B[0][0] + a[1] * B[1][0] + a[2] * B[2][0],
+            a[0] * B[0][1] + a[1] * B[1][1] + a[2] * B[2][1],
+            a[0] * B[0][2] + a[1] * B[1][2] + a[2] * B[2][2])  # fmt: skip
+
+
+def _mat3_mul(A, B):
+    return _row_times3(A[0], B), _row_times3(A[1], B), _row_times3(A[2], B)
+
+
+def _mat3_vec(A, v):
+    return _dot(A[0], v), _dot(A[1], v), _dot(A[2], v)
+
+
+def _mat3_axpy(k, A, B):
+    """k A + B."""
+    return _axpy3(k, A[0], B[0]), _axpy3(k, A[1], B[1]), _axpy3(k, A[2], B[2])
+
+
+def _skew3(w):
+    return (0.0, -w[2], w[1]), (w[2], 0.0, -w[0]), (-w[1], w[0], 0.0)
+
+
+def _jlog3(S, beta):
+    """Jlog3 = I + S / 2 + beta S S for S = [r]x (``_closures``'s series coefficient beta)."""
+    identity = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+    return _mat3_axpy(beta, _mat3_mul(S, S), _mat3_axpy(0.5, S, identity))
 
 
 def _log3(E):
-    """log3 of a rotation, and False when it is too near a half turn for this formula (the caller gives up)."""
-    r = np.empty(3)
-    r[0], r[1], r[2] = 0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])
+    """(log3 of a rotation as a tuple, False when it is too near a half turn for this formula: the caller gives
+    up); E a (3, 3) array or tuple matrix."""
+    r = 0.5 * (E[2][1] - E[1][2]), 0.5 * (E[0][2] - E[2][0]), 0.5 * (E[1][0] - E[0][1])
     s = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    c = 0.5 * (E[0][0] + E[1][1] + E[2][2] - 1.0)
     if c < -0.99:
         return r, False
     theta = math.atan2(s, c)
     scale = 1.0 + theta * theta / 6.0 if s < 1e-8 else theta / s
-    return r * scale, True
+    return (r[0] * scale, r[1] * scale, r[2] * scale), True
 
 
 def _cholesky_into(A, offset, n, L):
@@ -360,15 +375,21 @@ def _jacobi_svd(A, V, B, s, U, Vs):
         for i in range(m):
             acc += B[i, k] * B[i, k]
         s[k] = math.sqrt(acc)
-    order = np.argsort(-s)
-    norms = s.copy()
-    for k in range(n):
-        o = order[k]
-        s[k] = norms[o]
+    for k in range(n):  # descending order by selection, V's and B's columns alongside (V stays a warm start)
+        o = k
+        for l in range(k + 1, n):
+            if s[l] > s[o]:
+                o = l
+        if o != k:
+            s[k], s[o] = s[o], s[k]
+            for i in range(n):
+                V[i, k], V[i, o] = V[i, o], V[i, k]
+            for i in range(m):
+                B[i, k], B[i, o] = B[i, o], B[i, k]
         for i in range(n):
-            Vs[i, k] = V[i, o]
+            Vs[i, k] = V[i, k]
         for i in range(m):
-            U[i, k] = B[i, o] / s[k] if s[k] > 0.0 else 0.0
+            U[i, k] = B[i, k] / s[k] if s[k] > 0.0 else 0.0
     return converged
 
 
@@ -557,9 +578,11 @@ def _frame_points(closures, R, P, c):
 
 
 def _frame_error(closures, R, c):
-    """E = R1 R2^T of closure c's two frames (a weld's rotation error)."""
+    """E = R1 R2^T of closure c's two frames (a weld's rotation error), a tuple matrix."""
     j1, j2 = closures.joint[c, 0], closures.joint[c, 1]
-    return _mm(_mm(R[j1], closures.R[c, 0]), _mm(R[j2], closures.R[c, 1]).T)
+    R1 = _mat3_mul(_mat3_of(R[j1]), _mat3_of(closures.R[c, 0]))
+    R2 = _mat3_mul(_mat3_of(R[j2]), _mat3_of(closures.R[c, 1]))
+    return _mat3_mul(R1, _mat3_T(R2))
 
 
 def _closure_residual(closures, kin, r):
@@ -570,11 +593,11 @@ def _closure_residual(closures, kin, r):
         x1, x2 = _frame_points(closures, R, P, c)
         for i in range(3):
             r[row + i] = x1[i] - x2[i]
-        if closures.rows[c] == 6:  # a weld (rare): plain arrays
+        if closures.rows[c] == 6:  # a weld
             rlog, fine = _log3(_frame_error(closures, R, c))
             if not fine:
                 return False
-            r[row + 3 : row + 6] = rlog
+            r[row + 3], r[row + 4], r[row + 5] = rlog
         row += closures.rows[c]
     return True
 
@@ -594,12 +617,13 @@ def _closure_rows(dofs, closures, kin, work):
         for i in range(3):
             for k in range(nv):
                 J[row + i, k] = J1[i, k] - J2[i, k]
-        if closures.rows[c] == 6:
-            E = _frame_error(closures, R, c)
-            rlog = r[row + 3 : row + 6]
-            S = _skew(rlog)
-            Jlog = np.eye(3) + 0.5 * S + _log3_coefficients(math.sqrt(_dot(rlog, rlog)))[0] * _mm(S, S)
-            J[row + 3 : row + 6] = _mm(Jlog, _mm(E.T, J1[3:6]) - J2[3:6])
+        if closures.rows[c] == 6:  # Jlog3 (E^T J1_ang - J2_ang)
+            Et = _mat3_T(_frame_error(closures, R, c))
+            rlog = (r[row + 3], r[row + 4], r[row + 5])
+            Jlog = _jlog3(_skew3(rlog), _log3_coefficients(math.sqrt(_dot(rlog, rlog)))[0])
+            for k in range(nv):
+                u = _sub3(_mat3_vec(Et, (J1[3, k], J1[4, k], J1[5, k])), (J2[3, k], J2[4, k], J2[5, k]))
+                J[row + 3, k], J[row + 4, k], J[row + 5, k] = _mat3_vec(Jlog, u)
         row += closures.rows[c]
     return True
 
@@ -615,21 +639,23 @@ def _closure_drift(closures, kin, out):
         lin2, ang2 = _point_acceleration(kin, j2, x2)
         out[row], out[row + 1], out[row + 2] = _sub3(lin1, lin2)
         if closures.rows[c] == 6:
-            alpha1, alpha2 = np.array(ang1), np.array(ang2)
             E = _frame_error(closures, R, c)
+            Et = _mat3_T(E)
             rlog, _ = _log3(E)
             theta = math.sqrt(_dot(rlog, rlog))
             beta, beta_prime = _log3_coefficients(theta)
-            S = _skew(rlog)
-            Jlog = np.eye(3) + 0.5 * S + beta * _mm(S, S)
-            w1, w2 = W[j1], W[j2]
-            Ew1 = _mv(E.T, w1)
-            xi = Ew1 - w2
-            xi_dot = -_cross_new(xi, Ew1) + _mv(E.T, alpha1) - alpha2
-            r_dot = _mv(Jlog, xi)
-            S_dot = _skew(r_dot)
-            Jlog_rate = 0.5 * S_dot + beta_prime * _dot(rlog, r_dot) * _mm(S, S) + beta * (_mm(S_dot, S) + _mm(S, S_dot))
-            out[row + 3 : row + 6] = _mv(Jlog, xi_dot) + _mv(Jlog_rate, xi)
+            S = _skew3(rlog)
+            SS = _mat3_mul(S, S)
+            Jlog = _jlog3(S, beta)
+            Ew1 = _mat3_vec(Et, _row3i(W, j1))
+            xi = _sub3(Ew1, _row3i(W, j2))
+            xi_dot = _sub3(_sub3(_mat3_vec(Et, ang1), _cross3(xi, Ew1)), ang2)
+            r_dot = _mat3_vec(Jlog, xi)
+            S_dot = _skew3(r_dot)
+            turn = _mat3_axpy(1.0, _mat3_mul(S_dot, S), _mat3_mul(S, S_dot))
+            zero = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+            Jlog_rate = _mat3_axpy(beta, turn, _mat3_axpy(beta_prime * _dot(rlog, r_dot), SS, _mat3_axpy(0.5, S_dot, zero)))
+            out[row + 3], out[row + 4], out[row + 5] = _add3(_mat3_vec(Jlog, xi_dot), _mat3_vec(Jlog_rate, xi))
         row += closures.rows[c]
 
 
@@ -890,6 +916,7 @@ class StepWork(NamedTuple):
     x_ddot: np.ndarray  # (n,)
     y: np.ndarray  # (2 n,) the integrator's state
     yi: np.ndarray  # (2 n,) a stage's state
+    K: np.ndarray  # (stages, 2 n) the stages' slopes
 
 
 class Scratch(NamedTuple):
@@ -1119,7 +1146,7 @@ def _rank_certified(Jp, r, rows, cols, part):
 
 
 def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw, x, rank, tol, newton_steps):
-    """(pw.q, status): the chord-Newton assembly at x from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
+    """The status of the chord-Newton assembly at x into pw.q from the warm start (``ActuatedCoordinates._assemble``'s first stage)."""
     passive, m = actuation.passive, len(work.r)
     q, dv = pw.q, pw.dv
     if warm.flags[0]:
@@ -1135,25 +1162,25 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
             dv[i] = acc
         _integrate_into(joints, warm.q, dv, q)
     else:
-        q[:] = warm.q
+        _copy(warm.q, q)
     for i in range(len(actuation.q)):
         q[actuation.q[i]] = x[i]
     chord = warm.flags[1] != 0  # the last point's J_p^+: the steps need only residuals, J only at the end
     for _ in range(newton_steps):
         _positions(joints, q, kin)
         if not (_closure_residual(closures, kin, work.r) if chord else _closure_rows(dofs, closures, kin, work)):
-            return q, NOT_ASSEMBLED
+            return NOT_ASSEMBLED
         if _dot(work.r, work.r) <= tol * tol:
             if chord:
                 _closure_rows(dofs, closures, kin, work)
-            return q, OK
+            return OK
         dv[:] = 0.0
         if warm.flags[1]:  # the last point's J_p^+ r, by its partition
             _solve_partition(part, rank, warm.rows, warm.cols, work.r, pw.dp, True)
             for i in range(len(passive)):
                 dv[passive[i]] = -pw.dp[i]
         else:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
-            svd.Vw[:, :] = warm.V  # J_p's right singular vectors at the reference (new_scratch): a sweep or two
+            _copy(warm.V, svd.Vw)  # J_p's right singular vectors at the reference (new_scratch): a sweep or two
             _svd_of_passive(passive, work.J, svd, svd.Vw)
             _pinv_into(svd.s, svd.U, svd.Vs, _rank_of(svd.s), warm.pinv)
             for i in range(len(passive)):
@@ -1162,14 +1189,13 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
                     acc += warm.pinv[i, k] * work.r[k]
                 dv[passive[i]] = -acc
         _integrate_into(joints, q, dv, pw.q_next)
-        q[:] = pw.q_next
-    return q, NOT_ASSEMBLED
+        _copy(pw.q_next, q)
+    return NOT_ASSEMBLED
 
 
 def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
-    """q, v, H, a0 at (x, x_dot) into S (as ``ActuatedCoordinates.point``), with H^T M H in S.step.Mx and the
-    bodies' Jacobians times H for the bias pass; returns (q, v, H, a0, status), S's own arrays, valid until the
-    next call.
+    """The status of q, v, H, a0 at (x, x_dot) into S.point (as ``ActuatedCoordinates.point``), with H^T M H in
+    S.step.Mx and the bodies' Jacobians times H for the bias pass, valid until the next call.
 
     J_p's solves and null space come from the partition's LU (:func:`_factor_partition`) while
     :func:`_rank_certified` proves the rank unchanged; at the first point, when the proof fails or when the
@@ -1182,9 +1208,10 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     passive = actuation.passive
     n_p, na, m = len(passive), len(actuation.v), len(work.r)
     k = n_p - rank0
-    q, status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw, x, rank0, tol, newton_steps)
+    status = _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw, x, rank0, tol, newton_steps)
     if status != OK:
-        return q, v, H, a0, status
+        return status
+    q = pw.q
     residual = 0.0
     for i in range(m):
         residual = max(residual, abs(work.r[i]))
@@ -1197,18 +1224,18 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
             certified, conditioning = _rank_certified(svd.Jp, rank0, rows, cols, part)
             fresh = not certified
     if fresh:
-        svd.Vw[:, :] = warm.V
+        _copy(warm.V, svd.Vw)
         if not _jacobi_svd(svd.Jp, svd.Vw, svd.B, svd.s, svd.U, svd.Vs):
-            return q, v, H, a0, RANK_CHANGED
+            return RANK_CHANGED
         rank = _rank_of(svd.s)
         if rank != rank0:
-            return q, v, H, a0, RANK_CHANGED
-        warm.V[:, :] = svd.Vs
-        part.Jref[:, :] = svd.Jp
+            return RANK_CHANGED
+        _copy(svd.Vs, warm.V)
+        _copy(svd.Jp, part.Jref)
         part.bounds[0] = svd.s[rank - 1] if rank > 0 else 0.0
         _partition(svd.Jp, rank, rows, cols, part.E)
         if not _factor_partition(svd.Jp, rank, rows, cols, part) > 0.0:
-            return q, v, H, a0, RANK_CHANGED
+            return RANK_CHANGED
         warm.flags[2] = 1
         conditioning = svd.s[rank - 1] / svd.s[0] if rank > 0 else 1.0
     GN[:, :] = 0.0
@@ -1223,7 +1250,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
             GN[passive[i], na + j] = part.N[i, j]
     _inertia_pass(joints, bodies, kin, GN, bw)
     if not _zero_momentum(bodies, na, GN, bw, H, S.step.Mx):
-        return q, v, H, a0, NOT_POSITIVE
+        return NOT_POSITIVE
     for i in range(len(v)):
         acc = 0.0
         for col in range(na):
@@ -1235,15 +1262,15 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     _solve_partition(part, rank0, rows, cols, work.drift, dp, True)
     for i in range(n_p):
         a0[passive[i]] = -dp[i]
-    warm.x_dot[:] = x_dot
-    warm.a0[:] = a0
-    warm.x[:] = x
-    warm.q[:] = q
-    warm.H[:, :] = H
+    _copy(x_dot, warm.x_dot)
+    _copy(a0, warm.a0)
+    _copy(x, warm.x)
+    _copy(q, warm.q)
+    _copy(H, warm.H)
     warm.flags[0], warm.flags[1] = 1, 1
     warm.out[0] = residual
     warm.out[1] = conditioning
-    return q, v, H, a0, OK
+    return OK
 
 
 def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
@@ -1264,29 +1291,30 @@ def _law(t, theta, theta_dot, combined, slopes, kp, kd, t0, inv_step, run, tau):
 
 
 def _evaluate(tree, S, t, x, x_dot, law, run, rank0, tol, newton_steps):
-    """(x_ddot, q, status) of one reduced state under the law, x_ddot and q S's own arrays; S.step.tau, S.point.v
+    """The status of one reduced state under the law: x_ddot into S.step.x_ddot; S.point (q, v, ...), S.step.tau
     and S.step.Mx hold the rest."""
-    q, v, H, a0, status = _point(tree, S, x, x_dot, rank0, tol, newton_steps)
+    status = _point(tree, S, x, x_dot, rank0, tol, newton_steps)
+    q, H, a0 = S.point.q, S.point.H, S.point.a0
     step = S.step
     x_ddot, rhs = step.x_ddot, step.rhs
     n = len(x)
     if status != OK:
-        return x_ddot, q, status
+        return status
     actuated_q = tree.actuation.q
     for i in range(n):
         step.theta[i] = q[actuated_q[i]]
     _law(t, step.theta, x_dot, law[0], law[1], law[2], law[3], law[4][0], law[4][1], run, step.tau)
     _bias_pass(tree.joints, tree.bodies, S.kin, a0, H, S.body, step.b)
     if not _cholesky_into(step.Mx, 0, n, S.body.L):
-        return x_ddot, q, NOT_POSITIVE
+        return NOT_POSITIVE
     for i in range(n):
         rhs[i, 0] = step.tau[i] - step.b[i]
     _cholesky_substitute(S.body.L, n, rhs, 0)
     for i in range(n):
         x_ddot[i] = rhs[i, 0]
         if not math.isfinite(x_ddot[i]):
-            return x_ddot, q, NOT_FINITE
-    return x_ddot, q, OK
+            return NOT_FINITE
+    return OK
 
 
 def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank0, tol, newton_steps, X, XD, Q, V, TAU, Mx0, start):
@@ -1296,19 +1324,25 @@ def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank
     """
     n = len(x0)
     y, yi = S.step.y, S.step.yi
-    y[:n], y[n:] = x0, x_dot0
+    _copy(x0, y[:n])
+    _copy(x_dot0, y[n:])
     stages = len(bw)
-    K = np.empty((stages, 2 * n))
+    K = S.step.K
     drift = 0.0
     for k in range(steps + 1):
         t = k * dt
-        x_ddot, q, status = _evaluate(tree, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
+        status = _evaluate(tree, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
+        x_ddot, q = S.step.x_ddot, S.point.q
         if status != OK:
             return status, k, drift
         if k == 0:
-            Mx0[:, :] = S.step.Mx
+            _copy(S.step.Mx, Mx0)
             start[0] = S.warm.out[1]
-        X[k], XD[k], Q[k], V[k], TAU[k] = y[:n], y[n:], q, S.point.v, S.step.tau
+        _copy(y[:n], X[k])
+        _copy(y[n:], XD[k])
+        _copy(q, Q[k])
+        _copy(S.point.v, V[k])
+        _copy(S.step.tau, TAU[k])
         drift = max(drift, S.warm.out[0])
         if k == steps:
             break
@@ -1317,17 +1351,19 @@ def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank
                 y[n + i] += dt * x_ddot[i]
                 y[i] += dt * y[n + i]
         else:
-            K[0, :n], K[0, n:] = y[n:], x_ddot
+            _copy(y[n:], K[0, :n])
+            _copy(x_ddot, K[0, n:])
             for i in range(1, stages):
-                yi[:] = y
+                _copy(y, yi)
                 for j in range(i):
                     if a[i, j] != 0.0:
                         for l in range(2 * n):
                             yi[l] += dt * a[i, j] * K[j, l]
-                stage_ddot, _, status = _evaluate(tree, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
+                status = _evaluate(tree, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
                 if status != OK:
                     return status, k + 1, drift
-                K[i, :n], K[i, n:] = yi[n:], stage_ddot
+                _copy(yi[n:], K[i, :n])
+                _copy(S.step.x_ddot, K[i, n:])
             for i in range(stages):
                 for l in range(2 * n):
                     y[l] += dt * bw[i] * K[i, l]
@@ -1349,7 +1385,7 @@ def _one_run(batch, b):
                       part.Jref[b], part.bounds[b]),
         PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b], pw.dp[b]),
         BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.Om[b], bw.La[b], bw.K[b], bw.L[b], bw.Y[b]),
-        StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b]),
+        StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b], step.K[b]),
     )
 
 
@@ -1364,17 +1400,27 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 # --------------------------------------------------------------------------- compilation and the Python face
 
 _KERNEL_FUNCTIONS = (
-    "_mm", "_mv", "_dot", "_cross_new", "_skew", "_log3", "_log3_coefficients", "_cholesky_into",
-    "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3",
-    "_rotate3", "_matmul3_into", "_positions", "_velocities", "_jacobian_sums", "_point_acceleration", "_column", "_point_jacobian",
-    "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into", "_body_into",
-    "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_passive_columns", "_svd_of_passive", "_partition",
-    "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate", "_run", "_one_run", "_batch",
+    "_copy", "_dot", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_log3",
+    "_log3_coefficients", "_cholesky_into", "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3",
+    "_sub3", "_axpy3", "_rotate3", "_matmul3_into", "_positions", "_velocities", "_jacobian_sums", "_point_acceleration", "_column",
+    "_point_jacobian", "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into",
+    "_body_into", "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_passive_columns", "_svd_of_passive",
+    "_partition", "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate",
+    "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
-_INLINED = frozenset({"_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration", "_body_into", "_point"})
-"""The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these)."""
+_INLINED = frozenset({
+    "_copy", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
+    "_body_into", "_point", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
+})  # fmt: skip
+"""The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these);
+and _one_run, whose views only a caller in the kernel can take (the kernel returns no new arrays)."""
+
+NUMBA_OPTIONS = {"cache": True, "error_model": "numpy", "_nrt": False}
+"""The kernel's numba options. Without numba's runtime (``_nrt``): the kernel allocates nothing, so it needs no
+reference counts, and their atomic increments at every call took half of a small mechanism's stage (measured
+with perf). Inside, the kernel returns no new arrays and makes no new ones."""
 
 _compiled: dict[str, object] = {}
 
@@ -1386,7 +1432,7 @@ def kernel(name: str):
 
         for function in _KERNEL_FUNCTIONS:
             inline = "always" if function in _INLINED else "never"
-            globals()[function] = numba.njit(cache=True, error_model="numpy", inline=inline)(globals()[function])
+            globals()[function] = numba.njit(inline=inline, **NUMBA_OPTIONS)(globals()[function])
         _compiled.update({function: globals()[function] for function in _KERNEL_FUNCTIONS})
     return _compiled[name]
 
@@ -1414,9 +1460,9 @@ def closure_work(m: int, nv: int) -> ClosureWork:
     return ClosureWork(z(m), z((m, nv)), z((6, nv)), z((6, nv)), z(m))
 
 
-def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
-    """The scratch of ``batch`` runs, each array (B, ...), every warm start at the coordinates' reference
-    (as ``ActuatedCoordinates.create_data``); :func:`_one_run` takes one run's views."""
+def new_scratch(tree: Tree, coordinates, batch: int = 1, stages: int = 1) -> Scratch:
+    """The scratch of ``batch`` runs of a tableau of ``stages`` stages, each array (B, ...), every warm start at
+    the coordinates' reference (as ``ActuatedCoordinates.create_data``); :func:`one_run` takes one run's views."""
     nv, nj = len(tree.bodies.armature), len(tree.joints.parent)
     n, n_p, m = len(tree.actuation.q), len(tree.actuation.passive), int(tree.closures.rows.sum())
     q = coordinates.q_reference.copy()
@@ -1441,8 +1487,13 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1) -> Scratch:
         PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
         BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
                        z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
-        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n))),
+        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n), z((stages, 2 * n)))),
     )
+
+
+def one_run(scratch: Scratch, b: int) -> Scratch:
+    """Run b's scratch as views (:func:`_one_run`, from Python: the kernel's functions cannot return new arrays)."""
+    return Scratch(*(type(group)(*(array[b] for array in group)) for group in scratch))
 
 
 def law_arrays(law) -> tuple:
@@ -1495,11 +1546,11 @@ def run_batch(coordinates, law, x0, x_dot0, tableau, dt: float, steps: int) -> C
     tree = tree_of(coordinates.mech)
     B, n = x0.shape
     nq, nv = len(coordinates.q_reference), len(tree.bodies.armature)
-    scratch = new_scratch(tree, coordinates, B)
+    a, b, c, semi = tableau_arrays(tableau)
+    scratch = new_scratch(tree, coordinates, B, len(b))
     X, XD = np.full((B, steps + 1, n), np.nan), np.full((B, steps + 1, n), np.nan)
     Q, V, TAU = np.full((B, steps + 1, nq), np.nan), np.full((B, steps + 1, nv), np.nan), np.full((B, steps + 1, n), np.nan)
     Mx0, start, status, drift = np.zeros((B, n, n)), np.zeros(B), np.zeros(B, np.int64), np.zeros(B)
-    a, b, c, semi = tableau_arrays(tableau)
     kernel("_batch")(tree, scratch, np.ascontiguousarray(x0), np.ascontiguousarray(x_dot0), law_arrays(law), a, b, c, semi, float(dt),
                      int(steps), int(coordinates.rank), float(coordinates.tol), NEWTON_STEPS, X, XD, Q, V, TAU, Mx0, start, status, drift)  # fmt: skip
     return CompiledRuns(X, XD, Q, V, TAU, Mx0, start, status, drift)

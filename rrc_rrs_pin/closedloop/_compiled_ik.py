@@ -105,7 +105,7 @@ def _system(joints, dofs, closures, kin, cwork, frame, target, q, e, A, J6):
         for b in range(3):
             Rf[a, b] = R[j, a, 0] * frame.R[0, b] + R[j, a, 1] * frame.R[1, b] + R[j, a, 2] * frame.R[2, b]
     origin = _frame_origin(kin, frame)
-    rotation = np.zeros(3)
+    rotation = (0.0, 0.0, 0.0)
     for i in frame.rows:
         if i >= 3:
             rotation, fine = _log3(Rf)
