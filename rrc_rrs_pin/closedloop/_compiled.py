@@ -520,10 +520,11 @@ def _jacobian_sums(joints, kin, X, Om, La):
     cols = X.shape[1]
     for j in range(1, len(joints.parent)):
         par, iv = joints.parent[j], joints.idx_v[j]
+        Oj, Lj, Op, Lp = Om[j], La[j], Om[par], La[par]  # views: free without numba's runtime
         for a in range(3):
             for i in range(cols):
-                Om[j, a, i] = Om[par, a, i]
-                La[j, a, i] = La[par, a, i]
+                Oj[a, i] = Op[a, i]
+                Lj[a, i] = Lp[a, i]
         p = _row3i(P, j)
         prismatic = joints.kind[j] == PRISMATIC
         for k in range(joints.nv[j]):
@@ -535,9 +536,9 @@ def _jacobian_sums(joints, kin, X, Om, La):
                 if h != 0.0:
                     if not prismatic:
                         for a in range(3):
-                            Om[j, a, i] += u[a] * h
+                            Oj[a, i] += u[a] * h
                     for a in range(3):
-                        La[j, a, i] += lever[a] * h
+                        Lj[a, i] += lever[a] * h
 
 
 def _point_acceleration(kin, body, x):
@@ -708,19 +709,22 @@ def _inertia_pass(joints, bodies, kin, GN, bw):
         m = mass[body]
         _body_into(bodies, kin, body, bw)
         c = _row3i(bw.c, body)
+        # This body's planes as views (free without numba's runtime): 2-D indexing in the hot loops below.
+        Lb, Ab, Ob, Pb, Ib = lin[body], ang[body], Om[body], La[body], Iw[body]
         for i in range(cols):
-            o = (Om[body, 0, i], Om[body, 1, i], Om[body, 2, i])
+            o = (Ob[0, i], Ob[1, i], Ob[2, i])
             oc = _cross3(o, c)
             for a in range(3):
-                lin[body, a, i] = oc[a] - La[body, a, i]
-                ang[body, a, i] = o[a]
+                Lb[a, i] = oc[a] - Pb[a, i]
+                Ab[a, i] = o[a]
         for a in range(3):  # ia <- I_w (J_w GN)
             for i in range(cols):
-                ia[a, i] = Iw[body, a, 0] * ang[body, 0, i] + Iw[body, a, 1] * ang[body, 1, i] + Iw[body, a, 2] * ang[body, 2, i]
+                ia[a, i] = Ib[a, 0] * Ab[0, i] + Ib[a, 1] * Ab[1, i] + Ib[a, 2] * Ab[2, i]
         for i in range(cols):
+            l0, l1, l2 = m * Lb[0, i], m * Lb[1, i], m * Lb[2, i]
+            a0, a1, a2 = Ab[0, i], Ab[1, i], Ab[2, i]
             for k in range(i, cols):
-                K[i, k] += m * (lin[body, 0, i] * lin[body, 0, k] + lin[body, 1, i] * lin[body, 1, k] + lin[body, 2, i] * lin[body, 2, k]) + (
-                    ang[body, 0, i] * ia[0, k] + ang[body, 1, i] * ia[1, k] + ang[body, 2, i] * ia[2, k])  # fmt: skip
+                K[i, k] += (l0 * Lb[0, k] + l1 * Lb[1, k] + l2 * Lb[2, k]) + (a0 * ia[0, k] + a1 * ia[1, k] + a2 * ia[2, k])
     for d in range(len(armature)):
         if armature[d] != 0.0:
             for i in range(cols):
@@ -766,13 +770,14 @@ def _zero_momentum(bodies, n, GN, bw, H, Mx):
     for body in range(1, len(bodies.mass)):
         if not bodies.massive[body]:
             continue
+        Lb, Ab = lin[body], ang[body]
         for a in range(3):
             for i in range(n):
-                s_lin, s_ang = lin[body, a, i], ang[body, a, i]
+                s_lin, s_ang = Lb[a, i], Ab[a, i]
                 for l in range(k):
-                    s_lin -= lin[body, a, n + l] * Y[l, i]
-                    s_ang -= ang[body, a, n + l] * Y[l, i]
-                lin[body, a, i], ang[body, a, i] = s_lin, s_ang
+                    s_lin -= Lb[a, n + l] * Y[l, i]
+                    s_ang -= Ab[a, n + l] * Y[l, i]
+                Lb[a, i], Ab[a, i] = s_lin, s_ang
     return True
 
 
@@ -804,9 +809,10 @@ def _bias_pass(joints, bodies, kin, a0, H, bw, b):
                     Iw[body, 2, 0] * alpha[0] + Iw[body, 2, 1] * alpha[1] + Iw[body, 2, 2] * alpha[2])  # fmt: skip
         force = _sub3(c_ddot, g)
         moment = _add3(Iw_alpha, _cross3(w, Iw_w))
+        Lb, Ab = lin[body], ang[body]
         for i in range(n):
-            b[i] += m * (lin[body, 0, i] * force[0] + lin[body, 1, i] * force[1] + lin[body, 2, i] * force[2])
-            b[i] += ang[body, 0, i] * moment[0] + ang[body, 1, i] * moment[1] + ang[body, 2, i] * moment[2]
+            b[i] += m * (Lb[0, i] * force[0] + Lb[1, i] * force[1] + Lb[2, i] * force[2])
+            b[i] += Ab[0, i] * moment[0] + Ab[1, i] * moment[1] + Ab[2, i] * moment[2]
     for d in range(len(armature)):
         if armature[d] != 0.0:
             for i in range(n):
