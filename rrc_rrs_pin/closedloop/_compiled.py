@@ -51,6 +51,12 @@ needs, follows from w_d turning with body j: d w_d/dt = omega_j x w_d, so
 
 and the closure rows and drift are ``_closures``'s formulas on these.
 
+The kernel compiles without numba's runtime (``NUMBA_OPTIONS``): it allocates
+nothing (its work arrays come from :func:`new_scratch`, a weld's 3x3 algebra
+runs on tuples) and returns statuses, not arrays, so no array is reference
+counted; the counts' atomic increments at every call's entry, for every array
+of the scratch groups a call takes, were half of a small mechanism's stage.
+
 The kernel raises nothing and decides no error itself: any state it cannot take (the
 chord Newton does not converge, J_p changes rank, a state is not finite,
 H^T M H is not positive definite) ends the compiled run with a status, and
