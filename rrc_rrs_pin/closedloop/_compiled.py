@@ -231,10 +231,16 @@ def tree_of(mech) -> Tree:
 
 
 def _copy(src, dst):
-    """dst[...] <- src for C-ordered arrays of one size (a slice assignment between arrays needs numba's runtime)."""
-    a, b = src.reshape(src.size), dst.reshape(dst.size)
-    for i in range(a.size):
-        b[i] = a[i]
+    """dst <- src, vectors of one length (a slice assignment between arrays needs numba's runtime)."""
+    for i in range(len(src)):
+        dst[i] = src[i]
+
+
+def _copy2(src, dst):
+    """dst <- src, matrices of one shape."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 def _dot(a, b):
@@ -793,7 +799,9 @@ def _bias_pass(joints, bodies, kin, a0, H, bw, b):
     W = kin.W
     mass, massive, armature, Iw, lin, ang = bodies.mass, bodies.massive, bodies.armature, bw.Iw, bw.lin, bw.ang
     A0, L0 = kin.A0, kin.L0
-    _jacobian_sums(joints, kin, a0.reshape((len(a0), 1)), A0, L0)
+    for d in range(len(a0)):
+        bw.a0[d, 0] = a0[d]
+    _jacobian_sums(joints, kin, bw.a0, A0, L0)
     n = H.shape[1]
     b[:] = 0.0
     g = (bodies.gravity[0], bodies.gravity[1], bodies.gravity[2])
@@ -917,6 +925,7 @@ class BodyWork(NamedTuple):
     K: np.ndarray  # (n + k, n + k) [G N]^T M [G N]
     L: np.ndarray  # (n + k, n + k) a Cholesky factor
     Y: np.ndarray  # (k, n) (N^T M N)^-1 N^T M G
+    a0: np.ndarray  # (nv, 1) the bias a0 as a column, for its Jacobian sums (a reshape costs two calls)
 
 
 class StepWork(NamedTuple):
@@ -1192,7 +1201,7 @@ def _assemble(joints, dofs, closures, actuation, kin, warm, work, svd, part, pw,
             for i in range(len(passive)):
                 dv[passive[i]] = -pw.dp[i]
         else:  # no last point yet: a fresh least-squares step each time, as the Python route's lstsq
-            _copy(warm.V, svd.Vw)  # J_p's right singular vectors at the reference (new_scratch): a sweep or two
+            _copy2(warm.V, svd.Vw)  # J_p's right singular vectors at the reference (new_scratch): a sweep or two
             _svd_of_passive(passive, work.J, svd, svd.Vw)
             _pinv_into(svd.s, svd.U, svd.Vs, _rank_of(svd.s), warm.pinv)
             for i in range(len(passive)):
@@ -1236,14 +1245,14 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
             certified, conditioning = _rank_certified(svd.Jp, rank0, rows, cols, part)
             fresh = not certified
     if fresh:
-        _copy(warm.V, svd.Vw)
+        _copy2(warm.V, svd.Vw)
         if not _jacobi_svd(svd.Jp, svd.Vw, svd.B, svd.s, svd.U, svd.Vs):
             return RANK_CHANGED
         rank = _rank_of(svd.s)
         if rank != rank0:
             return RANK_CHANGED
-        _copy(svd.Vs, warm.V)
-        _copy(svd.Jp, part.Jref)
+        _copy2(svd.Vs, warm.V)
+        _copy2(svd.Jp, part.Jref)
         part.bounds[0] = svd.s[rank - 1] if rank > 0 else 0.0
         _partition(svd.Jp, rank, rows, cols, part.E)
         if not _factor_partition(svd.Jp, rank, rows, cols, part) > 0.0:
@@ -1278,7 +1287,7 @@ def _point(tree, S, x, x_dot, rank0, tol, newton_steps):
     _copy(a0, warm.a0)
     _copy(x, warm.x)
     _copy(q, warm.q)
-    _copy(H, warm.H)
+    _copy2(H, warm.H)
     warm.flags[0], warm.flags[1] = 1, 1
     warm.out[0] = residual
     warm.out[1] = conditioning
@@ -1338,44 +1347,43 @@ def _run(tree, S, x0, x_dot0, law, run, a, bw, c, semi_implicit, dt, steps, rank
     y, yi = S.step.y, S.step.yi
     _copy(x0, y[:n])
     _copy(x_dot0, y[n:])
-    stages = len(bw)
+    stages = 1 if semi_implicit else len(bw)
     K = S.step.K
     drift = 0.0
     for k in range(steps + 1):
         t = k * dt
-        status = _evaluate(tree, S, t, y[:n], y[n:], law, run, rank0, tol, newton_steps)
-        x_ddot, q = S.step.x_ddot, S.point.q
-        if status != OK:
-            return status, k, drift
-        if k == 0:
-            _copy(S.step.Mx, Mx0)
-            start[0] = S.warm.out[1]
-        _copy(y[:n], X[k])
-        _copy(y[n:], XD[k])
-        _copy(q, Q[k])
-        _copy(S.point.v, V[k])
-        _copy(S.step.tau, TAU[k])
-        drift = max(drift, S.warm.out[0])
+        # One call site of _evaluate for every stage, which numba inlines: a call passes every field of every
+        # array of its scratch groups (hundreds of arguments), a cost the size of a small mechanism's terms.
+        for i in range(stages):
+            _copy(y, yi)
+            for j in range(i):
+                if a[i, j] != 0.0:
+                    for l in range(2 * n):
+                        yi[l] += dt * a[i, j] * K[j, l]
+            status = _evaluate(tree, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
+            if status != OK:
+                return status, (k if i == 0 else k + 1), drift
+            if i == 0:
+                if k == 0:
+                    _copy2(S.step.Mx, Mx0)
+                    start[0] = S.warm.out[1]
+                _copy(y[:n], X[k])
+                _copy(y[n:], XD[k])
+                _copy(S.point.q, Q[k])
+                _copy(S.point.v, V[k])
+                _copy(S.step.tau, TAU[k])
+                drift = max(drift, S.warm.out[0])
+                if k == steps:
+                    break
+            _copy(yi[n:], K[i, :n])
+            _copy(S.step.x_ddot, K[i, n:])
         if k == steps:
             break
         if semi_implicit:
             for i in range(n):
-                y[n + i] += dt * x_ddot[i]
+                y[n + i] += dt * K[0, n + i]
                 y[i] += dt * y[n + i]
         else:
-            _copy(y[n:], K[0, :n])
-            _copy(x_ddot, K[0, n:])
-            for i in range(1, stages):
-                _copy(y, yi)
-                for j in range(i):
-                    if a[i, j] != 0.0:
-                        for l in range(2 * n):
-                            yi[l] += dt * a[i, j] * K[j, l]
-                status = _evaluate(tree, S, t + c[i] * dt, yi[:n], yi[n:], law, run, rank0, tol, newton_steps)
-                if status != OK:
-                    return status, k + 1, drift
-                _copy(yi[n:], K[i, :n])
-                _copy(S.step.x_ddot, K[i, n:])
             for i in range(stages):
                 for l in range(2 * n):
                     y[l] += dt * bw[i] * K[i, l]
@@ -1396,7 +1404,7 @@ def _one_run(batch, b):
         PartitionWork(part.E[b], part.LU[b], part.piv[b], part.F[b], part.N[b], part.NtN[b], part.L[b], part.t[b], part.z[b],
                       part.Jref[b], part.bounds[b]),
         PointWork(pw.GN[b], pw.H[b], pw.v[b], pw.a0[b], pw.dv[b], pw.q[b], pw.q_next[b], pw.dp[b]),
-        BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.Om[b], bw.La[b], bw.K[b], bw.L[b], bw.Y[b]),
+        BodyWork(bw.c[b], bw.Iw[b], bw.lin[b], bw.ang[b], bw.ia[b], bw.Om[b], bw.La[b], bw.K[b], bw.L[b], bw.Y[b], bw.a0[b]),
         StepWork(step.theta[b], step.tau[b], step.Mx[b], step.b[b], step.rhs[b], step.x_ddot[b], step.y[b], step.yi[b], step.K[b]),
     )
 
@@ -1412,7 +1420,7 @@ def _batch(tree, scratch, x0, x_dot0, law, a, bw, c, semi_implicit, dt, steps, r
 # --------------------------------------------------------------------------- compilation and the Python face
 
 _KERNEL_FUNCTIONS = (
-    "_copy", "_dot", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_log3",
+    "_copy", "_copy2", "_dot", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_log3",
     "_log3_coefficients", "_cholesky_into", "_cholesky_substitute", "_jacobi_svd", "_row3i", "_set3", "_rotate3i", "_cross3", "_add3",
     "_sub3", "_axpy3", "_rotate3", "_matmul3_into", "_positions", "_velocities", "_jacobian_sums", "_point_acceleration", "_column",
     "_point_jacobian", "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into",
@@ -1423,11 +1431,12 @@ _KERNEL_FUNCTIONS = (
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
 
 _INLINED = frozenset({
-    "_copy", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
-    "_body_into", "_point", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
+    "_copy", "_copy2", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
+    "_body_into", "_point", "_evaluate", "_assemble", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
 })  # fmt: skip
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these);
-and _one_run, whose views only a caller in the kernel can take (the kernel returns no new arrays)."""
+the stage (_evaluate, _point, _assemble), whose calls would pass the whole scratch; and _one_run, whose views only a
+caller in the kernel can take (the kernel returns no new arrays)."""
 
 NUMBA_OPTIONS = {"cache": True, "error_model": "numpy", "_nrt": False}
 """The kernel's numba options. Without numba's runtime (``_nrt``): the kernel allocates nothing, so it needs no
@@ -1498,7 +1507,7 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1, stages: int = 1) -> Scr
                             z((k, 1)), z((m, n_p)), z(1))),
         PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
         BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
-                       z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)))),
+                       z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)), z((nv, 1)))),
         StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n), z((stages, 2 * n)))),
     )
 
