@@ -1432,7 +1432,8 @@ _KERNEL_FUNCTIONS = (
 
 _INLINED = frozenset({
     "_copy", "_copy2", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
-    "_body_into", "_point", "_evaluate", "_assemble", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
+    "_body_into", "_point", "_evaluate", "_assemble", "_velocities", "_closure_drift", "_inertia_pass", "_bias_pass",
+    "_zero_momentum", "_factor_partition", "_rank_certified", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
 })  # fmt: skip
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these);
 the stage (_evaluate, _point, _assemble), whose calls would pass the whole scratch; and _one_run, whose views only a
