@@ -458,7 +458,11 @@ def _matmul3_into(A, B, out, k):
 
 def _positions(joints, q, kin):
     """World rotation R[j] and origin P[j] of every joint, and the world axis AX[d] of every dof."""
-    R, P, AX, tmp, rot = kin.R, kin.P, kin.AX, kin.tmp, kin.rot
+    _positions_of(joints, q, kin.R, kin.P, kin.AX, kin.tmp, kin.rot)
+
+
+def _positions_of(joints, q, R, P, AX, tmp, rot):
+    """:func:`_positions` on the kinematics' arrays it writes."""
     parent, kinds, axes, place_R, place_p = joints.parent, joints.kind, joints.axis, joints.place_R, joints.place_p
     for j in range(1, len(parent)):
         par = parent[j]
@@ -528,7 +532,11 @@ def _jacobian_sums(joints, kin, X, Om, La):
     """Om[j], La[j] (3, k) <- the running sums down the tree that give the world Jacobian of any point x on
     body j times X (nv, k) in O(1): a rotation dof d's column at x is u_d x (x - p_j), so J_lin X = Om x x - La
     with Om = sum u_d X_d and La = sum (u_d x p_j) X_d (a translation adds -u_d X_d to La), and J_ang X = Om."""
-    P, AX = kin.P, kin.AX
+    _jacobian_sums_of(joints, kin.P, kin.AX, X, Om, La)
+
+
+def _jacobian_sums_of(joints, P, AX, X, Om, La):
+    """:func:`_jacobian_sums` on the kinematics' arrays it reads."""
     cols = X.shape[1]
     for j in range(1, len(joints.parent)):
         par, iv = joints.parent[j], joints.idx_v[j]
@@ -600,7 +608,11 @@ def _frame_error(closures, R, c):
 
 def _closure_residual(closures, kin, r):
     """r (m,) <- the closures' residual alone (all that a chord step needs); False near a half turn."""
-    R, P = kin.R, kin.P
+    return _closure_residual_of(closures, kin.R, kin.P, r)
+
+
+def _closure_residual_of(closures, R, P, r):
+    """:func:`_closure_residual` on the kinematics' arrays it reads."""
     row = 0
     for c in range(len(closures.rows)):
         x1, x2 = _frame_points(closures, R, P, c)
@@ -617,9 +629,13 @@ def _closure_residual(closures, kin, r):
 
 def _closure_rows(dofs, closures, kin, work):
     """work.r (m,), work.J (m, nv) <- the closures' residual and its exact derivative (``_closures``); False near a half turn."""
-    R, P, AX, r, J, J1, J2 = kin.R, kin.P, kin.AX, work.r, work.J, work.J1, work.J2
+    return _closure_rows_of(dofs, closures, kin.R, kin.P, kin.AX, work.r, work.J, work.J1, work.J2)
+
+
+def _closure_rows_of(dofs, closures, R, P, AX, r, J, J1, J2):
+    """:func:`_closure_rows` on the arrays it reads and writes."""
     chain, dof_kind, dof_joint = dofs.chain, dofs.kind, dofs.joint
-    if not _closure_residual(closures, kin, r):
+    if not _closure_residual_of(closures, R, P, r):
         return False
     row = 0
     nv = J.shape[1]
@@ -1094,23 +1110,26 @@ def _lu_solve(LU, piv, r, t):
 def _solve_partition(part, r, rows, cols, b, out, minimum_norm):
     """out (np,) <- a solution y of J_p y = b (b in J_p's range) from the block's LU: A^-1 b[rows[:r]] on
     cols[:r], zero on the rest; with ``minimum_norm``, J_p^+ b: y - N (N^T N)^-1 N^T y."""
-    t = part.t
+    _solve_block(part.LU, part.piv, part.N, part.L, part.t, part.z, r, rows, cols, b, out, minimum_norm)
+
+
+def _solve_block(LU, piv, N, L, t, z, r, rows, cols, b, out, minimum_norm):
+    """:func:`_solve_partition` on the partition's arrays it reads."""
     for i in range(r):
         t[i] = b[rows[i]]
-    _lu_solve(part.LU, part.piv, r, t)
+    _lu_solve(LU, piv, r, t)
     for i in range(len(out)):
         out[i] = 0.0
     for i in range(r):
         out[cols[i]] = t[i]
-    k = part.N.shape[1]
+    k = N.shape[1]
     if minimum_norm and k > 0:
-        N, z = part.N, part.z
         for a in range(k):
             s = 0.0
             for i in range(len(out)):
                 s += N[i, a] * out[i]
             z[a, 0] = s
-        _cholesky_substitute(part.L, k, z, 0)
+        _cholesky_substitute(L, k, z, 0)
         for i in range(len(out)):
             s = 0.0
             for a in range(k):
@@ -1425,7 +1444,8 @@ _KERNEL_FUNCTIONS = (
     "_sub3", "_axpy3", "_rotate3", "_matmul3_into", "_positions", "_velocities", "_jacobian_sums", "_point_acceleration", "_column",
     "_point_jacobian", "_frame_points", "_frame_error", "_closure_residual", "_closure_rows", "_closure_drift", "_integrate_into",
     "_body_into", "_inertia_pass", "_zero_momentum", "_bias_pass", "_rank_of", "_pinv_into", "_passive_columns", "_svd_of_passive",
-    "_partition", "_factor_partition", "_lu_solve", "_solve_partition", "_rank_certified", "_assemble", "_point", "_law", "_evaluate",
+    "_partition", "_factor_partition", "_lu_solve", "_solve_partition", "_solve_block", "_positions_of", "_jacobian_sums_of",
+    "_closure_residual_of", "_closure_rows_of", "_rank_certified", "_assemble", "_point", "_law", "_evaluate",
     "_run", "_one_run", "_batch",
 )  # fmt: skip
 """Every function the kernel calls, compiled together (numba resolves the module's globals at compile time)."""
@@ -1433,7 +1453,8 @@ _KERNEL_FUNCTIONS = (
 _INLINED = frozenset({
     "_copy", "_copy2", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
     "_body_into", "_point", "_evaluate", "_assemble", "_velocities", "_closure_drift", "_inertia_pass", "_bias_pass",
-    "_zero_momentum", "_factor_partition", "_rank_certified", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
+    "_zero_momentum", "_factor_partition", "_rank_certified", "_positions", "_jacobian_sums", "_closure_residual", "_closure_rows",
+    "_solve_partition", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
 })  # fmt: skip
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these);
 the stage (_evaluate, _point, _assemble), whose calls would pass the whole scratch; and _one_run, whose views only a
