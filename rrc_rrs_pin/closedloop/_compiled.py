@@ -56,6 +56,9 @@ nothing (its work arrays come from :func:`new_scratch`, a weld's 3x3 algebra
 runs on tuples) and returns statuses, not arrays, so no array is reference
 counted; the counts' atomic increments at every call's entry, for every array
 of the scratch groups a call takes, were half of a small mechanism's stage.
+For the same reason of numba's calling convention (a tuple argument is passed
+as every field of every array in it), the stage is inlined into the run
+(``_INLINED``) and the remaining hot calls take only the arrays they read.
 
 The kernel raises nothing and decides no error itself: any state it cannot take (the
 chord Newton does not converge, J_p changes rank, a state is not finite,
@@ -1461,9 +1464,10 @@ the stage (_evaluate, _point, _assemble), whose calls would pass the whole scrat
 caller in the kernel can take (the kernel returns no new arrays)."""
 
 NUMBA_OPTIONS = {"cache": True, "error_model": "numpy", "_nrt": False}
-"""The kernel's numba options. Without numba's runtime (``_nrt``): the kernel allocates nothing, so it needs no
-reference counts, and their atomic increments at every call took half of a small mechanism's stage (measured
-with perf). Inside, the kernel returns no new arrays and makes no new ones."""
+"""The kernel's numba options. Without numba's runtime (``_nrt``, a private option of numba's jit since before
+0.60): the kernel allocates nothing, so it needs no reference counts, and their atomic increments at every call
+took half of a small mechanism's stage (measured with perf). numba then refuses, at compile time, any
+allocation or any new array returned, so the kernel cannot regress silently."""
 
 _compiled: dict[str, object] = {}
 
