@@ -1509,33 +1509,41 @@ def closure_work(m: int, nv: int) -> ClosureWork:
 
 def new_scratch(tree: Tree, coordinates, batch: int = 1, stages: int = 1) -> Scratch:
     """The scratch of ``batch`` runs of a tableau of ``stages`` stages, each array (B, ...), every warm start at
-    the coordinates' reference (as ``ActuatedCoordinates.create_data``); :func:`one_run` takes one run's views."""
+    the coordinates' reference point (as ``ActuatedCoordinates.create_data``); :func:`one_run` takes one run's views.
+
+    The reference point (its assembly, basis, J_p's partition and rank proof) is evaluated once and copied to
+    every run, so that a run's first point is a chord step from it, as every later point is from the last one:
+    the first point's fresh SVD per Newton step cost the delta 200 us per run.
+    """
     nv, nj = len(tree.bodies.armature), len(tree.joints.parent)
     n, n_p, m = len(tree.actuation.q), len(tree.actuation.passive), int(tree.closures.rows.sum())
     q = coordinates.q_reference.copy()
 
-    def many(*arrays):
-        return tuple(np.repeat(np.asarray(a)[None], batch, axis=0) for a in arrays)
+    def one(*arrays):
+        return tuple(np.asarray(a, dtype=np.asarray(a).dtype)[None].copy() for a in arrays)
 
     r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
-    # The Jacobi SVD's start: J_p's right singular vectors at the reference, near every run's first point, so that
-    # a run's first SVD takes a sweep or two instead of about ten from the identity (a 20-step rollout felt those).
+    # The Jacobi SVD's start: J_p's right singular vectors at the reference (a sweep or two instead of about ten).
     J = closure_jacobian(coordinates.mech, coordinates.mech.create_data(), q)
     V0 = np.linalg.svd(J[:, tree.actuation.passive])[2].T if n_p else np.eye(n_p)
-    return Scratch(
-        Kinematics(*many(*kinematics_work(nj, nv))),
-        WarmStart(*many(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), V0, np.arange(m), np.arange(n_p),
-                        z(3, np.int64), z(n), z(nv), z(2))),
-        ClosureWork(*many(*closure_work(m, nv))),
-        SvdWork(*many(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
-        PartitionWork(*many(z((m, n_p)), z((r, r)), z(r, np.int64), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z(r),
-                            z((k, 1)), z((m, n_p)), z(1))),
-        PointWork(*many(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
-        BodyWork(*many(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
-                       z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)), z((nv, 1)))),
-        StepWork(*many(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n), z((stages, 2 * n)))),
+    seed = Scratch(
+        Kinematics(*one(*kinematics_work(nj, nv))),
+        WarmStart(*one(q[tree.actuation.q], q, z((nv, n)), z((n_p, m)), V0, np.arange(m), np.arange(n_p),
+                       z(3, np.int64), z(n), z(nv), z(2))),
+        ClosureWork(*one(*closure_work(m, nv))),
+        SvdWork(*one(z((m, n_p)), z((m, n_p)), z(n_p), z((m, n_p)), z((n_p, n_p)), z((n_p, n_p)))),
+        PartitionWork(*one(z((m, n_p)), z((r, r)), z(r, np.int64), z((r, k)), z((n_p, k)), z((k, k)), z((k, k)), z(r),
+                           z((k, 1)), z((m, n_p)), z(1))),
+        PointWork(*one(z((nv, n + k)), z((nv, n)), z(nv), z(nv), z(nv), q, q, z(n_p))),
+        BodyWork(*one(z((nj, 3)), z((nj, 3, 3)), z((nj, 3, n + k)), z((nj, 3, n + k)), z((3, max(n + k, 3))),
+                      z((nj, 3, n + k)), z((nj, 3, n + k)), z((n + k, n + k)), z((n + k, n + k)), z((k, n)), z((nv, 1)))),
+        StepWork(*one(z(n), z(n), z((n, n)), z(n), z((n, 1)), z(n), z(2 * n), z(2 * n), z((stages, 2 * n)))),
     )
+    status = kernel("_point")(tree, one_run(seed, 0), q[tree.actuation.q].copy(), np.zeros(n), r, float(coordinates.tol), NEWTON_STEPS)
+    if status != OK:  # the reference itself needs the Python route: start fresh, as ActuatedCoordinates would fail alike
+        seed.warm.flags[:] = 0
+    return Scratch(*(type(group)(*(np.repeat(array, batch, axis=0) for array in group)) for group in seed))
 
 
 def one_run(scratch: Scratch, b: int) -> Scratch:

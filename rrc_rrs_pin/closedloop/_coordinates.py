@@ -196,9 +196,15 @@ class ActuatedCoordinates(Coordinates):
         J_p = J[:, mech.passive_v]
         self.rank = numerical_rank(J_p) if J_p.size else 0
         actuation_bases(mech, J)  # refuses locked actuators at once
+        # The reference point (assembly, basis, J_p^+), every run's first warm start: a run's first assembly is a
+        # chord step from it, as every later one is from the last point (not a fresh least-squares step each time).
+        self._reference = ActuatedData(mech.create_data(), q_reference[mech.actuated_q].copy(), q_reference.copy())
+        self.point(self._reference, self._reference.x.copy(), np.zeros(self.size))
 
     def create_data(self) -> ActuatedData:
-        return ActuatedData(self.mech.create_data(), self.q_reference[self.mech.actuated_q].copy(), self.q_reference.copy())
+        r = self._reference
+        return ActuatedData(self.mech.create_data(), r.x.copy(), r.q.copy(), r.H.copy(), r.x_dot.copy(), r.a0.copy(), r.pinv.copy(),
+                            r.conditioning)  # fmt: skip
 
     def _assemble(self, d: ActuatedData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, J): Newton from the first-order prediction q_last (+) H_last (x - x_last), the damped assembly
