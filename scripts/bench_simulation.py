@@ -18,7 +18,7 @@ Rows (the issue's acceptance in brackets):
    under the same FeedForwardPD law [<= 2], and the generic batched rollout,
    B = 256, per run-step over mujoco.rollout on one thread [<= 1]. Both take
    the compiled route of closedloop._compiled (their default); the first
-   generic simulation of a fresh install compiles it (about 2.5 minutes), so
+   generic simulation of a fresh install compiles it (about 80 s), so
    the rows take the best of their rounds (--repeats, at least 2).
    The single runs are timed for every fixed-step integrator at 1 ms
    (semi-implicit Euler, midpoint, heun2, rk3, rk4: 1, 2, 2, 3, 4 stage

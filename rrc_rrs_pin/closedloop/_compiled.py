@@ -1455,13 +1455,14 @@ _KERNEL_FUNCTIONS = (
 
 _INLINED = frozenset({
     "_copy", "_copy2", "_row3i", "_set3", "_rotate3", "_rotate3i", "_cross3", "_add3", "_sub3", "_axpy3", "_column", "_dot", "_point_acceleration",
-    "_body_into", "_point", "_evaluate", "_assemble", "_velocities", "_closure_drift", "_inertia_pass", "_bias_pass",
-    "_zero_momentum", "_factor_partition", "_rank_certified", "_positions", "_jacobian_sums", "_closure_residual", "_closure_rows",
+    "_body_into", "_point", "_evaluate", "_assemble", "_positions", "_jacobian_sums", "_closure_residual", "_closure_rows",
     "_solve_partition", "_mat3_of", "_mat3_T", "_row_times3", "_mat3_mul", "_mat3_vec", "_mat3_axpy", "_skew3", "_jlog3", "_one_run",
 })  # fmt: skip
 """The 3-vector helpers, inlined into their callers (numba's calls between compiled functions cost more than these);
-the stage (_evaluate, _point, _assemble), whose calls would pass the whole scratch; and _one_run, whose views only a
-caller in the kernel can take (the kernel returns no new arrays)."""
+the stage (_evaluate, _point, _assemble), whose calls would pass the whole scratch; the wrappers that pass the hot calls
+only the arrays they read; and _one_run, whose views only a caller in the kernel can take (the kernel returns no new
+arrays). The terms' passes stay calls: inlined too, they saved a further 20 % of a small mechanism's stage but took
+the compilation from 1 to 3 minutes and 0.5 to 2.2 GB of memory."""
 
 NUMBA_OPTIONS = {"cache": True, "error_model": "numpy", "_nrt": False}
 """The kernel's numba options. Without numba's runtime (``_nrt``, a private option of numba's jit since before
