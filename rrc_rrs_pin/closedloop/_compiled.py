@@ -1521,7 +1521,7 @@ def new_scratch(tree: Tree, coordinates, batch: int = 1, stages: int = 1) -> Scr
     q = coordinates.q_reference.copy()
 
     def one(*arrays):
-        return tuple(np.asarray(a, dtype=np.asarray(a).dtype)[None].copy() for a in arrays)
+        return tuple(np.array(a)[None] for a in arrays)
 
     r, k = int(coordinates.rank), n_p - int(coordinates.rank)
     z = np.zeros
