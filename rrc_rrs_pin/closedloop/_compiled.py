@@ -412,7 +412,7 @@ def _jacobi_svd(A, V, B, s, U, Vs):
 
 
 def _row3i(A, i):
-    """Row i of an (N, 3) array as a tuple, without making a view (numba counts references of views)."""
+    """Row i of an (N, 3) array as a tuple (kept in registers, where a view would not be)."""
     return A[i, 0], A[i, 1], A[i, 2]
 
 
